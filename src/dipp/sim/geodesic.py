@@ -1,0 +1,57 @@
+"""Geodesic distances on grids by fast marching (scikit-fmm), and the ObjectNav success zone.
+
+Pure functions over boolean grids. Unreachable cells get ``inf``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import skfmm
+from scipy import ndimage
+
+
+def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: float) -> np.ndarray:
+    """Distance (metres) from every traversable cell to the nearest source cell, moving only through
+    traversable cells; 0 on sources, ``inf`` where no path exists or off the traversable space.
+
+    Source cells count as traversable. Fast marching measures Euclidean-like lengths (not the
+    8-connected grid metric); the zero level set lies on the source cell centres.
+    """
+    traversable = np.asarray(traversable, dtype=bool)
+    sources = np.asarray(sources, dtype=bool)
+    if traversable.shape != sources.shape:
+        raise ValueError(f"shapes differ: traversable {traversable.shape}, sources {sources.shape}")
+    out = np.full(traversable.shape, np.inf)
+    domain = traversable | sources
+    if not sources.any():
+        return out
+    # Only the components that touch a source can be reached; marching the others wastes time and
+    # skfmm needs every masked-in region to touch the zero level set.
+    labels, _ = ndimage.label(domain, structure=np.ones((3, 3)))
+    reach = np.isin(labels, np.unique(labels[sources]))
+    # phi < 0 on sources, > 0 elsewhere; the zero contour lies half a cell outside the sources, so
+    # subtract that half cell to measure from source centres.
+    phi = np.where(sources, -1.0, 1.0)
+    phi = np.ma.MaskedArray(phi, mask=~reach)
+    if reach.sum() == sources.sum():
+        out[sources] = 0.0
+        return out
+    d = skfmm.distance(phi, dx=resolution)
+    d = np.ma.filled(d, np.inf)
+    d = np.where(sources, 0.0, np.maximum(d - resolution / 2, 0.0))
+    out[reach] = d[reach]
+    return out
+
+
+def success_zone(navigable: np.ndarray, passable: np.ndarray, goal_cells: np.ndarray, resolution: float,
+                 success_distance: float) -> np.ndarray:
+    """Navigable cells within ``success_distance`` (geodesic, through ``passable`` space) of any goal
+    cell. ``passable`` is the space a distance may cross (floor less walls): objects do not hide a
+    goal behind them, walls do."""
+    d = geodesic_distance(passable | goal_cells, _touching(goal_cells, passable), resolution)
+    return navigable & (d <= success_distance)
+
+
+def _touching(goal_cells: np.ndarray, passable: np.ndarray) -> np.ndarray:
+    """Goal cells plus their passable neighbours: the object's surface is its footprint border."""
+    return goal_cells | (ndimage.binary_dilation(goal_cells, structure=np.ones((3, 3))) & passable)
