@@ -15,8 +15,14 @@ import numpy as np
 from scipy import ndimage
 from skimage.draw import polygon as fill_polygon
 
-from dipp.categories import (CH_EXPLORED, CH_OBSTACLE, NUM_MAP_CHANNELS, category_channel,
-                             category_index, CATEGORIES)
+from dipp.categories import (
+    CATEGORIES,
+    CH_EXPLORED,
+    CH_OBSTACLE,
+    NUM_MAP_CHANNELS,
+    category_channel,
+    category_index,
+)
 from dipp.config import GridConfig, SensorConfig, TaskConfig
 from dipp.sim.scene import Scene, SceneObject
 
@@ -49,8 +55,9 @@ class GridSpec:
     def world_to_cell(self, xy) -> np.ndarray:
         """Integer (row, col) of world points (..., 2); may lie outside the grid."""
         xy = np.asarray(xy, dtype=float)
-        col = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(int)
-        row = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(int)
+        # The tiny offset keeps points on a cell border (0.05 m steps in floating point) in one cell.
+        col = np.floor((xy[..., 0] - self.origin[0]) / self.resolution + 1e-9).astype(int)
+        row = np.floor((xy[..., 1] - self.origin[1]) / self.resolution + 1e-9).astype(int)
         return np.stack([row, col], axis=-1)
 
     def cell_to_world(self, rc) -> np.ndarray:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import unary_union
 
 from dipp.categories import CATEGORIES, OBSTACLE_KINDS, ROOM_TYPES
+from dipp.fileio import atomic_write_text
 
 FORMAT = "dipp-scene/1"
 DEFAULT_WALL_HEIGHT = 2.5
@@ -191,19 +191,6 @@ def save_scene(scene: Scene, path: str | os.PathLike) -> None:
     path = Path(path)
     text = json.dumps(scene_to_dict(scene), indent=1, sort_keys=False) + "\n"
     atomic_write_text(path, text)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def load_scene(path: str | os.PathLike) -> Scene:

@@ -1,0 +1,136 @@
+"""The ``dipp`` command. Thin: it parses arguments and calls the stages' APIs.
+
+Errors in user input (a bad scene or episode file, a wrong argument) end with a one-line message
+and exit code 2; set DIPP_DEBUG=1 to see the traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="DIPP: diffusion-based potential planner for ObjectNav.")
+scenes_app = typer.Typer(no_args_is_help=True, help="Generate, inspect and draw scenes.")
+episodes_app = typer.Typer(no_args_is_help=True, help="Generate ObjectNav episodes.")
+app.add_typer(scenes_app, name="scenes")
+app.add_typer(episodes_app, name="episodes")
+
+
+def main() -> None:
+    """Entry point: run the app, turning user-input errors into one clear line."""
+    try:
+        app()
+    except (ValueError, OSError, KeyError) as e:
+        if os.environ.get("DIPP_DEBUG"):
+            raise
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        typer.secho(f"error: {msg}", err=True, fg="red")
+        sys.exit(2)
+
+
+# ------------------------------------------------------------------------------------------ scenes
+@scenes_app.command("generate")
+def scenes_generate(
+    out: Annotated[Path, typer.Option(help="folder for the scene JSON files")],
+    count: Annotated[int, typer.Option(min=1, help="number of houses")] = 10,
+    seed: Annotated[int, typer.Option(help="seed; use different seeds for train and val")] = 0,
+) -> None:
+    """Generate procedural houses as dipp-scene/1 JSON files (resumable: existing files are kept)."""
+    from dipp.sim.procgen import generate_scenes
+
+    paths = generate_scenes(out, count, seed)
+    typer.echo(f"{len(paths)} scenes in {out}")
+
+
+@scenes_app.command("show")
+def scenes_show(
+    scene: Annotated[Path, typer.Argument(help="a dipp-scene/1 JSON file")],
+    out: Annotated[Path, typer.Option(help="PNG to write")],
+    episodes: Annotated[Path | None, typer.Option(help="episode file: draw an episode's start and success zone")] = None,
+    episode_id: Annotated[str | None, typer.Option(help="which episode (default: the first in this scene)")] = None,
+    nodes: Annotated[bool, typer.Option("--nodes", help="draw the ground-truth topological nodes and edges")] = False,
+) -> None:
+    """Draw a scene from above: rooms, walls, doors, objects by category."""
+    from dipp.sim.scene import load_scene
+    from dipp.viz.scene_plot import plot_scene
+
+    sc = load_scene(scene)
+    kwargs: dict = {}
+    if episodes is not None:
+        from dipp.sim.episodes import load_episodes
+        from dipp.sim.world import world_from_scene
+
+        eps = [e for e in load_episodes(episodes, check_navigable=False) if Path(e.scene_path or "").name == scene.name]
+        if episode_id is not None:
+            eps = [e for e in eps if e.episode_id == episode_id]
+        if not eps:
+            raise ValueError(f"{episodes}: no episode {episode_id or ''} in scene {scene.name}")
+        world = world_from_scene(sc)
+        kwargs.update(episode=eps[0], zone=world.success_zone(eps[0].object_category), zone_spec=world.grids.spec,
+                      title=f"{sc.name}: {eps[0].episode_id}, find {eps[0].object_category}")
+    if nodes:
+        from dipp.potentials.nodes import scene_topo_nodes
+
+        xy, edges = scene_topo_nodes(sc)
+        kwargs.update(nodes=xy, edges=edges)
+    plot_scene(sc, out, **kwargs)
+    typer.echo(f"wrote {out}")
+
+
+@scenes_app.command("stats")
+def scenes_stats(folder: Annotated[Path, typer.Argument(help="folder of scene JSON files")]) -> None:
+    """Print the distribution of rooms, areas and object instances over a folder of scenes."""
+    from dipp.sim.stats import format_stats, scene_stats
+
+    paths = sorted(folder.glob("*.json"))
+    if not paths:
+        raise ValueError(f"{folder}: no scene files (*.json)")
+    typer.echo(format_stats(scene_stats(paths)))
+
+
+# ---------------------------------------------------------------------------------------- episodes
+@episodes_app.command("generate")
+def episodes_generate(
+    scenes: Annotated[Path, typer.Option(help="folder of scene JSON files")],
+    out: Annotated[Path, typer.Option(help="episode file to write (.json.gz)")],
+    per_scene: Annotated[int, typer.Option(min=1, help="episodes per scene")] = 10,
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+) -> None:
+    """Draw ObjectNav episodes (goal present and reachable, 1-30 m geodesic, start outside the zone)."""
+    from dipp.sim.episodes import generate_episode_file
+
+    n = generate_episode_file(scenes, out, per_scene, seed)
+    typer.echo(f"wrote {n} episodes to {out}")
+
+
+# ------------------------------------------------------------------------------------ main jobs
+@app.command()
+def demo(
+    out: Annotated[Path, typer.Option(help="folder for the pictures and video")] = Path("out/demo"),
+    seed: Annotated[int, typer.Option(help="seed of the house and the episode")] = 0,
+    steps: Annotated[int, typer.Option(min=1, help="steps of the scripted exploration")] = 200,
+) -> None:
+    """The main job on the embedded default: a generated house, a scripted exploration episode,
+    a top-down picture and a first-person video."""
+    from dipp.sim.demo import run_demo
+
+    report = run_demo(out, seed=seed, max_steps=steps)
+    for line in report:
+        typer.echo(line)
+
+
+@app.command()
+def bench(quick: Annotated[bool, typer.Option(help="fewer repetitions")] = True) -> None:
+    """Print the speed figures of each stage (the benchmarks under benchmarks/ print more)."""
+    from dipp.benchmarks import run_all
+
+    for line in run_all(quick=quick):
+        typer.echo(line)
+
+
+if __name__ == "__main__":
+    main()
