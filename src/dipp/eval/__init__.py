@@ -1,0 +1,1 @@
+"""Evaluation: metrics, the episode runner, result files and tables."""

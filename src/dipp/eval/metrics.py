@@ -1,0 +1,57 @@
+"""ObjectNav metrics exactly as DESIGN.md defines them (Habitat's, plus the paper's Node Recall).
+
+- success: STOP called while inside the success zone (geodesic distance to the nearest goal
+  instance's surface <= 1.0 m).
+- SPL = S * l* / max(p, l*), with l* the geodesic start-to-success-zone distance and p the path
+  length actually walked.
+- DTS: geodesic distance to the success zone at the end of the episode (0 inside it).
+- Node Recall at 1.5 m: the fraction of ground-truth nodes with a generated node within 1.5 m
+  (paper Sec. V-A).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def success(called_stop: bool, in_zone: bool) -> bool:
+    return bool(called_stop and in_zone)
+
+
+def spl(succeeded: bool, shortest: float, path_length: float) -> float:
+    if not succeeded:
+        return 0.0
+    if shortest < 0 or path_length < 0:
+        raise ValueError(f"lengths must be >= 0 (shortest {shortest}, path {path_length})")
+    denom = max(path_length, shortest)
+    return 1.0 if denom == 0 else float(shortest / denom)
+
+
+def dts(distance_to_zone: float) -> float:
+    """Distance to success at the end; 0 inside the zone."""
+    return max(0.0, float(distance_to_zone))
+
+
+def node_recall(gt_nodes: np.ndarray, generated: np.ndarray, threshold: float = 1.5) -> float:
+    """Fraction of ground-truth nodes (N, 2, metres) with a generated node (M, 2) within ``threshold``.
+    With no ground-truth nodes the recall is undefined: NaN."""
+    gt = np.asarray(gt_nodes, dtype=float).reshape(-1, 2)
+    gen = np.asarray(generated, dtype=float).reshape(-1, 2)
+    if len(gt) == 0:
+        return float("nan")
+    if len(gen) == 0:
+        return 0.0
+    d = np.linalg.norm(gt[:, None, :] - gen[None, :, :], axis=-1)
+    return float((d.min(axis=1) <= threshold).mean())
+
+
+def bootstrap_ci(values, n_resamples: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean (NaNs dropped)."""
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return (float("nan"), float("nan"))
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), size=(n_resamples, len(x)))].mean(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)
