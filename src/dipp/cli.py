@@ -13,7 +13,8 @@ from typing import Annotated
 
 import typer
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="DIPP: diffusion-based potential planner for ObjectNav.")
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="DIPP: diffusion-based potential planner for ObjectNav.")
 scenes_app = typer.Typer(no_args_is_help=True, help="Generate, inspect and draw scenes.")
 episodes_app = typer.Typer(no_args_is_help=True, help="Generate ObjectNav episodes.")
 app.add_typer(scenes_app, name="scenes")
@@ -50,7 +51,8 @@ def scenes_generate(
 def scenes_show(
     scene: Annotated[Path, typer.Argument(help="a dipp-scene/1 JSON file")],
     out: Annotated[Path, typer.Option(help="PNG to write")],
-    episodes: Annotated[Path | None, typer.Option(help="episode file: draw an episode's start and success zone")] = None,
+    episodes: Annotated[Path | None,
+                        typer.Option(help="episode file: draw an episode's start and success zone")] = None,
     episode_id: Annotated[str | None, typer.Option(help="which episode (default: the first in this scene)")] = None,
     nodes: Annotated[bool, typer.Option("--nodes", help="draw the ground-truth topological nodes and edges")] = False,
 ) -> None:

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from dipp.config import SimConfig
-from dipp.sim.env import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ObjectNavEnv, wrap_angle
+from dipp.config import SensorConfig, SimConfig
+from dipp.sim.env import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ObjectNavEnv
 from dipp.sim.episodes import generate_episodes
 from dipp.sim.geodesic import geodesic_distance
 from dipp.sim.grid import largest_component
@@ -118,12 +119,14 @@ def run_demo(out: str | Path, seed: int = 0, max_steps: int = 200, config: SimCo
     t0 = time.perf_counter()
     scene = generate_house(seed)
     save_scene(scene, out / f"{scene.name}.json")
+    # 320 x 240: a video a person can watch; the fast default (160 x 120) is for agents.
+    config = config or replace(SimConfig(), sensor=replace(SensorConfig(), width=320, height=240))
     world = world_from_scene(scene, config)
     eps = generate_episodes(world, f"{scene.name}.json", 1, seed)
     if not eps:
         raise ValueError(f"{scene.name}: no goal reachable; try another --seed")
     ep = eps[0]
-    env = ObjectNavEnv(world, seed=seed)
+    env = ObjectNavEnv(world, config, seed=seed)
     obs, info = env.reset(options={"episode": ep})
     frames = [frame_image(obs, env.cfg.sensor.max_depth)]
     traj = [info["world_pose"][:2]]
@@ -132,7 +135,8 @@ def run_demo(out: str | Path, seed: int = 0, max_steps: int = 200, config: SimCo
         traj.append(info["world_pose"][:2])
     png = plot_scene(scene, out / "topdown.png", episode=ep, zone=world.success_zone(ep.object_category),
                      zone_spec=world.grids.spec, trajectory=np.array(traj),
-                     title=f"{scene.name}: scripted exploration, {info['steps']} steps (goal zone: {ep.object_category})")
+                     title=f"{scene.name}: scripted exploration, {info['steps']} steps "
+                     f"(goal zone: {ep.object_category})")
     video = write_video(frames, out / "first_person.mp4")
     dt = time.perf_counter() - t0
     return [
@@ -141,5 +145,4 @@ def run_demo(out: str | Path, seed: int = 0, max_steps: int = 200, config: SimCo
         f"scripted exploration: {info['steps']} steps, {info['path_length']:.1f} m walked, "
         f"{info['geodesic_distance']:.1f} m from the goal zone at the end",
         f"wrote {png} and {video} ({len(frames)} frames) in {dt:.1f} s",
-        f"final heading {math.degrees(wrap_angle(info['world_pose'][2])):.0f}°",
     ]
