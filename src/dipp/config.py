@@ -101,3 +101,334 @@ class SimConfig:
     @property
     def turn_angle(self) -> float:
         return math.radians(self.task.turn_angle_deg)
+
+
+# ------------------------------------------------------------------------------ model and training
+# (section of the model stage, issue 5; imported here so the defaults follow the one category list)
+from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS  # noqa: E402
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Topo-Diff's architecture (paper Sec. IV-C-1, V-C). The defaults are the GPU-sized ``paper``
+    preset; ``cpu()`` is a small layout for 2-core machines (DESIGN.md, Speed)."""
+
+    input_size: int = 128  # model grid side in cells; maps and targets are resized to it (not in the paper)
+    map_extent_m: float = 24.0  # metres the grid spans: 480 cells x 5 cm (DESIGN.md); sets metres per cell
+    map_channels: int = NUM_MAP_CHANNELS  # ResNet-18 input = the semantic map m_t's channels (Sec. IV-C-1)
+    field_channels: int = 2  # x_t = [U_topo,t, U_nav,t] (Sec. IV-C-1)
+    num_goals: int = NUM_GOALS  # 6 Gibson ObjectNav goals (Sec. V-A); index num_goals is the null token
+    # UNet2DConditionModel with cross-attention (Sec. V-C, ref. [29]); the paper gives no sizes
+    block_out_channels: tuple[int, ...] = (128, 256, 512, 512)
+    cross_attention_levels: tuple[bool, ...] = (False, False, True, True)  # attention on coarse levels only
+    layers_per_block: int = 2
+    norm_num_groups: int = 32
+    attention_heads: int = 8
+    cross_attention_dim: int = 512
+    context_tokens: int = 4  # the MLP's output is split into this many cross-attention tokens
+    # condition: ResNet-18 map encoder + goal embedding -> MLP (Sec. IV-C-1)
+    encoder_widths: tuple[int, ...] = (64, 128, 256, 512)  # ResNet-18's four stages
+    encoder_norm: str = "group"  # GroupNorm: no train/eval gap at small per-GPU batches; "batch" = original
+    encoder_pool: int = 4  # final feature map pooled to pool x pool before the fc: keeps where rooms are
+    map_feature_dim: int = 512  # the map feature vector
+    goal_embed_dim: int = 128  # learned goal embedding (6 goals + null token)
+    context_hidden_dim: int = 1024  # hidden width of the context MLP
+
+    def __post_init__(self) -> None:
+        if len(self.cross_attention_levels) != len(self.block_out_channels):
+            raise ValueError("ModelConfig: cross_attention_levels needs one entry per block_out_channels level")
+        if len(self.encoder_widths) != 4:
+            raise ValueError("ModelConfig: encoder_widths needs the 4 stage widths of a ResNet-18")
+        if any(c % self.norm_num_groups for c in self.block_out_channels):
+            raise ValueError(f"ModelConfig: block_out_channels {self.block_out_channels} must be multiples "
+                             f"of norm_num_groups={self.norm_num_groups}")
+        if self.input_size % 2 ** (len(self.block_out_channels) - 1):
+            raise ValueError(f"ModelConfig: input_size {self.input_size} must be divisible by "
+                             f"{2 ** (len(self.block_out_channels) - 1)} (one halving per UNet level)")
+        if self.encoder_norm not in ("batch", "group"):
+            raise ValueError(f"ModelConfig: encoder_norm must be 'batch' or 'group', not {self.encoder_norm!r}")
+
+    @property
+    def metres_per_cell(self) -> float:
+        return self.map_extent_m / self.input_size
+
+    @classmethod
+    def paper(cls) -> ModelConfig:
+        """GPU-sized: 128 x 128, channels (128, 256, 512, 512), 2 layers, cross-attention at 32 and 16."""
+        return cls()
+
+    @classmethod
+    def cpu(cls) -> ModelConfig:
+        """2-core CPU: 64 x 64, channels (32, 64, 64), 1 layer, cross-attention only at the lowest
+        level (DESIGN.md's measured point, ~0.4 s per 10-step decision)."""
+        return cls(input_size=64, block_out_channels=(32, 64, 64), cross_attention_levels=(False, False, True),
+                   layers_per_block=1, norm_num_groups=16, attention_heads=4, cross_attention_dim=64,
+                   context_tokens=4, encoder_widths=(16, 32, 64, 128), encoder_pool=2, map_feature_dim=128,
+                   goal_embed_dim=32, context_hidden_dim=256)
+
+
+@dataclass(frozen=True)
+class DiffusionConfig:
+    """Noise schedule and sampling (paper Sec. IV-A, V-C). Training always uses the 1000-step schedule."""
+
+    num_train_timesteps: int = 1000  # T = 1000 diffusion steps (Sec. V-C)
+    beta_start: float = 1e-4  # linear beta schedule, beta_0 = 1e-4 (Sec. V-C)
+    beta_end: float = 0.02  # ... beta_T = 0.02 (Sec. V-C)
+    beta_schedule: str = "linear"  # (Sec. V-C)
+    prediction_type: str = "epsilon"  # the network predicts the added noise (Sec. IV-A, Eq. 2)
+    guidance_scale: float = 7.5  # classifier-free guidance scale w (Sec. V-C)
+    ddpm_steps: int = 500  # accelerated 500-step DDPM sampling used in all experiments (Sec. V-C, Fig. 4)
+    fast_steps: int = 20  # default steps of DDIM / DPM-Solver++ (issue 5's <= 20-step target; not in the paper)
+    timestep_spacing: str = "trailing"  # few-step samplers then start at t = T-1 (not in the paper)
+    clip_sample: bool = True  # clip predicted x0 to [-1, 1], the fields' range (DDPM / DDIM)
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """One stage of the two-stage curriculum (paper Sec. IV-C-2)."""
+
+    epochs: int
+    lambda_topo: float  # weight of L_topo (Eq. 5)
+    lambda_nav: float  # weight of L_nav (Eq. 5)
+    goal_drop_prob: float  # probability the goal is replaced by the null token
+    mask_nav: bool  # zero the nav channel of x_0
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and the curriculum (paper Sec. IV-C-2, V-C); per-process batch and logging cadence
+    are not in the paper."""
+
+    # Stage 1: 200 epochs of topology pre-training; nav channel of x_0 zeroed, lambda_nav = 0, the goal
+    # always the null token; the objective reduces to L_topo (Sec. IV-C-2a, V-C)
+    stage1: StageConfig = field(default_factory=lambda: StageConfig(
+        epochs=200, lambda_topo=1.0, lambda_nav=0.0, goal_drop_prob=1.0, mask_nav=True))
+    # Stage 2: 150 epochs of joint fine-tuning from the Stage-1 weights, lambda_topo = lambda_nav = 0.5,
+    # goal replaced by the null token with p = 0.1 for CFG (Sec. IV-C-2b, V-C)
+    stage2: StageConfig = field(default_factory=lambda: StageConfig(
+        epochs=150, lambda_topo=0.5, lambda_nav=0.5, goal_drop_prob=0.1, mask_nav=False))
+    learning_rate: float = 1e-4  # AdamW at 1e-4 (Sec. V-C)
+    weight_decay: float = 0.01  # AdamW's usual value; the paper does not give one
+    adam_betas: tuple[float, float] = (0.9, 0.999)  # PyTorch defaults; not in the paper
+    ema_decay: float = 0.9999  # the paper evaluates an EMA of the weights (Sec. V-C) without its decay
+    ema_warmup: bool = True  # decay ramps as (1+n)/(10+n) so early EMA weights are not the random init
+    batch_size: int = 16  # per process; not in the paper
+    grad_clip_norm: float = 1.0  # not in the paper; guards the first steps of a fresh stage
+    mixed_precision: str | None = None  # None: accelerate's launch config ("no" in a plain run); "bf16"/"fp16"
+    num_workers: int = 0  # DataLoader workers per process
+    seed: int = 0
+    log_every_steps: int = 10  # TensorBoard scalars
+    checkpoint_every_steps: int = 1000  # periodic resumable checkpoints (plus one at the end of each stage)
+    keep_checkpoints: int = 3  # periodic checkpoints kept per run (stage finals are always kept)
+    sample_every_steps: int = 2000  # TensorBoard images of sampled fields (EMA weights) and the val loss
+    num_log_samples: int = 4  # pairs shown in those images
+    log_sampler: str = "dpm++"  # sampler for those images
+    log_sampler_steps: int = 10
+
+    @classmethod
+    def paper(cls) -> TrainConfig:
+        return cls(num_workers=4)
+
+    @classmethod
+    def cpu(cls) -> TrainConfig:
+        """Same curriculum; an EMA that tracks within the few thousand steps a CPU run affords."""
+        return cls(ema_decay=0.999, checkpoint_every_steps=200, sample_every_steps=500, num_log_samples=2)
+
+
+# ----------------------------------------------------------------------------------------- mapping
+@dataclass(frozen=True)
+class MapperConfig:
+    """The semantic mapper's choices beyond GridConfig (issue 3; SemExp-style projection)."""
+
+    carve_free_space: bool = True  # mark explored the floor under each image column up to its first obstacle
+    location_radius_cells: int = 1  # current / past location marks are (2r+1)² squares, as SemExp's 3 x 3
+    trail_max_gap: float = 1.0  # metres; consecutive poses closer than this are joined in past_locations
+    on_exit: str = "error"  # a pose outside the map: "error" (MapBoundsError) or "recentre" the map on it
+    obstacle_bridge: float = 0.25  # metres; neighbouring obstacle pixels this close are joined (< agent width)
+
+    def __post_init__(self) -> None:
+        if self.on_exit not in ("error", "recentre"):
+            raise ValueError(f"MapperConfig.on_exit must be 'error' or 'recentre', got {self.on_exit!r}")
+        if self.location_radius_cells < 0:
+            raise ValueError("MapperConfig.location_radius_cells must be >= 0")
+
+
+# ---------------------------------------------------------------------------------------- potentials
+@dataclass(frozen=True)
+class PotentialsConfig:
+    """Ground-truth skeleton nodes V_topo and the potentials U_topo (Eq. 3) and U_nav (Eq. 4), paper
+    Sec. IV-B. Lengths in metres, areas in square metres."""
+
+    # d_cutoff^topo (Eq. 3). About half a typical room (3-5 m across): each node gets its own peak and
+    # the fields of neighbouring rooms' centres (usually 3-5 m apart) meet near the door instead of
+    # merging into one plateau, so the node locations stay readable from the field.
+    cutoff_topo: float = 3.0
+    # d_cutoff^nav (Eq. 4). PONI's value for its object potential (10 m): about the diameter of a
+    # Gibson house, so nearly every reachable cell still sees a slope toward the goal; a shorter
+    # cutoff leaves far cells flat at 0 and the planner without a direction.
+    cutoff_nav: float = 10.0
+    # Which SceneGrids mask is the traversable space: "navigable" (agent radius taken off; the space
+    # the agent's centre can occupy, so doors narrower than the agent disappear) or "free".
+    traversable: str = "navigable"
+    # Smoothing before skeletonising: opening with a disk of this diameter drops slivers the
+    # skeleton would branch into (gaps behind furniture), and enclosed obstacles up to hole_area
+    # (chair legs, pot plants, inflated by the agent radius) are filled so the skeleton does not loop
+    # round them. Islands below min_region_area get no nodes.
+    smooth_scale: float = 0.3
+    hole_area: float = 0.25
+    min_region_area: float = 1.0
+    # Skeleton spurs (a branch from an end to a junction) are pruned when their length, less the
+    # clearance they gain toward the junction, is under spur_length (a spur into a shallow niche is
+    # mostly the room's own open space), and so are corner spurs of any length: those whose
+    # clearance grows toward the junction by more than corner_slope metres per metre over their
+    # last corner_tail metres (sin(45°) = 0.71 for a right-angled corner, ~0 along a corridor with
+    # parallel walls). Repeated until none is left; what remains ends in dead-end corridors.
+    spur_length: float = 1.0
+    corner_slope: float = 0.5
+    corner_tail: float = 0.5
+    # A room centre is a maximum of the clearance along the skeleton that rises at least this much
+    # above the lowest point (a door) on the way to any wider place; a flat top longer than twice
+    # its clearance is a corridor of even width, not a centre.
+    centre_prominence: float = 0.2
+    # Candidates closer than merge_radius along the skeleton, or inside a better candidate's
+    # clearance disk (the same open space), are merged into it (leader clustering in priority
+    # order: room centre, junction, end), so nodes stand at least this far apart.
+    merge_radius: float = 1.0
+    # No skeleton point lies farther than this (along the skeleton) from a node: a long loop round a
+    # table or a long bare corridor gets a waypoint node at its farthest point. 0 disables. Equal to
+    # cutoff_topo by default so that U_topo is nowhere flat at 0 along the skeleton's middle.
+    max_node_gap: float = 3.0
+
+    def __post_init__(self) -> None:
+        if self.traversable not in ("navigable", "free"):
+            raise ValueError(f"PotentialsConfig.traversable must be 'navigable' or 'free', got {self.traversable!r}")
+        for name in ("cutoff_topo", "cutoff_nav", "smooth_scale", "spur_length", "corner_tail", "merge_radius"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PotentialsConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("hole_area", "min_region_area", "centre_prominence", "max_node_gap"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"PotentialsConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+
+
+# ----------------------------------------------------------------------------------------- procgen
+@dataclass(frozen=True)
+class ProcgenConfig:
+    """Procedural houses (issue 2, ``dipp scenes generate``); the priors themselves are documented
+    in ``dipp.sim.procgen``."""
+
+    min_rooms: int = 3  # hallways count as rooms
+    max_rooms: int = 12
+    min_area: float = 40.0  # m², sum of the room polygons
+    max_area: float = 250.0
+    max_extent: float = 24.0  # m, longer side of the house's bounding box, walls included (the 24 m map)
+    wall_height: float = 2.5
+    wall_thickness: float = 0.1
+    min_door_width: float = 0.8  # m; an agent of radius 0.18 m passes with room to spare
+    door_corner_margin: float = 0.3  # m of wall kept between a door's edge and the wall's end
+    door_clearance: float = 0.6  # m in front of each door, on both sides, kept free of furniture
+    wall_gap: float = 0.03  # m between furniture backs and the wall face
+    furniture_density: float = 1.0  # multiplies the probability of every optional piece
+    agent_radius: float = 0.18  # m, radius of the navigable-grid connectivity check (TaskConfig)
+    max_layout_attempts: int = 200  # floor plans tried before giving up on a seed
+    max_furnish_attempts: int = 16  # furnishing rounds per floor plan (the later half: required pieces only)
+
+    def __post_init__(self) -> None:
+        if not 3 <= self.min_rooms <= self.max_rooms:
+            raise ValueError(f"ProcgenConfig: need 3 <= min_rooms <= max_rooms (a house has at least a living "
+                             f"room, a kitchen and a bathroom), got {self.min_rooms}..{self.max_rooms}")
+        if not 0 < self.min_area < self.max_area:
+            raise ValueError(f"ProcgenConfig: need 0 < min_area < max_area, got {self.min_area}..{self.max_area}")
+        for name in ("max_extent", "wall_height", "wall_thickness", "min_door_width", "door_clearance",
+                     "agent_radius", "max_layout_attempts", "max_furnish_attempts"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"ProcgenConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("door_corner_margin", "wall_gap", "furniture_density"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"ProcgenConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.wall_height < 2.2:
+            raise ValueError(f"ProcgenConfig.wall_height must be >= 2.2 m (doors and wardrobes), got {self.wall_height}")
+        if 2 * self.agent_radius >= self.min_door_width - self.wall_thickness:
+            raise ValueError(f"ProcgenConfig: doors of {self.min_door_width} m (less the wall ends) do not let "
+                             f"an agent of radius {self.agent_radius} m through")
+
+
+# ----------------------------------------------------------------------------- graph and planning
+@dataclass(frozen=True)
+class GraphConfig:
+    """The online topological graph (paper Sec. IV-D-b). The paper names the steps (centrality prior,
+    skeleton nodes below tau_exp, DBSCAN merge, RNG edges checked by A*) but gives no values: these
+    are ours, for 5 cm maps and a 0.18 m agent."""
+
+    work_downsample: int = 4  # candidates are found on a grid this many times coarser than the map (20 cm)
+    node_min_clearance_m: float = 0.3  # a node stands at least this far from known obstacles
+    centrality_saturation_m: float = 1.0  # centrality weight = min(clearance / this, 1): penalises walls
+    peak_radius_m: float = 1.0  # non-maximum suppression radius of the weighted Û_topo peaks
+    peak_min_score: float = 0.2  # weighted Û_topo a peak needs to become a candidate
+    max_candidates: int = 32  # learned candidates per replanning step, best first
+    tau_exp: float = 0.05  # coverage (explored fraction of the map) below which skeleton nodes are added
+    skeleton_spacing_m: float = 1.5  # skeleton nodes are at least this far from each other and other nodes
+    skeleton_smoothing_m: float = 0.2  # radius of the opening that smooths free space before skeletonising
+    dbscan_eps_m: float = 0.6  # DBSCAN merge radius; < the 0.7 m two nodes across a wall are apart at least
+    dbscan_min_samples: int = 2  # two nodes within eps form a cluster; lone nodes stay (DBSCAN outliers)
+    max_node_weight: float = 10.0  # a node's support saturates here, so it can still drift towards new peaks
+    node_move_tolerance_m: float = 0.1  # a merged centroid closer than this to the old node leaves it in place
+    edge_max_detour: float = 1.5  # k: an edge needs a path at most k times its straight line
+    edge_slack_m: float = 0.4  # allowance for the coarse A* grid's quantisation (2 cells of 20 cm)
+    edge_max_length_m: float = 6.0  # node pairs farther apart than this are never joined directly
+    astar_downsample: int = 4  # edge A* runs on a grid this many times coarser than the map
+    astar_min_free_fraction: float = 0.5  # a coarse A* cell is free when this fraction of its cells is
+    snap_radius_cells: int = 2  # a node off the coarse free grid snaps to a free coarse cell this close
+
+    def __post_init__(self) -> None:
+        for name in ("work_downsample", "astar_downsample", "max_candidates", "dbscan_min_samples"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"GraphConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("peak_radius_m", "dbscan_eps_m", "skeleton_spacing_m", "centrality_saturation_m",
+                     "max_node_weight", "edge_max_length_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"GraphConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.edge_max_detour < 1.0:
+            raise ValueError(f"GraphConfig.edge_max_detour (k) must be >= 1, got {self.edge_max_detour}")
+        if not 0.0 < self.astar_min_free_fraction <= 1.0:
+            raise ValueError(f"GraphConfig.astar_min_free_fraction must be in (0, 1], got "
+                             f"{self.astar_min_free_fraction}")
+        if self.snap_radius_cells < 0:
+            raise ValueError(f"GraphConfig.snap_radius_cells must be >= 0, got {self.snap_radius_cells}")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Waypoint selection and the FMM local planner (paper Sec. IV-D-c). Only alpha's sweep comes from
+    the paper (Table II); the rest follow SemExp's local planner or are ours."""
+
+    replan_every_steps: int = 25  # the model and the graph run every N steps (SemExp's global-goal period) ...
+    replan_on_subgoal_reached: bool = True  # ... or as soon as the subgoal is reached
+    subgoal_reach_m: float = 0.75  # a node or waypoint this close counts as reached (and is skipped)
+    alpha: float = 0.5  # reactive planner: U_final = (1 - alpha) U_nav + alpha U_topo; 0, 0.3, 0.5, 0.7 in Table II
+    reactive_exclude_radius_m: float = 1.0  # the reactive waypoint is never this close to the agent
+    turn_threshold_deg: float = 15.0  # turn when the short-term goal is more than this off the heading (SemExp)
+    lookahead_m: float = 1.0  # the short-term goal is the best visible cell within this distance ...
+    stg_tolerance: float = 0.1  # ... or one giving (1 - this) of its progress but more nearly ahead (fewer turns)
+    stop_margin_m: float = 0.1  # STOP within success_distance minus this (cell size, pose within a cell, FMM error)
+    fmm_window_margin_m: float | None = 3.0  # FMM runs on the agent-goal box plus this margin; None: whole map
+    obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
+    agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)
+    collision_depth_m: float = 0.1  # a failed forward move marks this deep a strip ahead of the agent ...
+    collision_width_m: float = 0.3  # ... this wide, in the collision map
+
+    def __post_init__(self) -> None:
+        if self.replan_every_steps < 1:
+            raise ValueError(f"PlannerConfig.replan_every_steps must be >= 1, got {self.replan_every_steps}")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"PlannerConfig.alpha must be in [0, 1], got {self.alpha}")
+        for name in ("subgoal_reach_m", "lookahead_m", "turn_threshold_deg"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PlannerConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("reactive_exclude_radius_m", "stop_margin_m", "obstacle_inflation_m", "agent_clear_radius_m",
+                     "collision_depth_m", "collision_width_m"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"PlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.stg_tolerance < 1.0:
+            raise ValueError(f"PlannerConfig.stg_tolerance must be in [0, 1), got {self.stg_tolerance}")
+        if self.fmm_window_margin_m is not None and self.fmm_window_margin_m < 0:
+            raise ValueError(f"PlannerConfig.fmm_window_margin_m must be >= 0 or None, got {self.fmm_window_margin_m}")

@@ -41,7 +41,7 @@ def test_fmm_matches_dijkstra_on_the_example_house(example_scene_path):
     # line and that, so the two agree within 8% plus two cells.
     diff = np.abs(fmm[reach] - dij[reach])
     assert (diff <= 0.08 * dij[reach] + 0.1).all(), diff.max()
-    assert (fmm[reach] <= dij[reach] + 0.05).all()
+    assert (fmm[reach] <= dij[reach] + 0.02).all()  # first-order FMM overshoots diagonals ~0.5%
 
 
 def test_straight_corridor_distance_is_exact():
@@ -50,7 +50,8 @@ def test_straight_corridor_distance_is_exact():
     src = np.zeros_like(free)
     src[10, 0] = True
     d = geodesic_distance(free, src, 0.05)
-    assert abs(d[10, 100] - 100 * 0.05) < 0.06
+    assert abs(d[10, 100] - 100 * 0.05) < 0.01
+    assert abs(d[10, 1] - 0.05) < 1e-6
     assert np.isinf(d[0, 0])
 
 

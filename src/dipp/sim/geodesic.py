@@ -30,7 +30,7 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
     labels, _ = ndimage.label(domain, structure=np.ones((3, 3)))
     reach = np.isin(labels, np.unique(labels[sources]))
     # phi < 0 on sources, > 0 elsewhere; the zero contour lies half a cell outside the sources, so
-    # subtract that half cell to measure from source centres.
+    # add that half cell to measure from the source cell centres.
     phi = np.where(sources, -1.0, 1.0)
     phi = np.ma.MaskedArray(phi, mask=~reach)
     if reach.sum() == sources.sum():
@@ -38,7 +38,7 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
         return out
     d = skfmm.distance(phi, dx=resolution)
     d = np.ma.filled(d, np.inf)
-    d = np.where(sources, 0.0, np.maximum(d - resolution / 2, 0.0))
+    d = np.where(sources, 0.0, d + resolution / 2)
     out[reach] = d[reach]
     return out
 
