@@ -240,7 +240,7 @@ class TrainConfig:
 class MapperConfig:
     """The semantic mapper's choices beyond GridConfig (issue 3; SemExp-style projection)."""
 
-    carve_free_space: bool = True  # mark explored the floor under each image column up to its first obstacle
+    carve_free_space: bool = True  # mark explored the floor under every ray that stays in the obstacle band
     location_radius_cells: int = 1  # current / past location marks are (2r+1)² squares, as SemExp's 3 x 3
     trail_max_gap: float = 1.0  # metres; consecutive poses closer than this are joined in past_locations
     on_exit: str = "error"  # a pose outside the map: "error" (MapBoundsError) or "recentre" the map on it
@@ -251,6 +251,8 @@ class MapperConfig:
             raise ValueError(f"MapperConfig.on_exit must be 'error' or 'recentre', got {self.on_exit!r}")
         if self.location_radius_cells < 0:
             raise ValueError("MapperConfig.location_radius_cells must be >= 0")
+        if self.trail_max_gap < 0 or self.obstacle_bridge < 0:
+            raise ValueError("MapperConfig.trail_max_gap and obstacle_bridge must be >= 0")
 
 
 # ---------------------------------------------------------------------------------------- potentials
@@ -346,7 +348,7 @@ class ProcgenConfig:
             if getattr(self, name) < 0:
                 raise ValueError(f"ProcgenConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.wall_height < 2.2:
-            raise ValueError(f"ProcgenConfig.wall_height must be >= 2.2 m (doors and wardrobes), got {self.wall_height}")
+            raise ValueError(f"ProcgenConfig.wall_height must be >= 2.2 m (doors, wardrobes), got {self.wall_height}")
         if 2 * self.agent_radius >= self.min_door_width - self.wall_thickness:
             raise ValueError(f"ProcgenConfig: doors of {self.min_door_width} m (less the wall ends) do not let "
                              f"an agent of radius {self.agent_radius} m through")
@@ -408,13 +410,13 @@ class PlannerConfig:
     reactive_exclude_radius_m: float = 1.0  # the reactive waypoint is never this close to the agent
     turn_threshold_deg: float = 15.0  # turn when the short-term goal is more than this off the heading (SemExp)
     lookahead_m: float = 1.0  # the short-term goal is the best visible cell within this distance ...
-    stg_tolerance: float = 0.1  # ... or one giving (1 - this) of its progress but more nearly ahead (fewer turns)
+    stg_tolerance: float = 0.06  # ... or one giving (1 - this) of its progress but more nearly ahead (fewer turns)
     stop_margin_m: float = 0.1  # STOP within success_distance minus this (cell size, pose within a cell, FMM error)
     fmm_window_margin_m: float | None = 3.0  # FMM runs on the agent-goal box plus this margin; None: whole map
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
     agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)
-    collision_depth_m: float = 0.1  # a failed forward move marks this deep a strip ahead of the agent ...
-    collision_width_m: float = 0.3  # ... this wide, in the collision map
+    collision_depth_m: float = 0.1  # a failed forward move closes to the agent's centre a strip this deep ...
+    collision_width_m: float = 0.3  # ... and this wide, just ahead of where it got stuck (collision map)
 
     def __post_init__(self) -> None:
         if self.replan_every_steps < 1:
