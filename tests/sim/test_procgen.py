@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 
@@ -220,9 +221,10 @@ def test_house_seeds_do_not_depend_on_the_set_size():
 
 def test_generate_scenes_writes_named_files_and_resumes(tmp_path, monkeypatch):
     paths = generate_scenes(tmp_path, 2, seed=5, progress=False)
-    assert [p.name for p in paths] == [f"{scene_name(house_seed(5, i))}.json" for i in range(2)]
+    assert [p.name for p in paths] == ["proc-s5-00000.json", "proc-s5-00001.json"]
     first = paths[0].read_bytes()
-    save_scene(generate_house(house_seed(5, 0)), tmp_path / "again.json")
+    house = dataclasses.replace(generate_house(house_seed(5, 0)), name="proc-s5-00000")
+    save_scene(house, tmp_path / "again.json")
     assert (tmp_path / "again.json").read_bytes() == first
 
     made = []

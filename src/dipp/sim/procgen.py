@@ -121,6 +121,7 @@ redrawn.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import operator
 import os
@@ -257,8 +258,9 @@ def generate_house(seed: int, cfg: ProcgenConfig = DEFAULT_CONFIG) -> Scene:
 
 def generate_scenes(out_dir: str | os.PathLike, count: int, seed: int = 0, cfg: ProcgenConfig = DEFAULT_CONFIG,
                     progress: bool = True) -> list[Path]:
-    """Write ``count`` houses as ``<name>.json`` into ``out_dir`` and return their paths in order.
-    House i has seed ``house_seed(seed, i)``; existing files are kept (a killed run resumes)."""
+    """Write ``count`` houses into ``out_dir`` as ``proc-s<seed>-<i>.json`` and return their paths in
+    order. House i is ``generate_house(house_seed(seed, i))`` renamed for the set (its own seed stays in
+    ``extras["generator"]``); existing files are kept, so a killed run resumes."""
     from tqdm import tqdm
 
     if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
@@ -270,10 +272,10 @@ def generate_scenes(out_dir: str | os.PathLike, count: int, seed: int = 0, cfg: 
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for i in tqdm(range(count), desc="houses", unit="house", disable=not progress):
-        s = house_seed(seed, i)
-        path = out / f"{scene_name(s)}.json"
+        name = f"proc-s{seed}-{i:05d}"
+        path = out / f"{name}.json"
         if not path.exists():
-            save_scene(generate_house(s, cfg), path)
+            save_scene(dataclasses.replace(generate_house(house_seed(seed, i), cfg), name=name), path)
         paths.append(path)
     return paths
 
