@@ -75,10 +75,12 @@ def scenes_show(
         kwargs.update(episode=eps[0], zone=world.success_zone(eps[0].object_category), zone_spec=world.grids.spec,
                       title=f"{sc.name}: {eps[0].episode_id}, find {eps[0].object_category}")
     if nodes:
-        from dipp.potentials.nodes import scene_topo_nodes
+        from dipp.potentials import topo_nodes, traversable_space
+        from dipp.sim.grid import scene_grids
 
-        xy, edges = scene_topo_nodes(sc)
-        kwargs.update(nodes=xy, edges=edges)
+        grids = scene_grids(sc)
+        graph = topo_nodes(traversable_space(grids), grids.spec.resolution)
+        kwargs.update(nodes=graph.world(grids.spec), edges=graph.edges)
     plot_scene(sc, out, **kwargs)
     typer.echo(f"wrote {out}")
 

@@ -409,8 +409,8 @@ class PlannerConfig:
     alpha: float = 0.5  # reactive planner: U_final = (1 - alpha) U_nav + alpha U_topo; 0, 0.3, 0.5, 0.7 in Table II
     reactive_exclude_radius_m: float = 1.0  # the reactive waypoint is never this close to the agent
     turn_threshold_deg: float = 15.0  # turn when the short-term goal is more than this off the heading (SemExp)
-    lookahead_m: float = 1.0  # the short-term goal is the best visible cell within this distance ...
-    stg_tolerance: float = 0.06  # ... or one giving (1 - this) of its progress but more nearly ahead (fewer turns)
+    lookahead_m: float = 1.0  # the short-term goal is the best point on a heading's ray this long ...
+    turn_penalty_m: float = 0.06  # ... where each turn to that heading costs this much progress
     stop_margin_m: float = 0.1  # STOP within success_distance minus this (cell size, pose within a cell, FMM error)
     fmm_window_margin_m: float | None = 3.0  # FMM runs on the agent-goal box plus this margin; None: whole map
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
@@ -427,10 +427,8 @@ class PlannerConfig:
             if not getattr(self, name) > 0:
                 raise ValueError(f"PlannerConfig.{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("reactive_exclude_radius_m", "stop_margin_m", "obstacle_inflation_m", "agent_clear_radius_m",
-                     "collision_depth_m", "collision_width_m"):
+                     "collision_depth_m", "collision_width_m", "turn_penalty_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"PlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
-        if not 0.0 <= self.stg_tolerance < 1.0:
-            raise ValueError(f"PlannerConfig.stg_tolerance must be in [0, 1), got {self.stg_tolerance}")
         if self.fmm_window_margin_m is not None and self.fmm_window_margin_m < 0:
             raise ValueError(f"PlannerConfig.fmm_window_margin_m must be >= 0 or None, got {self.fmm_window_margin_m}")

@@ -1,0 +1,510 @@
+"""The semantic mapper: egocentric depth + per-pixel categories + pose -> allocentric top-down map.
+
+Follows SemExp (Chaplot et al., 2020) as the paper does (Sec. IV-D-a): the depth image becomes a
+point cloud (intrinsics from the HFOV), the pose moves it into the world frame, and the points are
+binned into the 5 cm cells of a global map with height bands. The map's channels are
+``dipp.categories.MAP_CHANNELS``: obstacle, explored, current_location, past_locations, then one per
+category. Values are 0/1 (uint8); an update sets cells to 1, which is a max-fusion with the past.
+
+What marks what, per update:
+- a pixel with depth in (min_depth, max_depth) is a surface point. depth == max_depth is "no hit
+  within range" and depth <= min_depth "closer than min_depth" (clipped, so the surface could be
+  anywhere nearer: binned at min_depth it would land behind a wall the agent stands next to);
+  neither gives a point, as in SemExp. depth == 0 (no reading) is the same case;
+- obstacle: points with height in [obstacle_min_height, camera_height + obstacle_max_height_margin]
+  (the band), each binned POINT_PUSH of a cell beyond its hit (into the solid it lies on);
+- bridging: at long range or grazing incidence neighbouring pixels of one surface land several
+  cells apart, which leaves dotted walls. Two image-neighbours (in a row or a column) that are both
+  obstacle points at most ``MapperConfig.obstacle_bridge`` apart on the floor plane are joined: the
+  cells between them become obstacle (and explored). The default, 0.25 m, is below the agent's
+  diameter, so a bridge never closes a gap the agent could pass.
+- category k: points of category k in that same band, where at least ``category_min_points`` of
+  them fall in one cell in this update (a noise gate against stray pixels);
+- explored: every cell of a point at any height (floor, furniture, walls and ceiling: SemExp's
+  whole-column projection, so the floor behind a tall chair counts as looked at when the ceiling
+  above it was seen), and, with ``MapperConfig.carve_free_space``, the cells under every ray that
+  stays at or below the band's top all the way to its end: the ray crossed that space at the agent's
+  height and met nothing (free-space carving along rays). With no pitch, each image column is a
+  vertical plane through the camera, so the union of its rays' floor traces is one segment from the
+  camera to the column's farthest such ray end; carving samples those segments. Carving is what
+  makes the floor next to the agent explored: at 0.88 m with a 79° HFOV the lowest ray meets the
+  floor 1.4 m away, so binning alone leaves a blind disc around every viewpoint. It also marks the
+  floor behind furniture lower than the camera (a ray passed over it), as SemExp's whole-column
+  projection does, but not behind taller things. A no-hit pixel (depth == max_depth) counts as free
+  up to max_depth along its ray;
+- current_location: a (2r+1)² square at the pose (cleared each update); past_locations: the same
+  squares, accumulated, joined by straight lines between consecutive poses closer than
+  ``trail_max_gap``.
+
+The mapper trusts the pose it is given (true or drifting odometry). A pose outside the map raises
+MapBoundsError, or with ``on_exit="recentre"`` moves the map's window to centre on the pose (cells
+that leave the window are lost; every map keeps its own GridSpec). Points that fall outside the map
+are dropped and counted in ``SemanticMap.dropped_points``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from skimage.draw import line as draw_line
+
+from dipp.categories import (
+    CH_CURRENT,
+    CH_EXPLORED,
+    CH_FIRST_CATEGORY,
+    CH_OBSTACLE,
+    CH_PAST,
+    MAP_CHANNELS,
+    NUM_CATEGORIES,
+    NUM_MAP_CHANNELS,
+    category_channel,
+)
+from dipp.config import GridConfig, MapperConfig, SensorConfig
+from dipp.mapping.projection import camera_intrinsics, normalised_rays
+from dipp.sim.grid import GridSpec, transfer
+
+MAP_FORMAT = "dipp-map/1"
+# Points are binned this many cells further along their ray (on the floor plane) than the hit: the
+# matter is behind the surface, so a face lying on a cell border marks the cell of the solid rather
+# than the free cell in front of it (walls and boxes aligned with the grid would otherwise split
+# between the two by rounding).
+POINT_PUSH = 0.2
+
+
+class MapBoundsError(ValueError):
+    """A pose that lies outside the agent's map (with ``on_exit="error"``)."""
+
+
+@dataclass(eq=False)
+class SemanticMap:
+    """One agent's top-down semantic map: (C, H, W) uint8 of 0/1, its placement and the trail."""
+
+    data: np.ndarray  # (NUM_MAP_CHANNELS, rows, cols) uint8; channel order MAP_CHANNELS
+    spec: GridSpec
+    trail: list[tuple[float, float, float]] = field(default_factory=list)  # poses given to update, in order
+    dropped_points: int = 0  # points that fell outside the map, all updates together
+
+    def channel(self, which: int | str) -> np.ndarray:
+        """One channel (rows, cols) as a view, by index or MAP_CHANNELS name."""
+        idx = MAP_CHANNELS.index(which) if isinstance(which, str) else int(which)
+        return self.data[idx]
+
+    @property
+    def obstacle(self) -> np.ndarray:
+        return self.data[CH_OBSTACLE].astype(bool)
+
+    @property
+    def explored(self) -> np.ndarray:
+        return self.data[CH_EXPLORED].astype(bool)
+
+    @property
+    def past_locations(self) -> np.ndarray:
+        return self.data[CH_PAST].astype(bool)
+
+    def category(self, category: int | str) -> np.ndarray:
+        """Boolean mask of a category's cells (by CATEGORIES index or name)."""
+        return self.data[category_channel(category)].astype(bool)
+
+    @property
+    def pose(self) -> tuple[float, float, float] | None:
+        return self.trail[-1] if self.trail else None
+
+    def agent_cell(self) -> tuple[int, int]:
+        if not self.trail:
+            raise ValueError("the map has no pose yet")
+        r, c = self.spec.world_to_cell(self.trail[-1][:2])
+        return int(r), int(c)
+
+    def as_float(self) -> np.ndarray:
+        """The map as float32 in [0, 1], the model's input layout."""
+        return self.data.astype(np.float32)
+
+    def copy(self) -> SemanticMap:
+        return SemanticMap(self.data.copy(), self.spec, list(self.trail), self.dropped_points)
+
+    def save(self, path: str | Path) -> None:
+        """Write the map as a compressed .npz (data, spec, trail, format tag)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, format=np.array(MAP_FORMAT), data=self.data,
+                            origin=np.array(self.spec.origin), resolution=np.array(self.spec.resolution),
+                            trail=np.asarray(self.trail, dtype=np.float64).reshape(-1, 3),
+                            channels=np.array(MAP_CHANNELS), dropped_points=np.array(self.dropped_points))
+        tmp.replace(path)  # write then rename: a killed writer leaves no half file
+
+    @staticmethod
+    def load(path: str | Path) -> SemanticMap:
+        with np.load(Path(path)) as z:
+            if str(z["format"]) != MAP_FORMAT:
+                raise ValueError(f"{path}: not a {MAP_FORMAT} file (format {z['format']!r})")
+            if tuple(str(c) for c in z["channels"]) != MAP_CHANNELS:
+                raise ValueError(f"{path}: channel layout differs from dipp.categories.MAP_CHANNELS")
+            data = z["data"]
+            spec = GridSpec(tuple(float(v) for v in z["origin"]), float(z["resolution"]),  # type: ignore[arg-type]
+                            tuple(data.shape[1:]))  # type: ignore[arg-type]
+            trail = [tuple(float(v) for v in p) for p in z["trail"]]
+            return SemanticMap(data, spec, trail, int(z["dropped_points"]))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class _Camera:
+    """What the kernel needs of one image size, computed once."""
+
+    xn: np.ndarray  # (W,) x / z of each column's rays
+    yn: np.ndarray  # (H, 1) y / z of each row's rays
+    col_scale: np.ndarray  # (W,) sqrt(1 + xn²): horizontal range = depth * col_scale
+    push: np.ndarray  # (W,) depth increment that moves a point POINT_PUSH further on the floor plane
+    max_range: float  # farthest horizontal range of any point (m)
+    ray_lo: np.ndarray  # (R,) image column left of each carving ray
+    ray_hi: np.ndarray  # (R,) image column right of it
+    radius: np.ndarray  # (K,) horizontal distance of each carving sample from the camera (m)
+    first: np.ndarray  # (R,) index of the first sample each ray carries (see _camera)
+    fwd: np.ndarray  # (R * K,) forward offsets of the samples, in cells, ray-major
+    left: np.ndarray  # (R * K,) leftward offsets, in cells
+
+
+def _camera(height: int, width: int, sensor: SensorConfig, resolution: float) -> _Camera:
+    intr = camera_intrinsics(width, height, sensor.hfov_deg)
+    xn2d, yn2d = normalised_rays(height, width, intr)
+    xn, yn = xn2d[0].copy(), yn2d[:, :1].copy()
+    col_scale = np.sqrt(1.0 + xn.astype(np.float64) ** 2)
+    max_range = sensor.max_depth * float(col_scale.max())
+    # Carving rays: neighbours < 0.7 cell apart at max range, samples half a cell apart along each
+    # ray, so a swept wedge has no holes.
+    gap = 0.7 * resolution
+    n_rays = max(2, math.ceil(math.radians(sensor.hfov_deg) * sensor.max_depth / gap))
+    pos = np.linspace(0.0, width - 1.0, n_rays)  # ray positions in column units
+    ray_lo = np.floor(pos).astype(np.intp)
+    ray_hi = np.minimum(ray_lo + 1, width - 1)
+    frac = pos - ray_lo
+    ray_xn = (1 - frac) * xn[ray_lo] + frac * xn[ray_hi]
+    step = resolution / 2
+    radius = (np.arange(math.ceil(max_range / step)) + 0.5) * step
+    # Near the camera the rays crowd together: at radius r only every s-th ray is needed, s the
+    # largest power of two with s * (ray gap) * r <= gap. Ray j carries the samples where s divides
+    # j, which is a suffix of its samples (s shrinks as r grows); the last ray carries all, so the
+    # wedge's edge is swept too. This halves the samples of a full wedge.
+    dtheta = float(np.max(np.abs(np.diff(np.arctan(ray_xn)))))
+    level = np.floor(np.log2(np.maximum(gap / (dtheta * radius), 1.0))).astype(np.int64)  # (K,)
+    j = np.arange(n_rays)
+    twos = np.full(n_rays, 62, dtype=np.int64)  # 2-adic valuation of j (j = 0: divisible by all)
+    twos[1:] = np.round(np.log2(j[1:] & -j[1:])).astype(np.int64)
+    twos[-1] = 62
+    first = np.argmax(level[None, :] <= twos[:, None], axis=1)  # level only falls, so a suffix
+    norm = 1.0 / np.sqrt(1.0 + ray_xn ** 2)
+    fwd = (norm[:, None] * radius[None, :]) / resolution
+    left = (-ray_xn * norm)[:, None] * radius[None, :] / resolution  # camera x points right
+    push = (POINT_PUSH * resolution / col_scale).astype(np.float32)
+    return _Camera(xn, yn, col_scale.astype(np.float32), push, max_range, ray_lo, ray_hi, radius, first,
+                   fwd.astype(np.float32).ravel(), left.astype(np.float32).ravel())
+
+
+class SemanticMapper:
+    """Builds and holds the semantic maps of ``batch_size`` environments.
+
+    ``update(depth, semantic, pose)`` fuses one observation into environment ``env``'s map;
+    ``update_batch(depth (B, H, W), semantic (B, H, W), poses (B, 3))`` fuses one observation per
+    environment in a single vectorised pass. A map is centred on the start position given to
+    ``reset`` or, when none was given, on the first pose it receives.
+    """
+
+    def __init__(self, sensor: SensorConfig | None = None, grid: GridConfig | None = None,
+                 cfg: MapperConfig | None = None, batch_size: int = 1):
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        self.sensor, self.grid, self.cfg = sensor or SensorConfig(), grid or GridConfig(), cfg or MapperConfig()
+        if self.grid.map_size_cells < 1 or self.grid.resolution <= 0:
+            raise ValueError("GridConfig.map_size_cells and resolution must be positive")
+        if self.grid.category_min_points < 1:
+            raise ValueError("GridConfig.category_min_points must be >= 1")
+        self.batch_size = batch_size
+        n = self.grid.map_size_cells
+        self._data = np.zeros((batch_size, NUM_MAP_CHANNELS, n, n), dtype=np.uint8)
+        self._maps: list[SemanticMap | None] = [None] * batch_size
+        self._cameras: dict[tuple[int, int], _Camera] = {}
+        self.band = (self.grid.obstacle_min_height,
+                     self.sensor.camera_height + self.grid.obstacle_max_height_margin)
+
+    # ------------------------------------------------------------------------------------ state
+    def reset(self, start_xy: Sequence[float] | None = None, env: int | None = None) -> None:
+        """Clear one environment's map (``env``) or all of them. The map is centred on ``start_xy``
+        (world metres), or on the first pose the next update gives when it is None."""
+        envs = range(self.batch_size) if env is None else [self._check_env(env)]
+        for b in envs:
+            self._data[b] = 0
+            self._maps[b] = None
+            if start_xy is not None:
+                self._maps[b] = self._new_map(b, start_xy)
+
+    def _new_map(self, b: int, xy: Sequence[float]) -> SemanticMap:
+        x, y = float(xy[0]), float(xy[1])
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"start position must be finite, got {xy}")
+        spec = GridSpec.centred((x, y), self.grid.resolution, self.grid.map_size_cells)
+        return SemanticMap(self._data[b], spec)
+
+    @property
+    def maps(self) -> list[SemanticMap]:
+        """The maps of all environments (each one's data is a view into the mapper's array)."""
+        out = []
+        for b, m in enumerate(self._maps):
+            if m is None:
+                raise ValueError(f"environment {b} has no map yet: call reset(start_xy) or update first")
+            out.append(m)
+        return out
+
+    @property
+    def map(self) -> SemanticMap:
+        """The map of environment 0 (the single-environment case)."""
+        m = self._maps[0]
+        if m is None:
+            raise ValueError("no map yet: call reset(start_xy) or update first")
+        return m
+
+    def _check_env(self, env: int) -> int:
+        if not 0 <= int(env) < self.batch_size:
+            raise ValueError(f"env {env} out of range 0..{self.batch_size - 1}")
+        return int(env)
+
+    # ----------------------------------------------------------------------------------- update
+    def update(self, depth: np.ndarray, semantic: np.ndarray | None, pose: Sequence[float],
+               env: int = 0) -> SemanticMap:
+        """Fuse one observation of environment ``env``: depth (H, W) metres, semantic (H, W) CATEGORIES
+        ids or -1 (None: no semantic channels), pose (x, y, yaw) in the world frame."""
+        depth = np.asarray(depth)
+        sem = None if semantic is None else np.asarray(semantic)[None]
+        self.update_batch(depth[None], sem, np.asarray(pose, dtype=np.float64)[None], envs=[env])
+        return self._maps[self._check_env(env)]  # type: ignore[return-value]
+
+    def update_batch(self, depth: np.ndarray, semantic: np.ndarray | None, poses: np.ndarray,
+                     envs: Sequence[int] | None = None) -> list[SemanticMap]:
+        """Fuse one observation per environment: depth and semantic (B, H, W), poses (B, 3). ``envs``
+        names the environment of each row (default 0..B-1), so a subset of a batch can be updated."""
+        depth, semantic, poses, env_idx = self._validate(depth, semantic, poses, envs)
+        for k, b in enumerate(env_idx):
+            self._place(b, poses[k])
+        self._fuse(depth, semantic, poses, env_idx)
+        for k, b in enumerate(env_idx):
+            self._mark_location(b, poses[k])
+        return [self._maps[b] for b in env_idx]  # type: ignore[misc]
+
+    def _validate(self, depth, semantic, poses, envs):
+        depth = np.asarray(depth)
+        if depth.ndim != 3:
+            raise ValueError(f"depth must be (B, H, W), got shape {depth.shape}")
+        if not np.issubdtype(depth.dtype, np.floating):
+            raise ValueError(f"depth must be a float array of metres, got dtype {depth.dtype}")
+        b, h, w = depth.shape
+        if h < 1 or w < 1:
+            raise ValueError(f"depth image is empty: {depth.shape}")
+        if not np.isfinite(depth).all():
+            raise ValueError("depth contains NaN or infinite values")
+        if depth.min() < 0:
+            raise ValueError(f"depth contains negative values (min {float(depth.min()):.3f} m)")
+        if semantic is not None:
+            semantic = np.asarray(semantic)
+            if semantic.shape != depth.shape:
+                raise ValueError(f"semantic shape {semantic.shape} differs from depth shape {depth.shape}")
+            if not np.issubdtype(semantic.dtype, np.integer):
+                raise ValueError(f"semantic must hold integer category ids, got dtype {semantic.dtype}")
+            lo, hi = int(semantic.min()), int(semantic.max())
+            if lo < -1 or hi >= NUM_CATEGORIES:
+                bad = lo if lo < -1 else hi
+                raise ValueError(f"unknown category id {bad} in semantic; expected -1 or 0..{NUM_CATEGORIES - 1}")
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.shape != (b, 3):
+            raise ValueError(f"poses must be (B, 3) = (x, y, yaw) with B = {b}, got shape {poses.shape}")
+        if not np.isfinite(poses).all():
+            raise ValueError("poses contain NaN or infinite values")
+        env_idx = list(range(b)) if envs is None else [self._check_env(e) for e in envs]
+        if len(env_idx) != b or len(set(env_idx)) != b:
+            raise ValueError(f"envs must name {b} distinct environments, got {list(envs or [])}")
+        return depth.astype(np.float32, copy=False), semantic, poses, env_idx
+
+    def _place(self, b: int, pose: np.ndarray) -> None:
+        """Make sure environment b has a map containing the pose (create, recentre or refuse)."""
+        m = self._maps[b]
+        if m is None:
+            self._maps[b] = self._new_map(b, pose[:2])
+            return
+        if m.spec.contains_cell(m.spec.world_to_cell(pose[:2])):
+            return
+        if self.cfg.on_exit == "error":
+            (x0, y0), (rows, cols), res = m.spec.origin, m.spec.shape, m.spec.resolution
+            raise MapBoundsError(
+                f"env {b}: pose ({pose[0]:.2f}, {pose[1]:.2f}) is outside the map "
+                f"x [{x0:.2f}, {x0 + cols * res:.2f}), y [{y0:.2f}, {y0 + rows * res:.2f}); "
+                "use a larger GridConfig.map_size_cells or MapperConfig(on_exit='recentre')")
+        new = GridSpec.centred((float(pose[0]), float(pose[1])), m.spec.resolution, m.spec.shape[0])
+        self._data[b] = transfer(self._data[b], m.spec, new)
+        m.spec = new
+
+    def _camera_for(self, h: int, w: int) -> _Camera:
+        cam = self._cameras.get((h, w))
+        if cam is None:
+            cam = self._cameras[(h, w)] = _camera(h, w, self.sensor, self.grid.resolution)
+        return cam
+
+    def _fuse(self, depth: np.ndarray, semantic: np.ndarray | None, poses: np.ndarray, env_idx: list[int]) -> None:
+        nb, h, w = depth.shape
+        cam = self._camera_for(h, w)
+        n = self.grid.map_size_cells
+        hw = n * n
+        res = self.grid.resolution
+        band_lo, band_hi = (np.float32(v) for v in self.band)
+        origins = np.array([self._maps[b].spec.origin for b in env_idx])  # type: ignore[union-attr]
+        # Per-environment scalars in cell units, shaped to broadcast over (B, H, W).
+        cos = (np.cos(poses[:, 2]) / res).astype(np.float32).reshape(nb, 1, 1)
+        sin = (np.sin(poses[:, 2]) / res).astype(np.float32).reshape(nb, 1, 1)
+        off_c = ((poses[:, 0] - origins[:, 0]) / res).astype(np.float32).reshape(nb, 1, 1)
+        off_r = ((poses[:, 1] - origins[:, 1]) / res).astype(np.float32).reshape(nb, 1, 1)
+        itype = np.int32 if self._data.size < 2**31 else np.int64
+        base = (np.asarray(env_idx, dtype=itype) * itype(NUM_MAP_CHANNELS * hw)).reshape(nb, 1, 1)
+        # Every point lies within max_range of its camera: when all cameras are that far from the
+        # map's edges, no point can fall outside and the bounds test is skipped.
+        reach = cam.max_range / res + 2
+        all_inside = bool(np.all((off_c > reach) & (off_c < n - reach) & (off_r > reach) & (off_r < n - reach)))
+
+        z = np.float32(self.sensor.camera_height) - depth * cam.yn  # world height
+        # Measured distances only: not clipped at min_depth, not 0.
+        valid = depth > np.float32(self.sensor.min_depth) * np.float32(1 + 1e-6)
+        low = z <= band_hi
+        hit_px = valid & (depth < np.float32(self.sensor.max_depth) * np.float32(1 - 1e-6))  # a hit
+        # World cell of every pixel: forward = depth, left = -xs, rotated by yaw, shifted to the agent
+        # (each point pushed POINT_PUSH cells on along its ray).
+        pushed = depth + cam.push
+        xs = pushed * cam.xn
+        colf = cos * pushed
+        colf += sin * xs
+        colf += off_c
+        rowf = sin * pushed
+        rowf -= cos * xs
+        rowf += off_r
+        col = np.floor(colf).astype(itype)
+        row = np.floor(rowf).astype(itype)
+        if not all_inside:
+            inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+            dropped = hit_px & ~inside
+            if dropped.any():
+                per_env = dropped.reshape(nb, -1).sum(axis=1)
+                for k, b in enumerate(env_idx):
+                    self._maps[b].dropped_points += int(per_env[k])  # type: ignore[union-attr]
+            hit_px &= inside
+        cell = row
+        cell *= n
+        cell += col
+        cell += base
+        flat = self._data.reshape(-1)
+        flat[cell[hit_px] + itype(CH_EXPLORED * hw)] = 1
+        in_band = hit_px & (z >= band_lo) & low
+        flat[cell[in_band] + itype(CH_OBSTACLE * hw)] = 1
+        if self.cfg.obstacle_bridge > 0:
+            for axis in (1, 2):  # neighbours in a column, then in a row
+                idx = self._bridge(colf, rowf, in_band, base, axis, itype)
+                flat[idx + itype(CH_OBSTACLE * hw)] = 1
+                flat[idx + itype(CH_EXPLORED * hw)] = 1
+        if semantic is not None:
+            cat_px = in_band & (semantic >= 0)
+            if cat_px.any():
+                idx = cell[cat_px] + (semantic[cat_px].astype(itype) + itype(CH_FIRST_CATEGORY)) * itype(hw)
+                if self.grid.category_min_points > 1:
+                    uniq, counts = np.unique(idx, return_counts=True)
+                    idx = uniq[counts >= self.grid.category_min_points]
+                flat[idx] = 1
+
+        if self.cfg.carve_free_space:
+            rng = depth * cam.col_scale  # horizontal range of every pixel's point
+            rng[~(valid & low)] = 0
+            col_range = rng.max(axis=1)  # (B, W) farthest end of a ray that stays in the band
+            ray_range = np.minimum(col_range[:, cam.ray_lo], col_range[:, cam.ray_hi])  # (B, R)
+            for k in range(nb):  # per environment: scalars beat per-sample gathers here
+                self._carve(flat, cam, ray_range[k], float(cos[k, 0, 0]), float(sin[k, 0, 0]),
+                            float(off_c[k, 0, 0]), float(off_r[k, 0, 0]), int(base[k, 0, 0]), all_inside, itype)
+
+    def _bridge(self, colf, rowf, ok, base, axis: int, itype) -> np.ndarray:
+        """Map cells between neighbouring pixels (along ``axis`` of (B, H, W)) whose points are both
+        obstacle points at most ``obstacle_bridge`` apart on the floor plane: samples of one surface
+        that a far or grazing view spreads over several cells (see module doc)."""
+        n = self.grid.map_size_cells
+        nb, h, w = ok.shape
+        step = w if axis == 1 else 1  # flat offset of the neighbour below / to the right
+        flat_ok = ok.reshape(-1)
+        cand = np.flatnonzero(flat_ok[:-step] & flat_ok[step:])
+        # Drop pairs that wrap around an image edge (last column, or last row of a batch item).
+        cand = cand[(cand // w) % h != h - 1] if axis == 1 else cand[cand % w != w - 1]
+        if cand.size == 0:
+            return np.zeros(0, dtype=itype)
+        cf, rf = colf.reshape(-1), rowf.reshape(-1)
+        c0, r0 = cf[cand], rf[cand]
+        dc, dr = cf[cand + step] - c0, rf[cand + step] - r0
+        gap = np.maximum(np.abs(dc), np.abs(dr))
+        keep = (gap > 1.0) & (gap <= self.cfg.obstacle_bridge / self.grid.resolution)
+        if not keep.any():
+            return np.zeros(0, dtype=itype)
+        c0, r0, dc, dr, gap = c0[keep], r0[keep], dc[keep], dr[keep], gap[keep]
+        env_base = base.reshape(-1)[cand[keep] // (h * w)]
+        count = np.ceil(2.0 * gap).astype(np.int64) - 1  # samples <= half a cell apart
+        first = np.cumsum(count) - count
+        k = np.arange(int(count.sum())) - np.repeat(first, count)
+        t = ((k + 1) / np.repeat(count + 1, count)).astype(np.float32)
+        col = np.floor(np.repeat(c0, count) + t * np.repeat(dc, count)).astype(itype)
+        row = np.floor(np.repeat(r0, count) + t * np.repeat(dr, count)).astype(itype)
+        idx = row * itype(n) + col + np.repeat(env_base, count)
+        inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
+        return idx[inside]
+
+    def _carve(self, flat, cam: _Camera, ray_range, cos, sin, off_c, off_r, base, all_inside, itype) -> None:
+        """Mark explored the samples of each ray up to its range (see module doc and _camera)."""
+        n = self.grid.map_size_cells
+        k_count = cam.radius.size
+        stop = np.searchsorted(cam.radius, ray_range, side="right")  # samples with radius <= range
+        count = np.maximum(stop - cam.first, 0)
+        total = int(count.sum())
+        if total == 0:
+            return
+        # Flat sample indices of every ray's run [first, stop), without a (R, K) mask.
+        start = np.arange(cam.first.size) * k_count + cam.first
+        sample = np.repeat(start - (np.cumsum(count) - count), count) + np.arange(total)
+        f, lft = cam.fwd[sample], cam.left[sample]
+        c, s = np.float32(cos), np.float32(sin)  # already divided by the resolution
+        res = np.float32(self.grid.resolution)
+        colf = f * (c * res)
+        colf -= lft * (s * res)
+        colf += np.float32(off_c)
+        rowf = f * (s * res)
+        rowf += lft * (c * res)
+        rowf += np.float32(off_r)
+        col = np.floor(colf, out=colf).astype(itype)
+        row = np.floor(rowf, out=rowf).astype(itype)
+        inside = None if all_inside else (col >= 0) & (col < n) & (row >= 0) & (row < n)
+        idx = row  # in place from here on: row is not needed any more
+        idx *= n
+        idx += col
+        idx += itype(base + CH_EXPLORED * n * n)
+        flat[idx if inside is None else idx[inside]] = 1
+
+    def _mark_location(self, b: int, pose: np.ndarray) -> None:
+        m = self._maps[b]
+        assert m is not None
+        n = self.grid.map_size_cells
+        rad = self.cfg.location_radius_cells
+        (x0, y0), res = m.spec.origin, m.spec.resolution
+        r, c = math.floor((pose[1] - y0) / res), math.floor((pose[0] - x0) / res)
+        cur = self._data[b, CH_CURRENT]
+        cur[:] = 0
+        cur[max(0, r - rad):r + rad + 1, max(0, c - rad):c + rad + 1] = 1
+        rows, cols = np.array([r]), np.array([c])
+        if m.trail:
+            px, py = m.trail[-1][:2]
+            if math.hypot(pose[0] - px, pose[1] - py) <= self.cfg.trail_max_gap:
+                rows, cols = draw_line(math.floor((py - y0) / res), math.floor((px - x0) / res), r, c)
+        off = np.arange(-rad, rad + 1)
+        rr = (rows[:, None, None] + off[None, :, None]).repeat(off.size, axis=2).ravel()
+        cc = (cols[:, None, None] + off[None, None, :]).repeat(off.size, axis=1).ravel()
+        ok = (rr >= 0) & (rr < n) & (cc >= 0) & (cc < n)
+        self._data[b, CH_PAST][rr[ok], cc[ok]] = 1
+        m.trail.append((float(pose[0]), float(pose[1]), float(pose[2])))
