@@ -80,7 +80,8 @@ def scenes_show(
 
         grids = scene_grids(sc)
         graph = topo_nodes(traversable_space(grids), grids.spec.resolution)
-        kwargs.update(nodes=graph.world(grids.spec), edges=graph.edges)
+        kwargs.update(nodes=graph.world(grids.spec), edges=graph.edges,
+                      edge_paths=[grids.spec.cell_to_world(p) for p in graph.paths])
     plot_scene(sc, out, **kwargs)
     typer.echo(f"wrote {out}")
 

@@ -41,8 +41,10 @@ def draw_scene(ax, scene: Scene, label_rooms: bool = True) -> None:
 
 def plot_scene(scene: Scene, out: str | Path, *, episode=None, zone: np.ndarray | None = None, zone_spec=None,
                trajectory: np.ndarray | None = None, nodes: np.ndarray | None = None,
-               edges: Sequence[tuple[int, int]] = (), title: str | None = None) -> Path:
-    """Write a PNG of the scene. ``nodes`` are world (x, y) points, ``edges`` index pairs into them;
+               edges: Sequence[tuple[int, int]] = (), edge_paths: Sequence[np.ndarray] | None = None,
+               title: str | None = None) -> Path:
+    """Write a PNG of the scene. ``nodes`` are world (x, y) points, ``edges`` index pairs into them,
+    drawn straight or, where given, along ``edge_paths`` (one (K, 2) world polyline per edge);
     ``zone`` a boolean grid placed by ``zone_spec`` (a GridSpec); ``trajectory`` (N, 2) world points."""
     xmin, ymin, xmax, ymax = scene.bounds()
     w, h = xmax - xmin, ymax - ymin
@@ -56,8 +58,9 @@ def plot_scene(scene: Scene, out: str | Path, *, episode=None, zone: np.ndarray 
         rgba[zone] = (0.1, 0.8, 0.2, 0.35)
         ax.imshow(rgba, origin="lower", extent=extent, zorder=2, interpolation="nearest")
     if nodes is not None and len(nodes):
-        for i, j in edges:
-            ax.plot([nodes[i][0], nodes[j][0]], [nodes[i][1], nodes[j][1]], color=(0.1, 0.3, 0.9), lw=1.2, zorder=6)
+        lines = edge_paths if edge_paths is not None else [nodes[[i, j]] for i, j in edges]
+        for line in lines:
+            ax.plot(line[:, 0], line[:, 1], color=(0.1, 0.3, 0.9), lw=1.2, zorder=6)
         ax.scatter(nodes[:, 0], nodes[:, 1], s=30, c=[(0.1, 0.3, 0.9)], edgecolors="w", zorder=7)
     if trajectory is not None and len(trajectory):
         ax.plot(trajectory[:, 0], trajectory[:, 1], color=(0.9, 0.6, 0.0), lw=1.2, zorder=8)
