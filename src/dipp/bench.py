@@ -1,17 +1,23 @@
-"""Speed figures of each stage, shared by ``dipp bench`` and the scripts under benchmarks/.
-
-Each function measures one stage on one core and returns (label, value, unit) rows. They are
-measurements, not tests: compare ratios within one run on a shared machine.
+"""``dipp bench``: the speed figures of each stage, by running the scripts under benchmarks/ in
+their quick settings one after another. The scripts print more with their own options.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Iterator
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
 
-import numpy as np
-
-Row = tuple[str, float, str]
+# (script, arguments for a quick run), in pipeline order
+QUICK_RUNS: list[tuple[str, list[str]]] = [
+    ("bench_sensor.py", ["--frames", "300"]),
+    ("bench_sim.py", []),
+    ("bench_procgen.py", ["--count", "20"]),
+    ("bench_mapping.py", ["--houses", "1"]),
+    ("bench_potentials.py", []),
+    ("bench_sampling.py", ["--quick"]),
+]
 
 
 def one_core() -> None:
@@ -22,66 +28,27 @@ def one_core() -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
-    try:
-        from threadpoolctl import threadpool_limits
+    from threadpoolctl import threadpool_limits
 
-        threadpool_limits(1)
-    except ImportError:
-        pass
+    threadpool_limits(1)
 
 
-def _rate(fn: Callable[[], object], n: int) -> float:
-    fn()  # warm-up
-    t = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return n / (time.perf_counter() - t)
+def benchmarks_dir() -> Path:
+    here = Path(__file__).resolve().parents[2] / "benchmarks"
+    if not here.is_dir():
+        raise FileNotFoundError("dipp bench runs the scripts in the repository's benchmarks/ folder; "
+                                "install from a clone with 'pip install -e .'")
+    return here
 
 
-def bench_env(quick: bool = True) -> list[Row]:
-    """Env steps per second with the sensor at 160x120 and 640x480 (a mixed action stream)."""
-    from dataclasses import replace
-
-    from dipp.config import SensorConfig, SimConfig
-    from dipp.sim.env import MOVE_FORWARD, TURN_LEFT, ObjectNavEnv
-    from dipp.sim.episodes import generate_episodes
-    from dipp.sim.procgen import generate_house
-    from dipp.sim.world import world_from_scene
-
-    rows = []
-    scene = generate_house(3)
-    for w, h, n in ((160, 120, 300 if quick else 2000), (640, 480, 40 if quick else 300)):
-        cfg = replace(SimConfig(), sensor=SensorConfig(width=w, height=h))
-        world = world_from_scene(scene, cfg)
-        ep = generate_episodes(world, f"{scene.name}.json", 1, 0)[0]
-        env = ObjectNavEnv(world, cfg)
-        env.reset(options={"episode": ep})
-        actions = np.random.default_rng(0).choice([MOVE_FORWARD, MOVE_FORWARD, TURN_LEFT], size=n + 1)
-        it = iter(actions)
-
-        def step(env=env, it=it, ep=ep):
-            _, _, term, trunc, _ = env.step(int(next(it)))
-            if term or trunc:
-                env.reset(options={"episode": ep})
-
-        rows.append((f"env steps/s with sensor {w}x{h}", _rate(step, n), "steps/s"))
-    return rows
-
-
-def bench_houses(quick: bool = True) -> list[Row]:
-    from dipp.sim.procgen import generate_house
-
-    seeds = iter(range(10_000))
-    return [("houses generated/s", _rate(lambda: generate_house(next(seeds)), 10 if quick else 50), "houses/s")]
-
-
-STAGES: dict[str, Callable[[bool], list[Row]]] = {"sim": bench_env, "procgen": bench_houses}
-
-
-def run_all(quick: bool = True, stages: list[str] | None = None) -> Iterator[str]:
-    one_core()
-    for name, fn in STAGES.items():
+def run_all(stages: list[str] | None = None) -> Iterator[str]:
+    folder = benchmarks_dir()
+    for script, args in QUICK_RUNS:
+        name = script.removeprefix("bench_").removesuffix(".py")
         if stages and name not in stages:
             continue
-        for label, value, unit in fn(quick):
-            yield f"{name:>8}  {label:<44} {value:10.1f} {unit}"
+        yield f"== {name} ({script} {' '.join(args)})"
+        proc = subprocess.run([sys.executable, str(folder / script), *args], capture_output=True, text=True)
+        yield from proc.stdout.rstrip().splitlines()
+        if proc.returncode != 0:
+            yield f"   failed (exit {proc.returncode}): {proc.stderr.strip().splitlines()[-1:]}"

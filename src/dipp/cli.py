@@ -129,11 +129,13 @@ def demo(
 
 
 @app.command()
-def bench(quick: Annotated[bool, typer.Option(help="fewer repetitions")] = True) -> None:
-    """Print the speed figures of each stage (the benchmarks under benchmarks/ print more)."""
-    from dipp.benchmarks import run_all
+def bench(
+    stage: Annotated[list[str] | None, typer.Option(help="only these stages (sim, mapping, ...)")] = None,
+) -> None:
+    """Print the speed figures of each stage: the scripts under benchmarks/ in their quick settings."""
+    from dipp.bench import run_all
 
-    for line in run_all(quick=quick):
+    for line in run_all(stage):
         typer.echo(line)
 
 
