@@ -16,7 +16,7 @@ from scipy import ndimage
 from dipp.categories import CATEGORIES
 from dipp.config import PotentialsConfig, TaskConfig
 from dipp.potentials.nodes import TopoGraph, topo_nodes
-from dipp.sim.geodesic import geodesic_distance, success_zone
+from dipp.sim.geodesic import geodesic_distance, instances_success_zone
 from dipp.sim.grid import SceneGrids
 
 
@@ -77,19 +77,8 @@ def goal_success_zone(grids: SceneGrids, goal_category: str, instance_categories
         raise ValueError(f"instance_map refers to object {int(inst.max())} but only "
                          f"{len(instance_categories)} instance categories were given")
     ids = [i for i, c in enumerate(instance_categories) if c == goal_category]
-    out = np.zeros(inst.shape, dtype=bool)
-    res = grids.spec.resolution
-    # A path no longer than the success distance stays within that (Euclidean) distance of its
-    # start, so each instance's zone is found on a small window round it instead of the house.
-    margin = int(np.ceil(task.success_distance / res)) + 3
-    for i in ids:
-        cells = np.argwhere(inst == i)
-        if len(cells) == 0:
-            continue
-        (r0, c0), (r1, c1) = np.maximum(cells.min(axis=0) - margin, 0), cells.max(axis=0) + margin + 1
-        sl = (slice(r0, r1), slice(c0, c1))
-        out[sl] |= success_zone(grids.navigable[sl], grids.floor[sl], inst[sl] == i, res, task.success_distance)
-    return out
+    return instances_success_zone(grids.navigable, grids.floor, inst, ids, grids.spec.resolution,
+                                  task.success_distance)
 
 
 def ground_truth_potentials(grids: SceneGrids, goal_category: str, instance_categories: list[str],

@@ -52,6 +52,23 @@ def success_zone(navigable: np.ndarray, passable: np.ndarray, goal_cells: np.nda
     return navigable & (d <= success_distance)
 
 
+def instances_success_zone(navigable: np.ndarray, passable: np.ndarray, instance_map: np.ndarray, ids,
+                           resolution: float, success_distance: float) -> np.ndarray:
+    """The union of the success zones of the given instances (cells of ``instance_map`` equal to an
+    id). A path no longer than the success distance stays within that Euclidean distance of its
+    start, so each zone is marched on a small window round its instance instead of the house."""
+    out = np.zeros(instance_map.shape, dtype=bool)
+    margin = int(np.ceil(success_distance / resolution)) + 3
+    for i in ids:
+        cells = np.argwhere(instance_map == i)
+        if len(cells) == 0:
+            continue
+        (r0, c0), (r1, c1) = np.maximum(cells.min(axis=0) - margin, 0), cells.max(axis=0) + margin + 1
+        sl = (slice(r0, r1), slice(c0, c1))
+        out[sl] |= success_zone(navigable[sl], passable[sl], instance_map[sl] == i, resolution, success_distance)
+    return out
+
+
 def _touching(goal_cells: np.ndarray, passable: np.ndarray) -> np.ndarray:
     """Goal cells plus their passable neighbours: the object's surface is its footprint border."""
     return goal_cells | (ndimage.binary_dilation(goal_cells, structure=np.ones((3, 3))) & passable)

@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from dipp.sim.mesh import SceneMesh, scene_mesh
 
 from dipp.config import SimConfig
-from dipp.sim.geodesic import geodesic_distance, success_zone
-from dipp.sim.grid import SceneGrids, rasterize_polygon, scene_grids
+from dipp.sim.geodesic import geodesic_distance, instances_success_zone
+from dipp.sim.grid import SceneGrids, scene_grids
+from dipp.sim.mesh import SceneMesh, scene_mesh
 from dipp.sim.scene import Scene, SceneError, load_scene
 
 
@@ -32,37 +32,16 @@ class World:
     def categories_present(self) -> set[str]:
         return set(self.instance_categories)
 
-    @functools.cached_property
-    def passable(self) -> np.ndarray:
-        """Space a distance may cross: the floor less walls (objects do not hide things, walls do)."""
-        return self.grids.floor & ~self.grids.walls
-
-    def goal_cells(self, category: str) -> np.ndarray:
-        """Cells under any instance of ``category`` (each footprint drawn whole, even under a cup)."""
-        return self._goal_cells(category).copy()
-
-    @functools.lru_cache(maxsize=32)
-    def _goal_cells(self, category: str) -> np.ndarray:
-        spec = self.grids.spec
-        if self.scene is not None:
-            mask = np.zeros(spec.shape, dtype=bool)
-            for obj in self.scene.objects:
-                if obj.category == category:
-                    cells = rasterize_polygon(spec, obj.corners())
-                    if not cells.any():
-                        rc = spec.world_to_cell(obj.center)
-                        if spec.contains_cell(rc):
-                            cells[rc[0], rc[1]] = True
-                    mask |= cells
-            return mask
-        ids = [i for i, c in enumerate(self.instance_categories) if c == category]
-        return np.isin(self.grids.instance_map, ids)
+    def instance_ids(self, category: str) -> list[int]:
+        return [i for i, c in enumerate(self.instance_categories) if c == category]
 
     @functools.lru_cache(maxsize=32)
     def success_zone(self, category: str) -> np.ndarray:
-        """Navigable cells within the success distance (geodesic) of any instance of ``category``."""
-        return success_zone(self.grids.navigable, self.passable, self._goal_cells(category),
-                            self.grids.spec.resolution, self.config.task.success_distance)
+        """Navigable cells within the success distance (geodesic, through the floor) of the footprint
+        of any instance of ``category`` (cells of the instance map, as the potentials use)."""
+        return instances_success_zone(self.grids.navigable, self.grids.floor, self.grids.instance_map,
+                                      self.instance_ids(category), self.grids.spec.resolution,
+                                      self.config.task.success_distance)
 
     @functools.lru_cache(maxsize=32)
     def distance_to_goal(self, category: str) -> np.ndarray:
