@@ -26,8 +26,9 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
     if not sources.any():
         return out
     # Only the components that touch a source can be reached; marching the others wastes time and
-    # skfmm needs every masked-in region to touch the zero level set.
-    labels, _ = ndimage.label(domain, structure=np.ones((3, 3)))
+    # skfmm needs every masked-in region to touch the zero level set. 4-connected: fast marching
+    # does not cross a diagonal touch between two cells.
+    labels, _ = ndimage.label(domain)
     reach = np.isin(labels, np.unique(labels[sources]))
     # phi < 0 on sources, > 0 elsewhere; the zero contour lies half a cell outside the sources, so
     # add that half cell to measure from the source cell centres.
