@@ -374,6 +374,7 @@ class GraphConfig:
     dbscan_min_samples: int = 2  # two nodes within eps form a cluster; lone nodes stay (DBSCAN outliers)
     max_node_weight: float = 10.0  # a node's support saturates here, so it can still drift towards new peaks
     node_move_tolerance_m: float = 0.1  # a merged centroid closer than this to the old node leaves it in place
+    node_snap_m: float = 0.3  # a node or candidate too close to an obstacle moves to free space this near, or goes
     edge_max_detour: float = 1.5  # k: an edge needs a path at most k times its straight line
     edge_slack_m: float = 0.4  # allowance for the coarse A* grid's quantisation (2 cells of 20 cm)
     edge_max_length_m: float = 6.0  # node pairs farther apart than this are never joined directly
@@ -432,3 +433,82 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.fmm_window_margin_m is not None and self.fmm_window_margin_m < 0:
             raise ValueError(f"PlannerConfig.fmm_window_margin_m must be >= 0 or None, got {self.fmm_window_margin_m}")
+
+
+# -------------------------------------------------------------------------------------------- data
+@dataclass(frozen=True)
+class DataConfig:
+    """Training pairs (issue 4, items 3-6; dipp.data): exploration trajectories in the simulator,
+    map snapshots at random times, targets on the complete map, resampling and shards. Not in the
+    paper, which trains on Gibson pairs it does not describe further; these are ours."""
+
+    # Metres per cell of the stored pairs (the model's resolution): 0.25 m gives 96 x 96 over the
+    # agent's 480 x 5 cm map. Must be a whole multiple of grid.resolution dividing the map.
+    cell_size: float = 0.25
+    # 5 cm -> cell_size pooling. Map: "max" marks a coarse cell when any of its cells is marked (keeps
+    # one-cell objects, thin walls and the agent's mark; the model's resize_map max-pools too) or
+    # "mean" (the fraction of marked cells). Fields U_topo, U_nav: "mean" (area average, as the
+    # model's resize_field) or "max".
+    map_pool: str = "max"
+    field_pool: str = "mean"
+    # Snapshots: the agent's map m_t at this many distinct times per trajectory, drawn uniformly in
+    # [lo, hi] steps (an episode is 500 steps); the trajectory stops at its last snapshot. Several
+    # snapshots (and goals) per trajectory amortise rendering and mapping.
+    snapshots_per_trajectory: int = 8
+    snapshot_steps: tuple[int, int] = (10, 400)
+    frontier_fraction: float = 0.5  # trajectories by frontier exploration; the rest walk between random places
+    goals_per_snapshot: int = 0  # 0: one pair per goal category present in the scene; k > 0: a random k of them
+    val_fraction: float = 0.1  # share of scenes (and of pairs) held out for validation; scenes are disjoint
+    trajectories_per_shard: int = 4  # a shard is this many trajectories of one scene (the resume unit)
+    # The privileged driver (dipp.data.trajectories): ground-truth navigable grid and geodesics.
+    replan_every: int = 10  # steps between nearest-frontier (or stuck) checks
+    frontier_min_cells: int = 5  # frontier clusters of the agent's map smaller than this are ignored
+    arrive_radius: float = 0.35  # metres (geodesic) at which a target counts as reached
+    visited_radius: float = 1.0  # frontier cells this close to a reached (or given-up) place are dropped
+    stuck_steps: int = 24  # a target not approached by 0.1 m within this many steps is given up
+    min_goal_distance: float = 2.0  # random-place walks pick places at least this far (straight line)
+    sim: SimConfig = field(default_factory=SimConfig)
+    mapper: MapperConfig = field(default_factory=MapperConfig)
+    potentials: PotentialsConfig = field(default_factory=PotentialsConfig)
+
+    def __post_init__(self) -> None:
+        res, n = self.sim.grid.resolution, self.sim.grid.map_size_cells
+        ratio = self.cell_size / res if res > 0 else math.nan
+        if not (self.cell_size > 0 and abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1):
+            raise ValueError(f"DataConfig.cell_size {self.cell_size} must be a whole multiple of the map "
+                             f"resolution {res}")
+        if n % round(ratio):
+            raise ValueError(f"DataConfig.cell_size {self.cell_size}: the {n}-cell map does not split into "
+                             f"{round(ratio)} x {round(ratio)} blocks")
+        if self.map_pool not in ("max", "mean") or self.field_pool not in ("max", "mean"):
+            raise ValueError(f"DataConfig.map_pool and field_pool must be 'max' or 'mean', got "
+                             f"{self.map_pool!r}, {self.field_pool!r}")
+        lo, hi = self.snapshot_steps
+        if not 1 <= lo <= hi <= self.sim.task.max_steps:
+            raise ValueError(f"DataConfig.snapshot_steps {self.snapshot_steps} must satisfy 1 <= lo <= hi <= "
+                             f"max_steps ({self.sim.task.max_steps})")
+        if not 1 <= self.snapshots_per_trajectory <= hi - lo + 1:
+            raise ValueError(f"DataConfig.snapshots_per_trajectory must be in 1..{hi - lo + 1} (distinct steps "
+                             f"in {self.snapshot_steps}), got {self.snapshots_per_trajectory}")
+        if not 0.0 <= self.frontier_fraction <= 1.0:
+            raise ValueError(f"DataConfig.frontier_fraction must be in [0, 1], got {self.frontier_fraction}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"DataConfig.val_fraction must be in [0, 1), got {self.val_fraction}")
+        for name in ("trajectories_per_shard", "replan_every", "frontier_min_cells", "stuck_steps"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"DataConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.goals_per_snapshot < 0:
+            raise ValueError(f"DataConfig.goals_per_snapshot must be >= 0, got {self.goals_per_snapshot}")
+        for name in ("arrive_radius", "visited_radius", "min_goal_distance"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"DataConfig.{name} must be > 0, got {getattr(self, name)!r}")
+
+    @property
+    def pool_factor(self) -> int:
+        """Map cells per pair cell along each axis (5 at the defaults)."""
+        return round(self.cell_size / self.sim.grid.resolution)
+
+    @property
+    def pair_size(self) -> int:
+        """Side S of the stored maps and targets in cells (96 at the defaults)."""
+        return self.sim.grid.map_size_cells // self.pool_factor

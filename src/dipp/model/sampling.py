@@ -1,0 +1,111 @@
+"""Inference: DDPM / DDIM / DPM-Solver++ with classifier-free guidance (paper Sec. IV-A, IV-D-b, V-C).
+
+The map is encoded once per decision (it does not depend on t); then every denoising step runs the
+conditional and the null-goal branch in ONE batched UNet forward (batch 2B) and combines them as
+eps = eps_null + w * (eps_cond - eps_null), so w = 1 is the conditional branch and w = 0 the null one.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from diffusers import DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler
+from tqdm.auto import tqdm
+
+from dipp.config import DiffusionConfig
+from dipp.model.topodiff import TopoDiff, resize_field, resize_map
+from dipp.seeding import derive_seed
+
+SAMPLERS = ("ddpm", "ddim", "dpm++")
+
+
+def make_scheduler(sampler: str, cfg: DiffusionConfig) -> Any:
+    """A fresh diffusers scheduler on the training schedule (1000 steps, linear betas 1e-4..0.02)."""
+    common = dict(num_train_timesteps=cfg.num_train_timesteps, beta_start=cfg.beta_start, beta_end=cfg.beta_end,
+                  beta_schedule=cfg.beta_schedule, prediction_type=cfg.prediction_type,
+                  timestep_spacing=cfg.timestep_spacing)
+    if sampler == "ddpm":
+        return DDPMScheduler(**common, clip_sample=cfg.clip_sample, variance_type="fixed_small")
+    if sampler == "ddim":
+        return DDIMScheduler(**common, clip_sample=cfg.clip_sample, set_alpha_to_one=True)
+    if sampler == "dpm++":
+        return DPMSolverMultistepScheduler(**common, algorithm_type="dpmsolver++", solver_order=2)
+    raise ValueError(f"unknown sampler {sampler!r}; expected one of {', '.join(SAMPLERS)}")
+
+
+def guided_eps(model: TopoDiff, x: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
+               guidance: float | None) -> torch.Tensor:
+    """Noise prediction for x (B, ...). With guidance, ``context`` is [cond; null] (2B tokens) and both
+    branches go through one forward pass; with None it is the conditional context only."""
+    if guidance is None:
+        return model.denoise(x, t.expand(x.shape[0]), context)
+    eps = model.denoise(torch.cat([x, x]), t.expand(2 * x.shape[0]), context)
+    eps_cond, eps_null = eps.chunk(2)
+    return eps_null + guidance * (eps_cond - eps_null)
+
+
+def _as_map_tensor(m: Any) -> tuple[torch.Tensor, bool, bool]:
+    is_numpy = not isinstance(m, torch.Tensor)
+    t = torch.as_tensor(np.asarray(m, dtype=np.float32)) if is_numpy else m.float()
+    batched = t.ndim == 4
+    if t.ndim == 3:
+        t = t[None]
+    if t.ndim != 4:
+        raise ValueError(f"map must be (C, H, W) or (B, C, H, W), got shape {tuple(t.shape)}")
+    return t, batched, is_numpy
+
+
+@torch.inference_mode()
+def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", steps: int | None = None,
+           guidance: float | None = 7.5, seed: int = 0, out_size: int | tuple[int, int] | None = None,
+           progress: bool = False) -> tuple[Any, Any]:
+    """Generate (U_topo, U_nav) in [0, 1] for map(s) and goal(s).
+
+    map: (C, H, W) or (B, C, H, W), numpy or torch, values in [0, 1]; resized to the model's grid.
+    goal: goal index / indices (0..5); None or -1 gives the null token.
+    sampler: "ddpm" | "ddim" | "dpm++"; steps: default 500 for DDPM (paper Sec. V-C) and
+    ``diffusion_config.fast_steps`` for the others.
+    guidance: CFG scale w (paper: 7.5); None runs the conditional branch alone (half the cost).
+    seed: same seed, same output; item i of a batch uses its own generator.
+    out_size: output grid (default the model's input_size).
+    Returns arrays shaped (H', W') for one map, (B, H', W') for a batch; numpy for numpy input.
+    """
+    cfg = model.diffusion_config
+    steps = steps or (cfg.ddpm_steps if sampler == "ddpm" else cfg.fast_steps)
+    m, batched, is_numpy = _as_map_tensor(map)
+    device, dtype = next(model.parameters()).device, next(model.parameters()).dtype
+    size = model.config.input_size
+    m = resize_map(m, size).to(device=device, dtype=dtype)
+    b = m.shape[0]
+    was_training = model.training
+    model.eval()
+    try:
+        feat = model.encode_map(m)
+        g = model.goal_tensor(goal, b)
+        context = model.context(feat, g)
+        if guidance is not None:
+            context = torch.cat([context, model.context(feat, torch.full_like(g, model.null_goal))])
+        scheduler = make_scheduler(sampler, cfg)
+        scheduler.set_timesteps(steps, device=device)
+        # one generator per item: a map's starting noise does not depend on its batch-mates
+        gens = [torch.Generator("cpu").manual_seed(derive_seed(seed, i)) for i in range(b)]
+        # noise is drawn on the CPU so that a seed gives the same start on any device
+        x = torch.cat([torch.randn((1, model.config.field_channels, size, size), generator=gn) for gn in gens])
+        x = (x * scheduler.init_noise_sigma).to(device)  # the solver state stays float32 under a half model
+        for t in tqdm(scheduler.timesteps, disable=not progress, desc=f"{sampler} {steps}", leave=False):
+            x_in = scheduler.scale_model_input(x, t).to(dtype)
+            eps = guided_eps(model, x_in, t.reshape(1).to(device), context, guidance).float()
+            x = scheduler.step(eps, t, x, generator=gens if sampler == "ddpm" else None).prev_sample
+    finally:
+        model.train(was_training)
+    u = ((x.float().clamp(-1, 1) + 1) / 2).cpu()
+    if out_size is not None:
+        u = resize_field(u, out_size).clamp(0, 1)
+    topo, nav = u[:, 0], u[:, 1]
+    if not batched:
+        topo, nav = topo[0], nav[0]
+    if is_numpy:
+        return topo.numpy(), nav.numpy()
+    return topo, nav

@@ -1,0 +1,164 @@
+"""Topo-Diff: the dual-channel conditional diffusion model (paper Sec. IV-C-1, V-C).
+
+A diffusers ``UNet2DConditionModel`` denoises the 2-channel field x_t = [U_topo,t, U_nav,t]. The
+condition is kept apart from the diffused data: a ResNet-18 encodes the partial map m_t into a vector,
+which is concatenated with a learned embedding of the goal (6 goals + a null token), and an MLP turns
+the pair into a few cross-attention tokens. The timestep goes through the UNet's own sinusoidal
+embedding. Fields live in [-1, 1] inside the model (x0 * 2 - 1) and in [0, 1] outside.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from diffusers import UNet2DConditionModel
+from torch import nn
+
+from dipp.config import DiffusionConfig, ModelConfig, from_dict, to_dict
+from dipp.model.checkpoint import (
+    CONFIG_NAME,
+    EMA_WEIGHTS,
+    MODEL_WEIGHTS,
+    CheckpointError,
+    check_state_dict,
+    config_differences,
+    load_weights,
+    read_config,
+    resolve_checkpoint,
+    write_checkpoint,
+)
+from dipp.model.encoder import ResNet18Encoder
+
+
+def resize_map(m: torch.Tensor, size: int) -> torch.Tensor:
+    """(B, C, H, W) map to size x size. Max-pooling keeps a one-cell object or agent mark when
+    shrinking (as SemExp/PONI downsample semantic maps); bilinear when growing."""
+    if m.shape[-2:] == (size, size):
+        return m
+    if m.shape[-2] >= size and m.shape[-1] >= size:
+        return F.adaptive_max_pool2d(m, size)
+    return F.interpolate(m, size=(size, size), mode="bilinear", align_corners=False)
+
+
+def resize_field(u: torch.Tensor, size: int | tuple[int, int]) -> torch.Tensor:
+    """(B, K, H, W) smooth potential fields: area-average when shrinking, bilinear when growing."""
+    hw = (size, size) if isinstance(size, int) else tuple(size)
+    if tuple(u.shape[-2:]) == hw:
+        return u
+    mode = "area" if u.shape[-2] >= hw[0] and u.shape[-1] >= hw[1] else "bilinear"
+    return F.interpolate(u, size=hw, mode=mode, **({} if mode == "area" else {"align_corners": False}))
+
+
+class TopoDiff(nn.Module):
+    """eps_theta(x_t, t, m, g). ``goal`` is an int64 tensor of goal indices; ``null_goal`` (= 6) or -1
+    selects the null token."""
+
+    def __init__(self, config: ModelConfig | None = None, diffusion: DiffusionConfig | None = None):
+        super().__init__()
+        self.config = config or ModelConfig()
+        self.diffusion_config = diffusion or DiffusionConfig()
+        self.checkpoint_info: dict[str, Any] = {}  # where from_pretrained loaded it from
+        c = self.config
+        self.encoder = ResNet18Encoder(c.map_channels, c.encoder_widths, c.map_feature_dim, c.encoder_pool,
+                                       c.encoder_norm)
+        self.goal_embedding = nn.Embedding(c.num_goals + 1, c.goal_embed_dim)
+        self.context_mlp = nn.Sequential(
+            nn.Linear(c.map_feature_dim + c.goal_embed_dim, c.context_hidden_dim), nn.SiLU(),
+            nn.Linear(c.context_hidden_dim, c.context_tokens * c.cross_attention_dim))
+        down = tuple("CrossAttnDownBlock2D" if a else "DownBlock2D" for a in c.cross_attention_levels)
+        up = tuple("CrossAttnUpBlock2D" if a else "UpBlock2D" for a in reversed(c.cross_attention_levels))
+        self.unet = UNet2DConditionModel(
+            sample_size=c.input_size, in_channels=c.field_channels, out_channels=c.field_channels,
+            down_block_types=down, up_block_types=up, block_out_channels=tuple(c.block_out_channels),
+            layers_per_block=c.layers_per_block, norm_num_groups=c.norm_num_groups,
+            cross_attention_dim=c.cross_attention_dim,
+            attention_head_dim=c.attention_heads,  # diffusers' (legacy) name for the number of heads
+        )
+
+    @property
+    def null_goal(self) -> int:
+        return self.config.num_goals
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    # ------------------------------------------------------------------------------- condition
+    def goal_tensor(self, goal: Any, batch: int) -> torch.Tensor:
+        """Goal indices as a (batch,) int64 tensor; None or -1 mean the null token."""
+        device = self.goal_embedding.weight.device
+        if goal is None:
+            return torch.full((batch,), self.null_goal, dtype=torch.long, device=device)
+        g = torch.as_tensor(goal, dtype=torch.long, device=device).reshape(-1)
+        if g.numel() == 1 and batch > 1:
+            g = g.expand(batch)
+        if g.numel() != batch:
+            raise ValueError(f"{g.numel()} goals for a batch of {batch} maps")
+        g = torch.where(g < 0, torch.full_like(g, self.null_goal), g)
+        if bool((g > self.null_goal).any()):
+            raise ValueError(f"goal index out of range 0..{self.null_goal - 1} (or -1 / {self.null_goal} for null)")
+        return g
+
+    def encode_map(self, m: torch.Tensor) -> torch.Tensor:
+        if m.ndim != 4 or m.shape[1] != self.config.map_channels:
+            raise ValueError(f"map must be (B, {self.config.map_channels}, H, W), got {tuple(m.shape)}")
+        return self.encoder(m)
+
+    def context(self, map_feature: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Cross-attention context (B, context_tokens, cross_attention_dim) from map feature and goal."""
+        h = torch.cat([map_feature, self.goal_embedding(goal)], dim=1)
+        return self.context_mlp(h).view(h.shape[0], self.config.context_tokens, self.config.cross_attention_dim)
+
+    def denoise(self, x_t: torch.Tensor, t: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        return self.unet(x_t, t, encoder_hidden_states=context).sample
+
+    def forward(self, x_t: torch.Tensor, t: torch.Tensor, map: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Predicted noise for x_t (B, 2, S, S) at timesteps t (B,), given maps (B, C, S, S) and goals (B,)."""
+        g = self.goal_tensor(goal, x_t.shape[0])
+        return self.denoise(x_t, t, self.context(self.encode_map(map), g))
+
+    # ----------------------------------------------------------------------------------- files
+    def config_dict(self) -> dict[str, Any]:
+        return {"model": to_dict(self.config), "diffusion": to_dict(self.diffusion_config)}
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        """Write config.json + model.safetensors (atomically) to ``directory``."""
+        return write_checkpoint(Path(directory), config=self.config_dict(), model_state=self.state_dict())
+
+    @classmethod
+    def from_pretrained(cls, path: str | Path, weights: str = "auto", config: ModelConfig | None = None,
+                        map_location: str | torch.device = "cpu") -> TopoDiff:
+        """Load a checkpoint directory (or a run directory: its best checkpoint, see resolve_checkpoint).
+
+        ``weights``: "ema" (what evaluation uses), "model" (live weights) or "auto" (EMA when present).
+        ``config``: the model config the caller expects; a checkpoint made for another raises
+        CheckpointError naming the differing fields.
+        """
+        directory = resolve_checkpoint(Path(path))
+        raw = read_config(directory)
+        try:
+            model_cfg = from_dict(ModelConfig, raw["model"])
+            diffusion_cfg = from_dict(DiffusionConfig, raw["diffusion"])
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"{directory / CONFIG_NAME}: invalid config: {e}") from None
+        if config is not None and model_cfg != config:
+            diffs = config_differences(to_dict(model_cfg), to_dict(config))
+            raise CheckpointError(f"checkpoint {directory} was made for another model config: " + "; ".join(diffs))
+        if weights == "auto":
+            weights = "ema" if (directory / EMA_WEIGHTS).is_file() else "model"
+        if weights not in ("ema", "model"):
+            raise ValueError(f"weights must be 'ema', 'model' or 'auto', not {weights!r}")
+        model = cls(model_cfg, diffusion_cfg)
+        model.load_weights_file(directory, EMA_WEIGHTS if weights == "ema" else MODEL_WEIGHTS, raw)
+        model.checkpoint_info = {"path": str(directory), "weights": weights,
+                                 **{k: raw[k] for k in ("stage", "step") if k in raw}}
+        return model.to(map_location).eval()
+
+    def load_weights_file(self, directory: Path, name: str, raw_config: dict[str, Any] | None = None) -> None:
+        """Load one weights file of a checkpoint into this model, checking every key and shape."""
+        raw = raw_config if raw_config is not None else read_config(directory)
+        state = load_weights(directory, name, raw)
+        check_state_dict(self.state_dict(), state, str(Path(directory) / name))
+        self.load_state_dict(state)

@@ -1,0 +1,177 @@
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+from torch.utils.data import Dataset
+
+from dipp.config import DiffusionConfig, StageConfig
+from dipp.model import CheckpointError, SyntheticPairs, TopoDiff, make_scheduler, sample
+from dipp.model.checkpoint import file_sha256, load_train_state, periodic_checkpoints
+from dipp.train import PairCollator, TrainingDiverged, compute_loss, load_pairs, train, train_command
+
+from .conftest import TINY, TINY_TRAIN
+
+
+def _batch(n, seed=0):
+    d = SyntheticPairs(n, 16, seed)
+    return PairCollator(16, 19)([d[i] for i in range(n)])
+
+
+def test_stage1_zeroes_the_nav_loss_and_always_uses_the_null_goal(tiny_model):
+    tiny_model.train()
+    out = compute_loss(tiny_model, _batch(6), TINY_TRAIN.stage1, make_scheduler("ddpm", DiffusionConfig()),
+                       torch.Generator().manual_seed(0), tiny_model.null_goal)
+    assert out.goal.tolist() == [6] * 6
+    assert torch.all(out.x0[:, 1] == -1)  # a potential of 0, in the model's [-1, 1] scale
+    out.eps_pred.retain_grad()
+    out.loss.backward()
+    assert torch.all(out.eps_pred.grad[:, 1] == 0) and out.eps_pred.grad[:, 0].abs().sum() > 0
+    conv_out = tiny_model.unet.conv_out
+    assert torch.all(conv_out.weight.grad[1] == 0) and torch.all(conv_out.bias.grad[1] == 0)
+    assert out.loss.item() == pytest.approx(out.l_topo.item())  # lambda_topo = 1, L_nav left out
+    assert float(out.l_nav) > 0  # still reported
+
+
+def test_stage2_drops_the_goal_with_p_01(tiny_model):
+    batch = _batch(64)
+    sched = make_scheduler("ddpm", DiffusionConfig())
+    nulls = 0
+    with torch.no_grad():
+        for i in range(4):
+            out = compute_loss(tiny_model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(i), 6)
+            nulls += int((out.goal == 6).sum())
+            assert torch.all(out.x0[:, 1] == batch["target"][:, 1] * 2 - 1)  # nav channel kept
+    assert 0.04 < nulls / 256 < 0.18
+    assert float(out.loss) == pytest.approx(0.5 * float(out.l_topo) + 0.5 * float(out.l_nav))
+
+
+def test_a_tiny_model_overfits_one_pair():
+    """Loss falls more than tenfold and sampled fields correlate with the targets (~10 s)."""
+    torch.manual_seed(0)
+    model = TopoDiff(TINY)
+    batch = _batch(1)
+    rep = {k: v.repeat(8, *[1] * (v.ndim - 1)) for k, v in batch.items()}
+    stage = StageConfig(1, 0.5, 0.5, 0.0, False)
+    sched = make_scheduler("ddpm", DiffusionConfig())
+    opt = torch.optim.AdamW(model.parameters(), lr=5e-3)
+
+    def eval_loss():
+        model.eval()
+        with torch.no_grad():
+            big = {k: v.repeat(32, *[1] * (v.ndim - 1)) for k, v in batch.items()}
+            value = compute_loss(model, big, stage, sched, torch.Generator().manual_seed(99), 6).loss.item()
+        model.train()
+        return value
+
+    before = eval_loss()
+    for i in range(150):
+        out = compute_loss(model, rep, stage, sched, torch.Generator().manual_seed(i), 6)
+        opt.zero_grad()
+        out.loss.backward()
+        opt.step()
+    after = eval_loss()
+    assert after < before / 10, (before, after)
+    topo, nav = sample(model, batch["map"], batch["goal"], sampler="ddim", steps=20, guidance=None, seed=0)
+    for field, ch in ((topo, 0), (nav, 1)):
+        r = np.corrcoef(field[0].flatten().numpy(), batch["target"][0, ch].flatten().numpy())[0, 1]
+        assert r > 0.5, (ch, r)
+
+
+class _Killed(RuntimeError):
+    pass
+
+
+class _Faulty(Dataset):
+    """Wraps a dataset; after ``after`` item reads it raises (a killed job) or returns NaN targets."""
+
+    def __init__(self, base, after, mode):
+        self.base, self.after, self.mode, self.reads = base, after, mode, 0
+
+    def __len__(self):
+        return len(self.base)
+
+    def __getitem__(self, i):
+        self.reads += 1
+        item = self.base[i]
+        if self.reads > self.after:
+            if self.mode == "kill":
+                raise _Killed("killed")
+            item = dict(item, target=torch.full_like(item["target"], float("nan")))
+        return item
+
+
+VAL = SyntheticPairs(2, 16, seed=9)  # log images come from here, so item reads of the train set = steps * 4
+
+
+def _weights(path, name):
+    return load_file(str(path / name))
+
+
+def test_resume_continues_step_counter_ema_and_data_order(tmp_path):
+    data = SyntheticPairs(8, 16, seed=2)  # batch 4: 2 steps per epoch, 4 per stage
+    cfg = dataclasses.replace(TINY_TRAIN, checkpoint_every_steps=2)
+    full = train(data, tmp_path / "a", model_cfg=TINY, train_cfg=cfg, stage=1, val_data=VAL, progress=False)
+    assert full.completed and full.step == 4
+    # the same run, killed during its 4th step: the step-2 checkpoint survives and is resumed
+    with pytest.raises(_Killed):
+        train(_Faulty(data, after=13, mode="kill"), tmp_path / "b", model_cfg=TINY, train_cfg=cfg, stage=1,
+              val_data=VAL, progress=False)
+    assert [p.name for p in periodic_checkpoints(tmp_path / "b")] == ["stage1-step00000002"]
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(data, tmp_path / "b", model_cfg=TINY, train_cfg=cfg, stage=1, progress=False)
+    resumed = train(data, tmp_path / "b", model_cfg=TINY, train_cfg=cfg, stage=1, resume=True, val_data=VAL,
+                    progress=False)
+    assert resumed.completed and resumed.step == 4 and resumed.steps_this_call == 2
+    state = load_train_state(tmp_path / "b" / "stage1-final")
+    assert state["step"] == 4 and state["ema"]["num_updates"] == 4 and state["epoch"] == 2
+    for name in ("model.safetensors", "ema.safetensors"):
+        a, b = _weights(tmp_path / "a" / "stage1-final", name), _weights(tmp_path / "b" / "stage1-final", name)
+        for k in a:
+            torch.testing.assert_close(a[k], b[k], atol=1e-6, rtol=0, msg=f"{name}:{k}")
+    # a resumed run with another model config is refused, naming the field
+    other = dataclasses.replace(TINY, goal_embed_dim=4)
+    with pytest.raises(CheckpointError, match="goal_embed_dim"):
+        train(data, tmp_path / "b", model_cfg=other, train_cfg=cfg, stage=1, resume=True, progress=False)
+
+
+def test_nan_loss_stops_and_keeps_the_last_good_checkpoint(tmp_path):
+    data = SyntheticPairs(8, 16, seed=2)
+    with pytest.raises(TrainingDiverged, match=r"non-finite loss.*step 3.*stage1-step00000002"):
+        train(_Faulty(data, after=8, mode="nan"), tmp_path / "r", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1,
+              val_data=VAL, progress=False)
+    ck = periodic_checkpoints(tmp_path / "r")
+    assert [p.name for p in ck] == ["stage1-step00000002"]
+    assert not (tmp_path / "r" / "stage1-final").exists()
+    model = TopoDiff.from_pretrained(ck[0])  # loads, hashes verified
+    assert all(torch.isfinite(p).all() for p in model.parameters())
+    assert file_sha256(ck[0] / "ema.safetensors")
+
+
+def test_stage2_init_auto_none_and_the_curriculum(tmp_path):
+    data = SyntheticPairs(8, 16, seed=2)
+    with pytest.raises(CheckpointError, match="--init none"):
+        train(data, tmp_path / "s2", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=2, progress=False)
+    only2 = train(data, tmp_path / "s2", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=2, init="none", progress=False)
+    assert only2.completed and only2.step == 4  # "Only Stage 2" counts from zero
+    both = train(data, tmp_path / "both", model_cfg=TINY, train_cfg=TINY_TRAIN, stage="both",
+                 val_data=SyntheticPairs(2, 16, 9), progress=False)
+    assert both.step == 8 and both.checkpoint == tmp_path / "both" / "stage2-final"
+    s1, s2 = (load_train_state(tmp_path / "both" / f"stage{s}-final") for s in (1, 2))
+    assert (s1["stage"], s1["step"], s2["stage"], s2["step"]) == (1, 4, 2, 8)
+    assert any((tmp_path / "both" / "tb").iterdir())
+    # evaluation loads the EMA weights of the run's final checkpoint
+    assert TopoDiff.from_pretrained(tmp_path / "both").checkpoint_info == {
+        "path": str(tmp_path / "both" / "stage2-final"), "weights": "ema", "stage": 2, "step": 8}
+
+
+def test_train_command_on_synthetic_data(tmp_path):
+    r = train_command("synthetic:4", str(tmp_path / "run"), preset="cpu", batch_size=2, max_steps=1, progress=False)
+    assert not r.completed and r.step == 1
+    assert r.checkpoint is not None and (r.checkpoint / "train_state.pt").is_file()
+    assert len(load_pairs("synthetic:3", 32)) == 3
+    with pytest.raises(ValueError, match="synthetic:N"):
+        load_pairs("synthetic:x", 32)
