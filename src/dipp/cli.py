@@ -112,6 +112,32 @@ def episodes_generate(
     typer.echo(f"wrote {n} episodes to {out}")
 
 
+# ------------------------------------------------------------------------------------------ model
+@app.command()
+def train(
+    data: Annotated[str, typer.Option(help="dataset folder (dipp dataset build), or synthetic:N")],
+    out: Annotated[Path, typer.Option(help="run folder: checkpoints, TensorBoard logs")],
+    preset: Annotated[str, typer.Option(help="cpu (2-core machines) or paper (GPUs)")] = "cpu",
+    stage: Annotated[str, typer.Option(help="1, 2 or both (the two-stage curriculum)")] = "both",
+    resume: Annotated[bool, typer.Option("--resume", help="continue from the run's last checkpoint")] = False,
+    init: Annotated[str, typer.Option(help="Stage-2-only start: auto (Stage-1 weights of this run), none "
+                                           "(Table III's 'Only Stage 2'), or a checkpoint path")] = "auto",
+    epochs_scale: Annotated[float, typer.Option(help="multiply both stages' epochs (the paper: 200 + 150)")] = 1.0,
+    val: Annotated[str | None, typer.Option(help="validation dataset folder")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="stop after this many optimiser steps")] = None,
+    mixed_precision: Annotated[str | None, typer.Option(help="no, fp16 or bf16 (GPUs)")] = None,
+) -> None:
+    """Train Topo-Diff with the two-stage curriculum (runs under `accelerate launch -m dipp.train` too)."""
+    from dipp.train import train_command
+
+    if stage not in ("1", "2", "both"):
+        raise ValueError(f"--stage must be 1, 2 or both, not {stage!r}")
+    result = train_command(data, str(out), preset=preset, stage=stage, resume=resume, init=init,
+                           epochs_scale=epochs_scale, val=val, max_steps=max_steps, mixed_precision=mixed_precision)
+    state = "finished" if result.completed else "stopped early (resume with --resume)"
+    typer.echo(f"{state}: stage {result.stage}, step {result.step}, last checkpoint {result.checkpoint}")
+
+
 # ------------------------------------------------------------------------------------ main jobs
 @app.command()
 def demo(
