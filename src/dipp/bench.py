@@ -16,6 +16,7 @@ QUICK_RUNS: list[tuple[str, list[str]]] = [
     ("bench_procgen.py", ["--count", "20"]),
     ("bench_mapping.py", ["--houses", "1"]),
     ("bench_potentials.py", []),
+    ("bench_planning.py", ["--repeat", "10"]),
     ("bench_sampling.py", ["--quick"]),
 ]
 

@@ -8,9 +8,9 @@ from dipp.potentials.fields import (
     topo_potential,
     traversable_space,
 )
-from dipp.potentials.nodes import KINDS, TopoGraph, prune_spurs, room_label_map, smooth_traversable, topo_nodes
+from dipp.potentials.nodes import KINDS, SkeletonGraph, prune_spurs, room_label_map, smooth_traversable, topo_nodes
 
 __all__ = [
-    "KINDS", "TopoGraph", "goal_success_zone", "ground_truth_potentials", "nav_potential", "prune_spurs",
+    "KINDS", "SkeletonGraph", "goal_success_zone", "ground_truth_potentials", "nav_potential", "prune_spurs",
     "room_label_map", "smooth_traversable", "topo_nodes", "topo_potential", "traversable_space",
 ]

@@ -15,7 +15,7 @@ from scipy import ndimage
 
 from dipp.categories import CATEGORIES
 from dipp.config import PotentialsConfig, TaskConfig
-from dipp.potentials.nodes import TopoGraph, topo_nodes
+from dipp.potentials.nodes import SkeletonGraph, topo_nodes
 from dipp.sim.geodesic import geodesic_distance, instances_success_zone
 from dipp.sim.grid import SceneGrids
 
@@ -83,7 +83,7 @@ def goal_success_zone(grids: SceneGrids, goal_category: str, instance_categories
 
 def ground_truth_potentials(grids: SceneGrids, goal_category: str, instance_categories: list[str],
                             cfg: PotentialsConfig | None = None, *, task: TaskConfig | None = None,
-                            graph: TopoGraph | None = None, u_topo: np.ndarray | None = None,
+                            graph: SkeletonGraph | None = None, u_topo: np.ndarray | None = None,
                             rooms: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """(U_topo, U_nav) of one scene and goal, each float32 on the grid of ``grids``.
 

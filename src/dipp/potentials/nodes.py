@@ -35,7 +35,7 @@ _EIGHT = np.ones((3, 3), dtype=bool)
 
 
 @dataclass(frozen=True)
-class TopoGraph:
+class SkeletonGraph:
     """Topological nodes and their skeleton neighbourhood on one grid."""
 
     nodes: np.ndarray  # (N, 2) float64 cell coordinates (row, col), each on a traversable cell
@@ -65,7 +65,7 @@ class TopoGraph:
 
 # ------------------------------------------------------------------------------------------ public
 def topo_nodes(traversable: np.ndarray, resolution: float, cfg: PotentialsConfig | None = None,
-               rooms: np.ndarray | None = None) -> TopoGraph:
+               rooms: np.ndarray | None = None) -> SkeletonGraph:
     """Ground-truth topological graph of a complete map.
 
     ``traversable``: bool (H, W). ``resolution``: metres per cell. ``rooms``: optional int (H, W) room
@@ -82,7 +82,7 @@ def topo_nodes(traversable: np.ndarray, resolution: float, cfg: PotentialsConfig
         if rooms.shape != traversable.shape or not np.issubdtype(rooms.dtype, np.integer):
             raise ValueError(f"rooms must be an integer array of shape {traversable.shape}, "
                              f"got {rooms.dtype} {rooms.shape}")
-    empty = TopoGraph(np.zeros((0, 2)), [], [], [])
+    empty = SkeletonGraph(np.zeros((0, 2)), [], [], [])
     if not traversable.any():
         return empty
     # Work on the bounding box of the traversable space (plus room for the smoothing disk): the
@@ -127,7 +127,7 @@ def topo_nodes(traversable: np.ndarray, resolution: float, cfg: PotentialsConfig
     node_rc, node_kind = node_rc[order], node_kind[order]
     edges, paths = _edges(coords, graph, node_rc)
     offset = np.array([r0, c0])
-    return TopoGraph(nodes=(node_rc + offset).astype(float), edges=edges,
+    return SkeletonGraph(nodes=(node_rc + offset).astype(float), edges=edges,
                      kinds=[KINDS[k] for k in node_kind], paths=[p + offset for p in paths])
 
 

@@ -1,0 +1,314 @@
+"""The FMM local planner (paper Sec. IV-D-c, in the style of SemExp's): turns a waypoint or a goal mask
+into one discrete action.
+
+Each step:
+1. traversable = not the obstacle channel dilated by the agent radius, less the collision map (cells
+   the agent's centre was found unable to enter); unknown space is traversable (optimistic, as
+   SemExp), and the cells right around the agent always are;
+2. the target: the goal cell(s); with ``stop_allowed``, the stop zone instead (cells within
+   success_distance - stop_margin of the goal), so the agent heads for the near edge of the band in
+   which it may stop, not for the object itself;
+3. fast marching (skfmm) from the target over a window around the agent and the goal (the whole map
+   when the target cannot be reached inside it; the agent's own component's cell nearest the goal
+   when it cannot be reached at all);
+4. the short-term goal is the point of most progress along the best of the 12 headings the agent
+   can turn to (rays of ``lookahead_m`` from its true position over traversable cells, each turn
+   costing ``turn_penalty_m``, no heading whose next forward move is blocked): the fast-marching
+   gradient as the agent can drive it;
+5. turn (30° actions) when it is more than ``turn_threshold_deg`` off the heading, else move forward;
+6. with ``stop_allowed``, STOP as soon as the agent is within success_distance - stop_margin of the
+   goal, measured by fast marching from the goal cells over the undilated free space (walls count,
+   as for success; the goal cells lie inside the object, so this never underestimates by more than
+   the marching's small error and the agent's offset in its cell, which the margin covers).
+
+``record_collision(pose)`` marks a strip ahead of the agent in the collision map when the environment
+reports that a forward move collided (SemExp's collision map). The marks are positions of the agent's
+centre, so unlike obstacles they are not dilated again: a mark never swallows the agent's own
+surroundings and shuts it in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from dipp.categories import CH_OBSTACLE
+from dipp.config import PlannerConfig, TaskConfig
+from dipp.graph.candidates import MAP_THRESHOLD, dilate
+from dipp.sim.geodesic import geodesic_distance
+from dipp.sim.grid import GridSpec
+
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
+
+
+@dataclass(frozen=True)
+class LocalPlan:
+    """Diagnostics of one local-planner step."""
+
+    action: int
+    short_term_goal: np.ndarray | None  # world (x, y) the agent heads for, None when it stops or is stuck
+    distance_to_goal: float  # m, fast-marching distance to the target (the stop zone with stop_allowed); inf: none
+    stop_distance: float | None  # m, distance to the goal's surface used for STOP (only with stop_allowed)
+    reached: bool  # the agent is within subgoal_reach_m of the target
+    reason: str  # "stop", "forward", "turn", "at_goal", "unreachable", "fallback_nearest"
+    window: tuple[int, int, int, int]  # (row0, row1, col0, col1) of the map that was planned on
+
+
+class FMMLocalPlanner:
+    """FMM local planner on one map grid ``spec`` (the agent's map)."""
+
+    def __init__(self, cfg: PlannerConfig | None = None, spec: GridSpec | None = None, task: TaskConfig | None = None):
+        if spec is None:
+            raise ValueError("FMMLocalPlanner needs the map's GridSpec")
+        self.cfg = cfg or PlannerConfig()
+        self.spec = spec
+        self.task = task or TaskConfig()
+        self.collision_map = np.zeros(spec.shape, dtype=bool)
+
+    def reset(self) -> None:
+        """Forget the collisions (a new episode)."""
+        self.collision_map[:] = False
+
+    # -------------------------------------------------------------------------------- collisions
+    def record_collision(self, pose) -> None:
+        """Mark the strip just ahead of ``pose`` (x, y, yaw: where the agent ended up after the forward
+        move that collided) as closed to the agent's centre."""
+        x, y, yaw = (float(v) for v in pose)
+        c = self.cfg
+        step = self.spec.resolution / 2
+        start = self.task.forward_step / 5  # one 5 cm piece of a move ahead: where the centre failed to go
+        fwd = np.arange(start, start + c.collision_depth_m + 1e-9, step)
+        lat = np.arange(-c.collision_width_m / 2, c.collision_width_m / 2 + 1e-9, step)
+        f, s = np.meshgrid(fwd, lat, indexing="ij")
+        ux, uy = math.cos(yaw), math.sin(yaw)
+        pts = np.stack([x + f * ux - s * uy, y + f * uy + s * ux], axis=-1).reshape(-1, 2)
+        rc = self.spec.world_to_cell(pts)
+        rc = rc[self.spec.contains_cell(rc)]
+        self.collision_map[rc[:, 0], rc[:, 1]] = True
+
+    # ---------------------------------------------------------------------------------- planning
+    def plan(self, semantic_map: np.ndarray, pose, goal, stop_allowed: bool = False) -> tuple[int, LocalPlan]:
+        """One action towards ``goal``: world (x, y) or a (H, W) bool mask on the map grid (e.g. the
+        goal category's channel). ``semantic_map`` is the (C, H, W) map in MAP_CHANNELS layout or a
+        (H, W) obstacle mask. Returns (action, LocalPlan)."""
+        obstacle = self._obstacles(semantic_map)
+        spec, cfg = self.spec, self.cfg
+        x, y, yaw = (float(v) for v in pose)
+        agent = spec.world_to_cell((x, y))
+        if not spec.contains_cell(agent):
+            raise ValueError(f"FMMLocalPlanner.plan: the agent at ({x:.2f}, {y:.2f}) is outside the map")
+        goal_cells = self._goal_cells(goal)
+        agent = (int(agent[0]), int(agent[1]))
+
+        stop_d, zone = None, None
+        if stop_allowed:
+            zone, stop_d = self._stop_zone(obstacle, goal_cells, agent)
+            if stop_d <= self.task.success_distance - cfg.stop_margin_m:
+                return STOP, LocalPlan(STOP, None, stop_d, stop_d, True, "stop",
+                                       (agent[0], agent[0] + 1, agent[1], agent[1] + 1))
+            # Head for the nearest place STOP is allowed, not for the object itself: the success
+            # zone is a band around it, and its near edge is what a shortest approach reaches.
+            if len(zone) == 0:
+                zone = None
+
+        window = self._window(agent, goal_cells, cfg.fmm_window_margin_m)
+        dist, trav, reason = self._distance(obstacle, goal_cells, agent, window, zone)
+        if not np.isfinite(dist[agent[0] - window[0], agent[1] - window[2]]) and window != self._full():
+            window = self._full()
+            dist, trav, reason = self._distance(obstacle, goal_cells, agent, window, zone)
+        r0, _, c0, _ = window
+        a = (agent[0] - r0, agent[1] - c0)
+        d_agent = float(dist[a])
+        if not np.isfinite(d_agent):
+            # Walled in (or the goal is): look around; the agent replans or the map changes.
+            return TURN_LEFT, LocalPlan(TURN_LEFT, None, math.inf, stop_d, False, "unreachable", window)
+        reached = d_agent <= cfg.subgoal_reach_m
+        exact = ((y - spec.origin[1]) / spec.resolution - 0.5 - r0, (x - spec.origin[0]) / spec.resolution - 0.5 - c0)
+        stg = self._short_term_goal(dist, trav, a, yaw, exact)
+        if stg is None:
+            return TURN_LEFT, LocalPlan(TURN_LEFT, None, d_agent, stop_d, reached, "at_goal", window)
+        stg_xy = spec.cell_to_world((stg[0] + r0, stg[1] + c0))
+        off = math.atan2(stg_xy[1] - y, stg_xy[0] - x) - yaw
+        off = math.atan2(math.sin(off), math.cos(off))
+        if abs(off) > math.radians(cfg.turn_threshold_deg):
+            action = TURN_LEFT if off > 0 else TURN_RIGHT
+            why = "turn"
+        else:
+            action, why = MOVE_FORWARD, "forward"
+        return action, LocalPlan(action, stg_xy, d_agent, stop_d, reached,
+                                 why if reason == "goal" else reason, window)
+
+    # --------------------------------------------------------------------------------- internals
+    def _full(self) -> tuple[int, int, int, int]:
+        return 0, self.spec.shape[0], 0, self.spec.shape[1]
+
+    def _obstacles(self, semantic_map: np.ndarray) -> np.ndarray:
+        m = np.asarray(semantic_map)
+        if m.ndim == 3:
+            m = m[CH_OBSTACLE] > MAP_THRESHOLD
+        elif m.ndim == 2:
+            m = m.astype(bool)
+        else:
+            raise ValueError(f"FMMLocalPlanner.plan: expected a (C, H, W) map or (H, W) obstacle mask, got {m.shape}")
+        if m.shape != tuple(self.spec.shape):
+            raise ValueError(f"FMMLocalPlanner.plan: map of shape {m.shape} does not match the grid {self.spec.shape}")
+        return m
+
+    def _goal_cells(self, goal) -> np.ndarray:
+        """(K, 2) goal cells on the map."""
+        g = np.asarray(goal)
+        if g.ndim == 2 and g.shape == tuple(self.spec.shape):
+            cells = np.argwhere(g.astype(bool) if g.dtype == bool else g > MAP_THRESHOLD)
+            if len(cells) == 0:
+                raise ValueError("FMMLocalPlanner.plan: the goal mask is empty")
+            return cells
+        if g.shape == (2,):
+            rc = self.spec.world_to_cell(g.astype(float))
+            if not self.spec.contains_cell(rc):
+                raise ValueError(f"FMMLocalPlanner.plan: goal {tuple(g)} is outside the map")
+            return rc[None, :]
+        raise ValueError(f"FMMLocalPlanner.plan: goal must be world (x, y) or a {self.spec.shape} mask, got {g.shape}")
+
+    def _window(self, agent, goal_cells: np.ndarray, margin_m: float | None) -> tuple[int, int, int, int]:
+        if margin_m is None:
+            return self._full()
+        m = int(math.ceil(margin_m / self.spec.resolution))
+        h, w = self.spec.shape
+        r0 = max(0, min(agent[0], int(goal_cells[:, 0].min())) - m)
+        r1 = min(h, max(agent[0], int(goal_cells[:, 0].max())) + m + 1)
+        c0 = max(0, min(agent[1], int(goal_cells[:, 1].min())) - m)
+        c1 = min(w, max(agent[1], int(goal_cells[:, 1].max())) + m + 1)
+        return r0, r1, c0, c1
+
+    def _distance(self, obstacle, goal_cells, agent, window, zone=None):
+        """Fast-marching distance (window-sized) over the traversable window from the goal, or from
+        the stop zone's cells (K, 2) where the agent can stand in any."""
+        r0, r1, c0, c1 = window
+        res = self.spec.resolution
+        radius = self.task.agent_radius + self.cfg.obstacle_inflation_m
+        trav = ~dilate(obstacle[r0:r1, c0:c1], radius, res) & ~self.collision_map[r0:r1, c0:c1]
+        a = (agent[0] - r0, agent[1] - c0)
+        _clear_around(trav, a, self.cfg.agent_clear_radius_m / res)
+        goal = np.zeros_like(trav)
+        g = goal_cells - [r0, c0]
+        inside = (g[:, 0] >= 0) & (g[:, 0] < trav.shape[0]) & (g[:, 1] >= 0) & (g[:, 1] < trav.shape[1])
+        goal[g[inside, 0], g[inside, 1]] = True
+        # A goal inside an obstacle (an object's own cells) is ringed by its dilation: grow those
+        # sources through the ring, over free cells only (never through a wall), until they touch
+        # the space the agent can stand in.
+        sources = goal & trav
+        standing = np.zeros_like(trav)
+        if zone is not None:
+            z = zone - [r0, c0]
+            z = z[(z[:, 0] >= 0) & (z[:, 0] < trav.shape[0]) & (z[:, 1] >= 0) & (z[:, 1] < trav.shape[1])]
+            standing[z[:, 0], z[:, 1]] = True
+            standing &= trav
+        if standing.any():
+            sources = goal = standing  # the fallback below then aims at the zone too
+        elif (goal & ~trav).any():
+            grow = int(math.ceil(radius / res)) + 2
+            passable = ~obstacle[r0:r1, c0:c1] | goal
+            sources |= ndimage.binary_dilation(goal & ~trav, structure=np.ones((3, 3), dtype=bool),
+                                               iterations=grow, mask=passable)
+        reason = "goal"
+        # 4-connected, as fast marching propagates: a diagonal touch does not carry a distance.
+        labels, _ = ndimage.label(trav | sources)
+        if labels[a] == 0 or not np.any(labels[sources] == labels[a]):
+            # The goal is not reachable from the agent's component: head for the cell of that
+            # component nearest (straight line) to the goal instead.
+            own = labels == labels[a]
+            if not goal.any() or not own.any():
+                return np.full(trav.shape, np.inf), trav, "unreachable"
+            to_goal = ndimage.distance_transform_edt(~goal)
+            k = np.argmin(np.where(own, to_goal, np.inf))
+            sources = np.zeros_like(trav)
+            sources[np.unravel_index(k, trav.shape)] = True
+            reason = "fallback_nearest"
+        return geodesic_distance(trav, sources, res), trav, reason
+
+    def _short_term_goal(self, dist: np.ndarray, trav: np.ndarray, a, yaw: float,
+                         exact: tuple[float, float]) -> tuple[int, int] | None:
+        """The short-term goal: the point of most progress (drop of the fast-marching distance) along
+        the ray, within ``lookahead_m`` and over traversable cells, of the best of the 12 headings the
+        agent can turn to, where each turn costs ``turn_penalty_m`` of progress. The goal therefore
+        lies on a heading the agent can drive exactly, and turning one step towards it leaves the same
+        heading best, so the turn-or-forward rule cannot oscillate between two headings."""
+        res = self.spec.resolution
+        turn = math.radians(self.task.turn_angle_deg)
+        n_head = max(1, int(round(2 * math.pi / turn)))
+        ks = np.array(sorted(range(-(n_head - 1) // 2, n_head // 2 + 1), key=lambda k: (abs(k), -k)))
+        t = np.arange(1, int(math.ceil(2 * self.cfg.lookahead_m / res)) + 1) * 0.5  # half-cell steps
+        heading = yaw + ks * turn
+        # rays from the agent's true position (a fraction of a cell off its cell's centre)
+        rr = np.floor(exact[0] + np.sin(heading)[:, None] * t[None, :] + 0.5).astype(int)
+        cc = np.floor(exact[1] + np.cos(heading)[:, None] * t[None, :] + 0.5).astype(int)
+        inside = (rr >= 0) & (rr < dist.shape[0]) & (cc >= 0) & (cc < dist.shape[1])
+        rr, cc = np.clip(rr, 0, dist.shape[0] - 1), np.clip(cc, 0, dist.shape[1] - 1)
+        open_ = np.logical_and.accumulate(inside & trav[rr, cc], axis=1)  # up to the first blocked sample
+        # a heading whose next forward move would run into something is no choice (it would only
+        # collide again and again)
+        step = t <= self.task.forward_step / res + 1e-9
+        movable = open_[:, step].all(axis=1)
+        progress = np.where(open_ & movable[:, None], float(dist[a]) - dist[rr, cc], -np.inf)
+        progress = np.where(np.isfinite(progress), progress, -np.inf)
+        best_on_ray = progress.max(axis=1)
+        score = best_on_ray - np.abs(ks) * self.cfg.turn_penalty_m
+        h = int(np.argmax(score))  # ks is ordered so that ties go to fewer turns, then to the left
+        if best_on_ray[h] > 1e-9:
+            j = int(np.argmax(progress[h]))
+            return int(rr[h, j]), int(cc[h, j])
+        return self._nearest_progress(dist, trav, a)
+
+    def _nearest_progress(self, dist: np.ndarray, trav: np.ndarray, a) -> tuple[int, int] | None:
+        """Fallback when no heading's ray makes progress (a gap narrower than the rays can thread):
+        the cell within lookahead, in straight sight, with the smallest distance; None at the goal."""
+        rad = self.cfg.lookahead_m / self.spec.resolution
+        r = int(math.ceil(rad))
+        rr, cc = np.mgrid[-r:r + 1, -r:r + 1]
+        ok = (rr ** 2 + cc ** 2) <= rad * rad
+        rr, cc = rr[ok] + a[0], cc[ok] + a[1]
+        inside = (rr >= 0) & (rr < dist.shape[0]) & (cc >= 0) & (cc < dist.shape[1])
+        rr, cc = rr[inside], cc[inside]
+        t = np.linspace(0.0, 1.0, 2 * r + 2)[None, :]
+        sr = np.rint(a[0] + t * (rr[:, None] - a[0])).astype(int)
+        sc = np.rint(a[1] + t * (cc[:, None] - a[1])).astype(int)
+        seen = trav[sr, sc].all(axis=1)
+        d = np.where(seen, dist[rr, cc], np.inf)
+        k = int(np.argmin(d))
+        if not d[k] < float(dist[a]) - 1e-9:
+            return None  # nothing nearer the goal in reach: the agent is at the goal
+        return int(rr[k]), int(cc[k])
+
+    def _stop_zone(self, obstacle: np.ndarray, goal_cells: np.ndarray, agent) -> tuple[np.ndarray, float]:
+        """The cells (K, 2) within success_distance - stop_margin of the goal's surface, and the agent's
+        distance (m) to that surface (inf when farther than the zone's box). Distances run by fast
+        marching over the free cells, undilated: walls count, as they do for success."""
+        res = self.spec.resolution
+        thr = self.task.success_distance - self.cfg.stop_margin_m
+        m = int(math.ceil(thr / res)) + 3
+        h, w = self.spec.shape
+        r0, r1 = max(0, int(goal_cells[:, 0].min()) - m), min(h, int(goal_cells[:, 0].max()) + m + 1)
+        c0, c1 = max(0, int(goal_cells[:, 1].min()) - m), min(w, int(goal_cells[:, 1].max()) + m + 1)
+        goal = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+        goal[goal_cells[:, 0] - r0, goal_cells[:, 1] - c0] = True
+        passable = ~obstacle[r0:r1, c0:c1] | goal
+        a = (agent[0] - r0, agent[1] - c0)
+        inside = 0 <= a[0] < goal.shape[0] and 0 <= a[1] < goal.shape[1]
+        if inside:
+            passable[a] = True  # the agent's own cell may be marked (a mapping artefact at its feet)
+        # From the centres of the goal cells: they all lie inside the object, so this never measures
+        # less than the distance to its surface (beyond the marching's own small error).
+        d = geodesic_distance(passable, goal, res)
+        zone = np.argwhere(d <= thr) + [r0, c0]
+        return zone, (float(d[a]) if inside else math.inf)
+
+
+def _clear_around(trav: np.ndarray, a, radius_cells: float) -> None:
+    r = int(math.ceil(radius_cells))
+    r0, r1 = max(0, a[0] - r), min(trav.shape[0], a[0] + r + 1)
+    c0, c1 = max(0, a[1] - r), min(trav.shape[1], a[1] + r + 1)
+    rr, cc = np.mgrid[r0:r1, c0:c1]
+    trav[r0:r1, c0:c1] |= (rr - a[0]) ** 2 + (cc - a[1]) ** 2 <= radius_cells * radius_cells

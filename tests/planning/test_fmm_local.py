@@ -1,0 +1,208 @@
+import math
+
+import numpy as np
+import pytest
+
+from dipp.categories import CH_OBSTACLE, category_channel, category_index
+from dipp.config import PlannerConfig, TaskConfig
+from dipp.planning import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, FMMLocalPlanner
+from dipp.sim.geodesic import geodesic_distance, success_zone
+from dipp.sim.grid import GridSpec
+from tests.graph.helpers import agent_map, box_room, load_example, on_map
+from tests.planning.kinematic import drive, fewest_steps, step
+
+CHAIR = category_channel(category_index("chair"))
+TOILET = category_channel(category_index("toilet"))
+
+
+def _box_room_with_chair(center=(5.0, 4.0)):
+    scene = box_room(6.0, 5.0, [{"category": "chair", "center": list(center), "size": [0.45, 0.45, 0.9]}])
+    m, spec, grids, sc = agent_map(scene, center=(1.0, 1.0))
+    return m, spec, on_map(grids.navigable, grids, spec), sc.objects[0]
+
+
+def test_fmm_distance_measures_from_source_centres():
+    free = np.ones((21, 21), dtype=bool)
+    src = np.zeros_like(free)
+    src[10, 10] = True
+    d = geodesic_distance(free, src, 0.05)
+    assert d[10, 10] == 0.0
+    assert d[10, 11] == pytest.approx(0.05)  # a neighbour is one cell away, not zero
+    assert d[10, 20] == pytest.approx(0.5, abs=0.05)
+    free[:, 15] = False
+    d = geodesic_distance(free, src, 0.05)
+    assert np.isinf(d[10, 18])  # walled off
+
+
+def test_empty_room_reaches_visible_goal_in_optimal_steps_within_two():
+    m, spec, nav, chair = _box_room_with_chair()
+    lo, hi = chair.corners().min(axis=0), chair.corners().max(axis=0)  # axis-aligned chair
+    r = TaskConfig().agent_radius
+    cfg = PlannerConfig()
+    stop_at = TaskConfig().success_distance - cfg.stop_margin_m
+
+    def zone(radius):
+        def inside(x, y):
+            dx = np.maximum(np.maximum(lo[0] - x, x - hi[0]), 0)
+            dy = np.maximum(np.maximum(lo[1] - y, y - hi[1]), 0)
+            return np.hypot(dx, dy) <= radius
+        return inside
+
+    def in_room(x, y):
+        return (x >= r) & (x <= 6 - r) & (y >= r) & (y <= 5 - r)
+
+    rng = np.random.default_rng(7)
+    planner = FMMLocalPlanner(cfg, spec)
+    goal = m[CHAIR] > 0
+    excess = []
+    while len(excess) < 10:
+        start = np.array([rng.uniform(0.4, 5.6), rng.uniform(0.4, 4.6)])
+        yaw = rng.uniform(-math.pi, math.pi)
+        if zone(1.3)(*start):
+            continue
+        planner.reset()
+        poses, actions, collisions = drive(planner, m, nav, (*start, yaw), goal, max_steps=80)
+        assert actions[-1] == STOP and collisions == 0
+        assert zone(1.0)(*poses[-1][:2])
+        steps = len(actions) - 1
+        # Optimal for the planner's own STOP rule (success distance less the margin), within 2 ...
+        assert abs(steps - fewest_steps(start, yaw, zone(stop_at), in_room)) <= 2, (start, yaw, actions)
+        # ... and the margin costs at most one more step against the task's 1 m.
+        best = fewest_steps(start, yaw, zone(1.0), in_room)
+        assert 0 <= steps - best <= 3, (start, yaw, actions, best)
+        excess.append(steps - best)
+    assert np.mean(np.abs(excess)) <= 2.0
+
+
+def test_stop_only_inside_the_success_zone_behind_a_wall():
+    # The toilet is 0.6 m from bed1 through the wall: in view on the map, close in a straight line,
+    # but the way round is through two doors. STOP must wait for the bathroom.
+    m, spec, grids, scene = agent_map(load_example())
+    nav = on_map(grids.navigable, grids, spec)
+    goal_cells = grids.semantic_map[TOILET].astype(bool)
+    zone = on_map(success_zone(grids.navigable, grids.floor & ~grids.walls, goal_cells, 0.05, 1.0), grids, spec)
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    goal = m[TOILET] > 0
+    stops = []
+
+    def check(pose, action, info):
+        if action == STOP:
+            rc = spec.world_to_cell(pose[:2])
+            stops.append(bool(zone[rc[0], rc[1]]))
+
+    for start in [(3.3, 0.6, 0.0), (3.3, 1.2, math.pi / 2), (2.6, 3.7, 0.0), (5.0, 3.6, -math.pi / 2)]:
+        planner.reset()
+        poses, actions, _ = drive(planner, m, nav, start, goal, max_steps=150, on_step=check)
+        assert actions[-1] == STOP, start
+        if start[0] == 3.3:  # the walk went round through the doors, not through the wall
+            assert len(actions) > 25
+            assert any(p[1] > 3.0 for p in poses)
+    assert stops and all(stops)
+
+
+def test_stop_not_issued_without_permission_or_when_far():
+    m, spec, nav, _ = _box_room_with_chair(center=(3.0, 2.5))
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    goal = m[CHAIR] > 0
+    near = (3.0, 1.8, 0.0)  # 0.475 m from the chair's south face
+    action, info = planner.plan(m, near, goal, stop_allowed=True)
+    assert action == STOP and info.stop_distance <= 0.9
+    action, info = planner.plan(m, near, goal, stop_allowed=False)
+    assert action != STOP and info.stop_distance is None
+    action, info = planner.plan(m, (0.5, 0.5, 0.0), goal, stop_allowed=True)
+    assert action != STOP and info.stop_distance > 1.0
+
+
+def test_turns_when_goal_is_off_heading_and_moves_when_ahead():
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 2.5))
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    goal = np.array([4.0, 2.5])
+    assert planner.plan(m, (1.0, 2.5, 0.0), goal)[0] == MOVE_FORWARD
+    assert planner.plan(m, (1.0, 2.5, math.radians(-60)), goal)[0] == TURN_LEFT
+    assert planner.plan(m, (1.0, 2.5, math.radians(60)), goal)[0] == TURN_RIGHT
+    action, info = planner.plan(m, (1.0, 2.5, 0.0), goal)
+    assert info.short_term_goal is not None and info.short_term_goal[0] > 1.0
+    assert info.distance_to_goal == pytest.approx(3.0, abs=0.1)
+    assert not info.reached
+    assert planner.plan(m, (3.5, 2.5, 0.0), goal)[1].reached
+
+
+def test_window_gives_the_same_plan_as_the_whole_map():
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    goal = m[CHAIR] > 0
+    small = FMMLocalPlanner(PlannerConfig(fmm_window_margin_m=2.0), spec)
+    whole = FMMLocalPlanner(PlannerConfig(fmm_window_margin_m=None), spec)
+    for pose in [(1.0, 1.0, 0.0), (1.0, 4.0, -1.0), (4.0, 1.0, 2.0)]:
+        a1, i1 = small.plan(m, pose, goal, True)
+        a2, i2 = whole.plan(m, pose, goal, True)
+        assert a1 == a2
+        assert i1.distance_to_goal == pytest.approx(i2.distance_to_goal, abs=1e-6)
+        assert (i1.window[1] - i1.window[0]) * (i1.window[3] - i1.window[2]) < 480 * 480 / 4
+
+
+def test_collision_map_gets_the_agent_round_an_unmapped_obstacle():
+    # A box stands between the agent and the goal but is missing from the map: forward moves fail,
+    # the collision map fills in, and the agent goes round.
+    scene = box_room(6.0, 3.0, [{"category": "chair", "center": [5.3, 1.5], "size": [0.45, 0.45, 0.9]},
+                                {"category": "cabinet", "center": [3.0, 1.5], "size": [0.4, 1.0, 1.0]}])
+    m, spec, grids, sc = agent_map(scene, center=(1.0, 1.5))
+    nav = on_map(grids.navigable, grids, spec)
+    blind = m.copy()
+    cab = sc.objects[1].corners()
+    rc = spec.world_to_cell(np.array([[x, y] for x in np.arange(cab[:, 0].min() - 0.05, cab[:, 0].max() + 0.05, 0.02)
+                                      for y in np.arange(cab[:, 1].min() - 0.05, cab[:, 1].max() + 0.05, 0.02)]))
+    blind[CH_OBSTACLE][rc[:, 0], rc[:, 1]] = 0
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    poses, actions, collisions = drive(planner, blind, nav, (1.0, 1.5, 0.0), blind[CHAIR] > 0, max_steps=150)
+    assert collisions >= 1
+    assert planner.collision_map.any()
+    assert actions[-1] == STOP
+    final = poses[-1]
+    assert np.hypot(final[0] - 5.3, final[1] - 1.5) < 1.3
+    planner.reset()
+    assert not planner.collision_map.any()
+
+
+def test_record_collision_marks_the_strip_ahead():
+    spec = GridSpec((0.0, 0.0), 0.05, (100, 100))
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    planner.record_collision((2.5, 2.5, 0.0))
+    rows, cols = np.nonzero(planner.collision_map)
+    xy = spec.cell_to_world(np.stack([rows, cols], axis=1))
+    assert xy[:, 0].min() >= 2.5 + 0.05 - 0.026 and xy[:, 0].max() <= 2.5 + 0.05 + 0.1 + 0.026
+    assert np.all(np.abs(xy[:, 1] - 2.5) <= 0.15 + 0.05)
+
+
+def test_unreachable_goal_is_reported_not_crashed():
+    spec = GridSpec((0.0, 0.0), 0.05, (80, 80))
+    obstacle = np.zeros(spec.shape, dtype=bool)
+    obstacle[:, 40] = True  # a full wall
+    planner = FMMLocalPlanner(PlannerConfig(fmm_window_margin_m=None), spec)
+    action, info = planner.plan(obstacle, (1.0, 2.0, 0.0), np.array([3.0, 2.0]))
+    assert info.reason == "fallback_nearest"  # it heads for the wall nearest the goal
+    assert action in (MOVE_FORWARD, TURN_LEFT, TURN_RIGHT)
+    assert info.short_term_goal[0] > 1.0
+
+
+def test_bad_inputs_are_refused():
+    spec = GridSpec((0.0, 0.0), 0.05, (40, 40))
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    free = np.zeros(spec.shape, dtype=bool)
+    with pytest.raises(ValueError, match="outside the map"):
+        planner.plan(free, (5.0, 5.0, 0.0), np.array([1.0, 1.0]))
+    with pytest.raises(ValueError, match="empty"):
+        planner.plan(free, (1.0, 1.0, 0.0), np.zeros(spec.shape, dtype=bool))
+    with pytest.raises(ValueError, match="goal"):
+        planner.plan(free, (1.0, 1.0, 0.0), np.array([9.0, 9.0]))
+    with pytest.raises(ValueError, match="does not match"):
+        planner.plan(np.zeros((10, 10), dtype=bool), (1.0, 1.0, 0.0), np.array([1.5, 1.0]))
+    with pytest.raises(ValueError, match="GridSpec"):
+        FMMLocalPlanner(PlannerConfig())
+
+
+def test_kinematic_step_stops_at_walls():
+    spec = GridSpec((0.0, 0.0), 0.05, (20, 20))
+    nav = np.ones(spec.shape, dtype=bool)
+    nav[:, 10:] = False  # x >= 0.5 m is blocked
+    pose, hit = step(np.array([0.3, 0.5, 0.0]), MOVE_FORWARD, nav, spec)
+    assert hit and pose[0] == pytest.approx(0.45)  # three 5 cm pieces, the fourth would enter the wall
