@@ -1,0 +1,1 @@
+"""ObjectNav agents behind one interface: ``reset(episode)``, ``act(observation) -> action``."""
