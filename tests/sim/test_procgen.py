@@ -233,3 +233,10 @@ def test_generate_scenes_writes_named_files_and_resumes(tmp_path, monkeypatch):
     paths3 = generate_scenes(tmp_path, 3, seed=5, progress=False)
     assert paths3[:2] == paths and made == [house_seed(5, 2)]  # only the missing house is made
     assert paths[0].read_bytes() == first
+
+
+def test_sets_from_different_seeds_share_no_house():
+    # train and val sets come from different --seed values: their house seeds must not collide
+    train = {house_seed(0, i) for i in range(2000)}
+    val = {house_seed(1000, i) for i in range(2000)}
+    assert len(train) == 2000 and not train & val
