@@ -245,6 +245,17 @@ class MapperConfig:
     trail_max_gap: float = 1.0  # metres; consecutive poses closer than this are joined in past_locations
     on_exit: str = "error"  # a pose outside the map: "error" (MapBoundsError) or "recentre" the map on it
     obstacle_bridge: float = 0.25  # metres; neighbouring obstacle pixels this close are joined (< agent width)
+    # metres of solid behind every obstacle point: the cell this far further along its ray is marked too
+    # (the scene format's walls are 0.1 m thick; 0 marks the hit's cell only)
+    obstacle_depth: float = 0.05
+    # Pockets (see dipp.mapping.mapper): non-obstacle regions the agent can never enter, sealed off from
+    # its trail by obstacles and by gaps narrower than its body, are the inside of furniture and are
+    # filled as obstacle, when no larger than pocket_max_area and nearly without seen floor.
+    fill_pockets: bool = True
+    pocket_max_area: float = 3.0  # m²; never fill more at once (a room is larger, and has doors)
+    pocket_agent_radius: float = TaskConfig.agent_radius  # m; gaps narrower than 2 x this are sealed
+    pocket_max_floor_fraction: float = 0.05  # a region with more of its cells seen as floor is floor
+    pocket_window_margin: float = 2.0  # m; pockets are looked for this far around an update's obstacle points
 
     def __post_init__(self) -> None:
         if self.on_exit not in ("error", "recentre"):
@@ -253,6 +264,12 @@ class MapperConfig:
             raise ValueError("MapperConfig.location_radius_cells must be >= 0")
         if self.trail_max_gap < 0 or self.obstacle_bridge < 0:
             raise ValueError("MapperConfig.trail_max_gap and obstacle_bridge must be >= 0")
+        for name in ("obstacle_depth", "pocket_max_area", "pocket_agent_radius", "pocket_window_margin"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"MapperConfig.{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.pocket_max_floor_fraction <= 1:
+            raise ValueError(f"MapperConfig.pocket_max_floor_fraction must be in [0, 1], got "
+                             f"{self.pocket_max_floor_fraction}")
 
 
 # ---------------------------------------------------------------------------------------- potentials

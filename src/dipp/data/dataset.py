@@ -1,0 +1,232 @@
+"""The torch Dataset of training pairs (issue 4, item 4).
+
+``PairDataset(root)`` reads a folder written by ``dipp.data.build`` (or several: a list). ``root``
+is the build folder (then ``split`` picks "train" or "val") or one of its split folders
+(``OUT/train``, ``OUT/val``). Items are dicts:
+
+- ``map``: float32 (19, S, S) in [0, 1] (channels dipp.categories.MAP_CHANNELS);
+- ``goal``: int64 scalar, a goal index 0..5;
+- ``target``: float32 (2, S, S) = [U_topo, U_nav] in [0, 1];
+- ``nodes``: float32 (N, 2) ground-truth nodes as continuous pair-grid (row, col), cell centres at
+  integers; N varies from pair to pair, so batch with ``collate_pairs`` (a list plus a padded copy).
+
+With ``augment`` one of the 8 symmetries of the square (rotations by 90°, each with or without a
+flip) is applied to map, target and nodes alike. Which one is a pure function of (seed, epoch,
+index, how many times this process has read that index), so a seeded run sees the same sequence;
+``set_epoch`` (accelerate calls it when present) gives each epoch its own draws also in DataLoader
+workers, whose per-index counts restart with every epoch.
+
+Shards are read whole on first use (checked against the manifest's size and sha256, CRC-checked,
+array shapes checked: a corrupt shard raises ShardError naming it) and the last few are kept.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import OrderedDict
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from dipp.categories import GOAL_CATEGORIES, MAP_CHANNELS
+from dipp.data.shards import MANIFEST, DatasetError, Shard, ShardError, read_manifest, read_shard
+
+SPLITS = ("train", "val")
+NUM_TRANSFORMS = 8
+
+
+# ------------------------------------------------------------------------------------ symmetries
+def d4_grid(a: np.ndarray, k: int) -> np.ndarray:
+    """Symmetry k (0..7) of the last two axes: rotate k % 4 quarter turns (np.rot90), then flip the
+    columns when k >= 4."""
+    _check_k(k)
+    out = np.rot90(a, k % 4, axes=(-2, -1))
+    if k >= 4:
+        out = out[..., ::-1]
+    return np.ascontiguousarray(out)
+
+
+def d4_points(rc: np.ndarray, k: int, size: int) -> np.ndarray:
+    """The same symmetry for continuous (row, col) points (N, 2) of a size x size grid whose cell
+    centres are at integers: a point on cell (r, c) lands on the cell that d4_grid moves (r, c) to."""
+    _check_k(k)
+    rc = np.asarray(rc, dtype=np.float32).reshape(-1, 2)
+    n = np.float32(size - 1)
+    r, c = rc[:, 0], rc[:, 1]
+    for _ in range(k % 4):  # np.rot90 moves a[r, c] to out[n - c, r]
+        r, c = n - c, r
+    if k >= 4:
+        c = n - c
+    return np.stack([r, c], axis=1).astype(np.float32)
+
+
+def _check_k(k: int) -> None:
+    if not 0 <= int(k) < NUM_TRANSFORMS:
+        raise ValueError(f"symmetry index must be in 0..{NUM_TRANSFORMS - 1}, got {k}")
+
+
+# ---------------------------------------------------------------------------------------- dataset
+class PairDataset(Dataset):
+    """Training pairs of one or more dataset folders (see the module docstring)."""
+
+    def __init__(self, root: str | Path | Sequence[str | Path], split: str = "train", augment: bool = True,
+                 seed: int = 0, cache_shards: int = 8):
+        if split not in SPLITS:
+            raise DatasetError(f"split must be one of {SPLITS}, got {split!r}")
+        if cache_shards < 1:
+            raise ValueError(f"cache_shards must be >= 1, got {cache_shards}")
+        roots = [root] if isinstance(root, (str, Path)) else list(root)
+        if not roots:
+            raise DatasetError("PairDataset needs at least one dataset folder")
+        self.augment, self.seed, self.epoch, self.cache_shards = bool(augment), int(seed), 0, int(cache_shards)
+        self.manifests: list[dict] = []
+        self._files: list[tuple[Path, dict]] = []  # (path, manifest entry) per shard
+        self._offsets = [0]
+        self.size: int | None = None
+        self.splits: list[str] = []  # the split read from each root
+        for r in roots:
+            folder, sp = _resolve(Path(r), split)
+            manifest = read_manifest(folder)
+            self._check_layout(folder, manifest)
+            self.manifests.append(manifest)
+            self.splits.append(sp)
+            for entry in manifest["splits"].get(sp, {}).get("shards", []):
+                path = folder / entry["file"]
+                _check_file(path, entry)
+                if entry["pairs"]:
+                    self._files.append((path, entry))
+                    self._offsets.append(self._offsets[-1] + int(entry["pairs"]))
+        self._cache: OrderedDict[int, Shard] = OrderedDict()
+        self._visits: dict[int, int] = {}
+
+    def _check_layout(self, folder: Path, manifest: dict) -> None:
+        pair = manifest.get("pair", {})
+        if pair.get("channels") != list(MAP_CHANNELS) or pair.get("goals") != list(GOAL_CATEGORIES):
+            raise DatasetError(f"{folder / MANIFEST}: map channels or goal list differ from dipp.categories")
+        size = int(pair.get("size", 0))
+        if self.size is not None and size != self.size:
+            raise DatasetError(f"{folder}: pairs of {size} cells, the other folders have {self.size}")
+        self.size = size
+
+    # ------------------------------------------------------------------------------- protocol
+    def __len__(self) -> int:
+        return self._offsets[-1]
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        i = self._index(i)
+        return self.item(i, self._draw_transform(i))
+
+    def set_epoch(self, epoch: int) -> None:
+        """Epoch-specific augmentation draws (called by accelerate's data loaders when present)."""
+        self.epoch = int(epoch)
+
+    def item(self, i: int, transform: int = 0) -> dict[str, torch.Tensor]:
+        """Pair i under symmetry ``transform`` (0 = as stored)."""
+        i = self._index(i)
+        shard, k = self._locate(i)
+        p = shard.pair(k)
+        size = p["map"].shape[-1]
+        return {
+            "map": torch.from_numpy(d4_grid(p["map"], transform)),
+            "goal": torch.tensor(p["goal"], dtype=torch.int64),
+            "target": torch.from_numpy(d4_grid(p["target"], transform)),
+            "nodes": torch.from_numpy(d4_points(p["nodes"], transform, size)),
+        }
+
+    def info(self, i: int) -> dict:
+        """Where pair i came from (not augmented): scene, split, shard, trajectory, kind, step,
+        true and estimated pose, the pair grid's world origin and cell size, goal."""
+        i = self._index(i)
+        shard, k = self._locate(i)
+        return {"index": i, **shard.pair_info(k)}
+
+    def goals(self) -> np.ndarray:
+        """The goal of every pair, without reading pair data (loads each shard's small arrays)."""
+        return np.concatenate([self._shard(j).arrays["pair_goal"].astype(np.int64)
+                               for j in range(len(self._files))]) if self._files else np.zeros(0, np.int64)
+
+    # ------------------------------------------------------------------------------- internals
+    def _index(self, i) -> int:
+        i = int(i)
+        n = len(self)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"pair {i} out of range 0..{n - 1}")
+        return i
+
+    def _draw_transform(self, i: int) -> int:
+        if not self.augment:
+            return 0
+        visit = self._visits.get(i, 0)
+        self._visits[i] = visit + 1
+        return int(np.random.default_rng([self.seed, self.epoch, i, visit]).integers(NUM_TRANSFORMS))
+
+    def _locate(self, i: int) -> tuple[Shard, int]:
+        j = bisect.bisect_right(self._offsets, i) - 1
+        return self._shard(j), i - self._offsets[j]
+
+    def _shard(self, j: int) -> Shard:
+        shard = self._cache.get(j)
+        if shard is None:
+            path, entry = self._files[j]
+            shard = read_shard(path, sha256=entry.get("sha256"), size=entry.get("bytes"))
+            if shard.num_pairs != int(entry["pairs"]):
+                raise ShardError(f"{path}: corrupt shard: {shard.num_pairs} pairs, the manifest says {entry['pairs']}")
+            if int(shard.meta["size"]) != self.size:
+                raise ShardError(f"{path}: pairs of {shard.meta['size']} cells, the manifest says {self.size}")
+            self._cache[j] = shard
+            while len(self._cache) > self.cache_shards:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(j)
+        return shard
+
+    def __getstate__(self):  # DataLoader workers: send the index, not the loaded shards
+        state = self.__dict__.copy()
+        state["_cache"] = OrderedDict()
+        return state
+
+
+def _resolve(root: Path, split: str) -> tuple[Path, str]:
+    """(build folder, split) of a build folder or one of its split folders."""
+    if (root / MANIFEST).exists():
+        return root, split
+    if root.name in SPLITS and (root.parent / MANIFEST).exists():
+        return root.parent, root.name
+    if not root.exists():
+        raise DatasetError(f"{root}: no such dataset folder")
+    raise DatasetError(f"{root}: no {MANIFEST} here or in its parent (not a dataset folder, or its build has not "
+                       "finished: run the build again to resume it)")
+
+
+def _check_file(path: Path, entry: dict) -> None:
+    """Cheap checks at open time: the file is there and as long as the manifest says."""
+    try:
+        n = path.stat().st_size
+    except FileNotFoundError:
+        raise ShardError(f"{path}: shard file is missing (listed in the manifest)") from None
+    if "bytes" in entry and n != int(entry["bytes"]):
+        raise ShardError(f"{path}: corrupt shard: {n} bytes, the manifest says {entry['bytes']} "
+                         "(truncated or replaced)")
+
+
+def collate_pairs(items: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor | list[torch.Tensor]]:
+    """Batch items: ``map`` (B, C, S, S), ``goal`` (B,), ``target`` (B, 2, S, S), ``nodes`` a list of
+    (N_i, 2), ``nodes_padded`` (B, max N, 2) zero-padded and ``nodes_count`` (B,)."""
+    if not items:
+        raise ValueError("collate_pairs needs at least one item")
+    nodes = [torch.as_tensor(it["nodes"], dtype=torch.float32).reshape(-1, 2) for it in items]
+    count = torch.tensor([len(n) for n in nodes], dtype=torch.int64)
+    padded = torch.zeros((len(items), int(count.max()) if len(count) else 0, 2), dtype=torch.float32)
+    for b, n in enumerate(nodes):
+        padded[b, :len(n)] = n
+    return {
+        "map": torch.stack([torch.as_tensor(it["map"], dtype=torch.float32) for it in items]),
+        "goal": torch.stack([torch.as_tensor(it["goal"], dtype=torch.int64).reshape(()) for it in items]),
+        "target": torch.stack([torch.as_tensor(it["target"], dtype=torch.float32) for it in items]),
+        "nodes": nodes, "nodes_padded": padded, "nodes_count": count,
+    }

@@ -1,0 +1,128 @@
+import numpy as np
+import pytest
+import torch
+
+from dipp.data.dataset import PairDataset, collate_pairs, d4_grid, d4_points
+from dipp.data.shards import DatasetError, ShardError
+
+
+@pytest.mark.parametrize("k", range(8))
+def test_points_follow_the_grid_symmetry(k):
+    size = 7
+    rng = np.random.default_rng(k)
+    pts = rng.integers(0, size, size=(5, 2)).astype(np.float32)
+    grid = np.zeros((5, size, size), np.float32)
+    for j, (r, c) in enumerate(pts.astype(int)):
+        grid[j, r, c] = 1
+    moved, moved_pts = d4_grid(grid, k), d4_points(pts, k, size)
+    for j in range(5):
+        np.testing.assert_array_equal(np.argwhere(moved[j])[0], moved_pts[j])
+    if k:  # every symmetry but the identity moves an asymmetric pattern
+        asym = np.arange(size * size, dtype=np.float32).reshape(size, size)
+        assert not np.array_equal(d4_grid(asym, k), asym)
+    assert len({d4_grid(np.arange(9).reshape(3, 3), j).tobytes() for j in range(8)}) == 8
+
+
+def test_items(built):
+    ds = PairDataset(built.out_dir, augment=False)
+    assert len(ds) == built.manifest["splits"]["train"]["pairs"]
+    for i in (0, len(ds) // 2, len(ds) - 1):
+        it = ds[i]
+        assert it["map"].shape == (19, 96, 96) and it["map"].dtype == torch.float32
+        assert it["target"].shape == (2, 96, 96) and it["target"].dtype == torch.float32
+        assert it["goal"].dtype == torch.int64 and it["goal"].ndim == 0 and 0 <= int(it["goal"]) < 6
+        assert 0 <= float(it["map"].min()) and float(it["map"].max()) <= 1
+        assert 0 <= float(it["target"].min()) and float(it["target"].max()) <= 1 and float(it["target"][0].max()) > 0.9
+        assert it["nodes"].ndim == 2 and it["nodes"].shape[1] == 2 and len(it["nodes"]) > 0
+        assert ds.info(i)["scene"] in built.manifest["splits"]["train"]["scenes"]
+    with pytest.raises(IndexError):
+        ds[len(ds)]
+
+
+def test_val_split_and_its_folder(built):
+    val = PairDataset(built.out_dir, split="val")
+    same = PairDataset(built.out_dir / "val")
+    assert len(val) == len(same) == built.manifest["splits"]["val"]["pairs"] > 0
+    train_scenes = {PairDataset(built.out_dir).info(i)["scene"] for i in range(len(PairDataset(built.out_dir)))}
+    assert not train_scenes & {val.info(i)["scene"] for i in range(len(val))}  # disjoint scenes
+    both = PairDataset([built.out_dir / "train", built.out_dir / "val"])
+    assert len(both) == built.manifest["count"]
+
+
+def test_augmentation_is_one_symmetry_for_all_and_seeded(built):
+    plain = PairDataset(built.out_dir, augment=False)
+    aug = PairDataset(built.out_dir, augment=True, seed=5)
+    seen = set()
+    for i in range(len(plain)):
+        a, p = aug[i], plain.item(i)
+        matches = [k for k in range(8) if torch.equal(a["map"], torch.from_numpy(d4_grid(p["map"].numpy(), k)))]
+        assert matches, "the augmented map is no symmetry of the stored one"
+        k = next(k for k in matches if torch.equal(a["target"], torch.from_numpy(d4_grid(p["target"].numpy(), k))))
+        np.testing.assert_allclose(a["nodes"].numpy(), d4_points(p["nodes"].numpy(), k, 96))
+        seen.add(k)
+    assert len(seen) > 2
+    # Same seed, same reads: the same draws; a second read of an index (next epoch) draws anew.
+    again = PairDataset(built.out_dir, augment=True, seed=5)
+    assert all(torch.equal(PairDataset(built.out_dir, augment=True, seed=5)[i]["map"], again[i]["map"])
+               for i in range(4))
+    firsts = [again._draw_transform(0) for _ in range(12)]
+    assert len(set(firsts)) > 1
+    again.set_epoch(1)
+    other = PairDataset(built.out_dir, augment=True, seed=5)
+    other.set_epoch(2)
+    assert [again._draw_transform(3) for _ in range(6)] != [other._draw_transform(3) for _ in range(6)]
+
+
+def test_collate_variable_node_counts(built):
+    ds = PairDataset(built.out_dir, augment=False)
+    items = [ds[i] for i in range(len(ds))]
+    batch = collate_pairs(items[:5])
+    assert batch["map"].shape == (5, 19, 96, 96) and batch["goal"].shape == (5,)
+    assert batch["target"].shape == (5, 2, 96, 96)
+    counts = [len(it["nodes"]) for it in items[:5]]
+    assert batch["nodes_count"].tolist() == counts and batch["nodes_padded"].shape == (5, max(counts), 2)
+    for b, n in enumerate(counts):
+        assert torch.equal(batch["nodes"][b], items[b]["nodes"])
+        assert torch.equal(batch["nodes_padded"][b, :n], items[b]["nodes"])
+        assert not batch["nodes_padded"][b, n:].any()
+    loader = torch.utils.data.DataLoader(ds, batch_size=4, collate_fn=collate_pairs)
+    assert sum(len(b["goal"]) for b in loader) == len(ds)
+
+
+def test_the_trainer_loads_the_folder(built):
+    from dipp.train import PairCollator, load_pairs
+
+    ds = load_pairs(built.out_dir, 64)
+    batch = PairCollator(64, 19)([ds[0], ds[1]])
+    assert batch["map"].shape == (2, 19, 64, 64) and batch["target"].shape == (2, 2, 64, 64)
+
+
+def test_corrupt_shard_is_named_on_load(built, tmp_path):
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(built.out_dir, out)
+    entry = built.manifest["splits"]["train"]["shards"][0]
+    path = out / entry["file"]
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x55  # same size: only the hash and the zip CRC can tell
+    path.write_bytes(bytes(data))
+    ds = PairDataset(out, augment=False)
+    with pytest.raises(ShardError, match=entry["file"].split("/")[1]):
+        ds[0]
+    path.write_bytes(bytes(data[:100]))  # truncated: caught when the dataset opens
+    with pytest.raises(ShardError, match="truncated"):
+        PairDataset(out)
+    path.unlink()
+    with pytest.raises(ShardError, match="missing"):
+        PairDataset(out)
+
+
+def test_not_a_dataset(tmp_path):
+    with pytest.raises(DatasetError, match="no manifest"):
+        PairDataset(tmp_path)
+    with pytest.raises(DatasetError, match="no such"):
+        PairDataset(tmp_path / "absent")
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(DatasetError, match="unreadable"):
+        PairDataset(tmp_path)
