@@ -35,3 +35,17 @@ def test_bad_scene_is_one_clear_line(tmp_path):
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     assert f"{bad}: rooms[0].type: unknown room type 'garage'" in p.stderr
+
+
+def test_dataset_build_show_and_rerun(tmp_path):
+    scenes = tmp_path / "scenes"
+    r = runner.invoke(app, ["scenes", "generate", "--out", str(scenes), "--count", "2", "--seed", "4"])
+    assert r.exit_code == 0
+    ds = tmp_path / "ds"
+    r = runner.invoke(app, ["dataset", "build", "--scenes", str(scenes), "--out", str(ds), "--samples", "24"])
+    assert r.exit_code == 0, r.output
+    assert (ds / "manifest.json").exists() and "pairs" in r.output
+    r = runner.invoke(app, ["dataset", "show", str(ds), "--out", str(tmp_path / "d.png"), "--n", "2"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["dataset", "build", "--scenes", str(scenes), "--out", str(ds), "--samples", "24"])
+    assert r.exit_code == 0 and "reused" in r.output  # a rerun builds nothing new

@@ -18,7 +18,9 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
 scenes_app = typer.Typer(no_args_is_help=True, help="Generate, inspect and draw scenes.")
 episodes_app = typer.Typer(no_args_is_help=True, help="Generate ObjectNav episodes.")
 app.add_typer(scenes_app, name="scenes")
+dataset_app = typer.Typer(no_args_is_help=True, help="Build and inspect the training set.")
 app.add_typer(episodes_app, name="episodes")
+app.add_typer(dataset_app, name="dataset")
 
 
 def main() -> None:
@@ -110,6 +112,39 @@ def episodes_generate(
 
     n = generate_episode_file(scenes, out, per_scene, seed)
     typer.echo(f"wrote {n} episodes to {out}")
+
+
+# ----------------------------------------------------------------------------------------- dataset
+@dataset_app.command("build")
+def dataset_build(
+    scenes: Annotated[Path, typer.Option(help="folder of scene files (train and val scenes are split from it)")],
+    out: Annotated[Path, typer.Option(help="dataset folder: manifest.json, train/ and val/ shards")],
+    samples: Annotated[int, typer.Option(min=1, help="number of training pairs, all splits together")],
+    workers: Annotated[int, typer.Option(min=1, help="worker processes")] = 1,
+    shard: Annotated[str, typer.Option(help="this machine's slice I/N of the shards")] = "0/1",
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+) -> None:
+    """Build (or resume) the training set: partial maps along exploration trajectories, targets
+    [U_topo, U_nav] from the complete map."""
+    from dipp.data.build import build_dataset, build_summary
+
+    result = build_dataset(scenes, out, samples, workers=workers, shard=shard, seed=seed)
+    for line in build_summary(result):
+        typer.echo(line)
+
+
+@dataset_app.command("show")
+def dataset_show(
+    folder: Annotated[Path, typer.Argument(help="dataset folder")],
+    out: Annotated[Path, typer.Option(help="PNG to write")],
+    n: Annotated[int, typer.Option(min=1, help="pairs to show")] = 6,
+    split: Annotated[str, typer.Option(help="train or val")] = "train",
+    seed: Annotated[int, typer.Option(help="which pairs")] = 0,
+) -> None:
+    """A grid of pairs: partial map, U_topo with the nodes, U_nav for the goal."""
+    from dipp.viz.dataset_plot import show_dataset
+
+    typer.echo(f"wrote {show_dataset(folder, out, n=n, split=split, seed=seed)}")
 
 
 # ------------------------------------------------------------------------------------------ model

@@ -116,8 +116,9 @@ class EpochSampler(Sampler[int]):
         return self.n
 
 
-def load_pairs(spec: str | Path, size: int, seed: int = 0) -> Dataset:
-    """``synthetic:N`` (SyntheticPairs at the model's grid) or a dataset directory (dipp.data.dataset)."""
+def load_pairs(spec: str | Path, size: int, seed: int = 0, split: str = "train", augment: bool = True) -> Dataset:
+    """``synthetic:N`` (SyntheticPairs at the model's grid) or a split of a dataset directory
+    (dipp.data.dataset; validation pairs are read without augmentation)."""
     spec = str(spec)
     if spec.startswith("synthetic:"):
         from dipp.model.synthetic import SyntheticPairs
@@ -135,7 +136,7 @@ def load_pairs(spec: str | Path, size: int, seed: int = 0) -> Dataset:
     except ImportError as e:
         raise RuntimeError(f"cannot load {spec}: dipp.data.dataset.PairDataset is not available ({e}); "
                            "use --data synthetic:N meanwhile") from None
-    return PairDataset(path)
+    return PairDataset(path, split=split, augment=augment, seed=seed)
 
 
 # -------------------------------------------------------------------------------------------- loss
@@ -507,7 +508,9 @@ def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both",
     train_data = load_pairs(data, model_cfg.input_size, train_cfg.seed)
     val_data = None
     if val is not None:
-        val_data = load_pairs(val, model_cfg.input_size, train_cfg.seed + 1)
+        val_data = load_pairs(val, model_cfg.input_size, train_cfg.seed + 1, split="val", augment=False)
+    elif (Path(data) / "val").is_dir():  # a dataset folder holds its own (scene-disjoint) val split
+        val_data = load_pairs(data, model_cfg.input_size, train_cfg.seed + 1, split="val", augment=False)
     elif str(data).startswith("synthetic:"):
         from dipp.model.synthetic import SyntheticPairs
 
