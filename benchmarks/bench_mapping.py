@@ -1,7 +1,8 @@
 """Semantic mapper: speed and map quality (issue 3).
 
 Speed: map updates per second at 160x120 and 640x480 on one core (target >= 200/s at 160x120),
-single and batched (4 environments per call).
+single and batched (4 environments per call), each pass into a fresh map (every view is new to it);
+and at 160x120 a revisit (the scan again into the map that holds it).
 
 Quality: the scripted scan (12 headings 30° apart at the centre of every room, see
 dipp.mapping.quality.scan_poses) on the example flat and on generated houses, against the
@@ -48,7 +49,16 @@ EXAMPLE = os.path.join(os.path.dirname(__file__), "..", "src", "dipp", "assets",
 
 
 # ------------------------------------------------------------------------------------------ speed
+def _passes(n: int, length: int) -> list[int]:
+    """Split n updates into passes over a scan of ``length`` frames."""
+    return [min(length, n - k) for k in range(0, n, length)]
+
+
 def bench_speed(scene, n_updates: int) -> list[tuple[str, float]]:
+    """Updates/s. Each pass maps the scan into a fresh map, so every update sees what its map lacks (as
+    an exploring agent does, and what costs most: the pocket search runs only where an update adds
+    obstacle cells); only the update calls are timed. The last row maps the scan again into the map
+    that already holds it (a revisit)."""
     grids = scene_grids(scene)
     poses = scan_poses(scene, grids)
     rows = []
@@ -58,23 +68,38 @@ def bench_speed(scene, n_updates: int) -> list[tuple[str, float]]:
         n = n_updates if w == 160 else max(n_updates // 8, 20)
         rates = []
         for _ in range(3):
+            spent = 0.0
+            for m in _passes(n, len(poses)):
+                mapper = house_mapper(scene, sensor)
+                t = time.perf_counter()
+                for i in range(m):
+                    mapper.update(frames.depth[i], frames.semantic[i], frames.poses[i])
+                spent += time.perf_counter() - t
+            rates.append(n / spent)
+        rows.append((f"updates/s at {w}x{h}, one env", statistics.median(rates)))
+        b = 4
+        spent, done = 0.0, 0
+        for m in _passes(max(n // b, 5) * b, len(poses)):
+            mapper = SemanticMapper(sensor, batch_size=b)
+            for e in range(b):
+                mapper.reset(tuple(poses[0, :2]), env=e)
+            calls = max(m // b, 1)
+            t = time.perf_counter()
+            for k in range(calls):
+                idx = [(k * b + e) % len(poses) for e in range(b)]
+                mapper.update_batch(frames.depth[idx], frames.semantic[idx], frames.poses[idx])
+            spent += time.perf_counter() - t
+            done += calls * b
+        rows.append((f"updates/s at {w}x{h}, batch of {b} (per env)", done / spent))
+        if w == 160:
             mapper = house_mapper(scene, sensor)
+            for i in range(len(poses)):
+                mapper.update(frames.depth[i], frames.semantic[i], frames.poses[i])
             t = time.perf_counter()
             for k in range(n):
                 i = k % len(poses)
                 mapper.update(frames.depth[i], frames.semantic[i], frames.poses[i])
-            rates.append(n / (time.perf_counter() - t))
-        rows.append((f"updates/s at {w}x{h}, one env", statistics.median(rates)))
-        b = 4
-        mapper = SemanticMapper(sensor, batch_size=b)
-        for e in range(b):
-            mapper.reset(tuple(poses[0, :2]), env=e)
-        t = time.perf_counter()
-        calls = max(n // b, 5)
-        for k in range(calls):
-            idx = [(k * b + e) % len(poses) for e in range(b)]
-            mapper.update_batch(frames.depth[idx], frames.semantic[idx], frames.poses[idx])
-        rows.append((f"updates/s at {w}x{h}, batch of {b} (per env)", calls * b / (time.perf_counter() - t)))
+            rows.append((f"updates/s at {w}x{h}, one env, revisiting", n / (time.perf_counter() - t)))
     return rows
 
 

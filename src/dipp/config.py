@@ -248,12 +248,12 @@ class MapperConfig:
     # metres of solid behind every obstacle point: the cell this far further along its ray is marked too
     # (the scene format's walls are 0.1 m thick; 0 marks the hit's cell only)
     obstacle_depth: float = 0.05
-    # Pockets (see dipp.mapping.mapper): non-obstacle regions the agent can never enter, sealed off from
-    # its trail by obstacles and by gaps narrower than its body, are the inside of furniture and are
-    # filled as obstacle, when no larger than pocket_max_area and nearly without seen floor.
+    # Pockets (see dipp.mapping.mapper): free regions enclosed by obstacles (openings narrower than
+    # pocket_seal_width count as closed), away from the trail, are the inside of furniture and are
+    # filled as obstacle when no larger than pocket_max_area and nearly without seen floor.
     fill_pockets: bool = True
     pocket_max_area: float = 3.0  # m²; never fill more at once (a room is larger, and has doors)
-    pocket_agent_radius: float = TaskConfig.agent_radius  # m; gaps narrower than 2 x this are sealed
+    pocket_seal_width: float = 0.25  # m; narrower openings count as closed (as obstacle_bridge: < 0.36 m agent)
     pocket_max_floor_fraction: float = 0.05  # a region with more of its cells seen as floor is floor
     pocket_window_margin: float = 2.0  # m; pockets are looked for this far around an update's obstacle points
 
@@ -264,7 +264,7 @@ class MapperConfig:
             raise ValueError("MapperConfig.location_radius_cells must be >= 0")
         if self.trail_max_gap < 0 or self.obstacle_bridge < 0:
             raise ValueError("MapperConfig.trail_max_gap and obstacle_bridge must be >= 0")
-        for name in ("obstacle_depth", "pocket_max_area", "pocket_agent_radius", "pocket_window_margin"):
+        for name in ("obstacle_depth", "pocket_max_area", "pocket_seal_width", "pocket_window_margin"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"MapperConfig.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.pocket_max_floor_fraction <= 1:

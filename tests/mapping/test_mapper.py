@@ -34,18 +34,25 @@ def test_wall_ahead_is_an_obstacle_line_with_explored_floor_before_it():
     assert smap.data.shape == (NUM_MAP_CHANNELS, 480, 480) and smap.data.dtype == np.uint8
     assert smap.spec.resolution == 0.05 and smap.spec.origin == (-12.0, -12.0)
     obs = world_xy(smap, smap.obstacle)
-    # Every obstacle cell is the wall's: x in [3.0, 3.05), |y| within the field of view.
-    assert len(obs) > 80
-    assert np.allclose(obs[:, 0], 3.025)
+    # Every obstacle cell is the wall's: its face, x in [3.0, 3.05), |y| within the field of view, and
+    # behind it the solid the face belongs to (MapperConfig.obstacle_depth: 5 cm further along the ray,
+    # the next cell where the ray meets the wall steeply enough).
+    face = np.isclose(obs[:, 0], 3.025)
+    assert face.sum() > 80 and np.all(face | np.isclose(obs[:, 0], 3.075))
+    assert np.isclose(obs[:, 0], 3.075).sum() > 40
     half = 3.0 * math.tan(math.radians(SENSOR.hfov_deg / 2))
-    assert obs[:, 1].min() == pytest.approx(-half, abs=0.1) and obs[:, 1].max() == pytest.approx(half, abs=0.1)
-    # The tv channel is exactly the wall's obstacle cells; no other category is marked.
-    assert np.array_equal(smap.category("tv"), smap.obstacle)
+    assert obs[face, 1].min() == pytest.approx(-half, abs=0.1) and obs[face, 1].max() == pytest.approx(half, abs=0.1)
+    thin = SemanticMapper(SENSOR, cfg=MapperConfig(obstacle_depth=0.0)).update(depth, sem, (0.0, 0.0, 0.0))
+    assert np.allclose(world_xy(thin, thin.obstacle)[:, 0], 3.025)  # without it: the face only
+    # The tv channel is exactly the wall's face cells; no other category is marked.
+    assert np.array_equal(smap.category("tv"), thin.obstacle)
     cats = smap.data[category_channel(0):]
     assert cats.sum() == smap.category("tv").sum()
-    # Explored: the wedge before the wall, including the blind zone at the agent's feet, nothing behind.
+    # Explored: the wedge before the wall, including the blind zone at the agent's feet, the wall (its
+    # face and the solid behind it), nothing behind.
     ex = world_xy(smap, smap.explored)
-    assert ex[:, 0].max() < 3.05 and ex[:, 0].min() > -0.1
+    assert ex[:, 0].max() < 3.1 and ex[:, 0].min() > -0.1
+    assert np.all(world_xy(smap, smap.explored & ~smap.obstacle)[:, 0] < 3.05)
     r, c = smap.spec.world_to_cell((0.5, 0.0))
     assert smap.explored[r, c]  # 0.5 m ahead: below the camera's lowest ray, explored by carving
     r, c = smap.spec.world_to_cell((2.5, 1.5))
@@ -56,7 +63,8 @@ def test_yaw_rotates_the_observation():
     depth, sem = floor_and_wall(2.0, SENSOR)
     smap = SemanticMapper(SENSOR).update(depth, sem, (1.0, -1.0, math.pi / 2))
     obs = world_xy(smap, smap.obstacle)
-    assert np.allclose(obs[:, 1], 1.025)  # 2 m north of y = -1
+    assert np.all(np.isclose(obs[:, 1], 1.025) | np.isclose(obs[:, 1], 1.075))  # 2 m north of y = -1, and behind
+    assert np.isclose(obs[:, 1], 1.025).sum() > 60
 
 
 def test_carving_explores_the_blind_zone_and_open_floor_to_max_depth():

@@ -6,11 +6,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy import ndimage
+from shapely.geometry import LineString
 
-from dipp.categories import CH_EXPLORED
-from dipp.config import TaskConfig
+from dipp.categories import CH_EXPLORED, CH_OBSTACLE
+from dipp.config import MapperConfig, TaskConfig
 from dipp.mapping import SemanticMap
 from dipp.mapping.quality import (
+    _to_scene,
     category_precision,
     category_recall,
     drifted_poses,
@@ -23,9 +26,9 @@ from dipp.mapping.quality import (
     scan_visibility,
     tolerant_scores,
 )
-from dipp.sim.grid import scene_grids, transfer
+from dipp.sim.grid import rasterize_polygon, scene_grids, transfer
 from dipp.sim.procgen import generate_house
-from dipp.sim.scene import load_scene
+from dipp.sim.scene import door_gap, load_scene
 from tests.conftest import EXAMPLE_SCENE
 
 HOUSE_SEEDS = (0, 1, 2)
@@ -66,11 +69,34 @@ def test_example_flat_scan_meets_the_issue_figures(example):
 
 def test_generated_houses_scan_meets_the_issue_figures(houses):
     for scene, grids, _, visible, smap in houses:
-        # The obstacle IoU against whole footprints is bounded by what a camera at 0.88 m sees: the
-        # inside of furniture taller than it, or topped within a few cm below it, is never observed.
-        # On generated houses that bound sits near the issue's 0.75 (see benchmarks/bench_mapping.py),
-        # so the test holds each house to 0.7 and checks precision and walls separately above.
-        check_figures(evaluate_map(smap, grids, scene, visible), min_obstacle_iou=0.7)
+        # A camera at 0.88 m never sees the inside of furniture taller than it or topped near its
+        # height; the pocket fill (mapper doc) makes the enclosed ones obstacle, whole footprints.
+        check_figures(evaluate_map(smap, grids, scene, visible), min_obstacle_iou=0.75)
+
+
+def test_pocket_fill_closes_no_doorway_and_fills_no_navigable_space(example, houses):
+    for scene, grids, frames, _, smap in [example, *houses]:
+        plain = map_scan(scene, frames, cfg=MapperConfig(fill_pockets=False))
+        on, off = (_to_scene(m.data[CH_OBSTACLE], m, grids)[0] for m in (smap, plain))
+        filled = on & ~off
+        assert filled.sum() > 300, scene.name  # the rule does something on every scan
+        assert not (filled & grids.navigable).any(), scene.name
+        for door in scene.doors:  # the gap's middle (0.15 m off either jamb), through the wall's thickness
+            gap = door_gap(scene, door)
+            middle = gap.interpolate(0.15).coords[0], gap.interpolate(gap.length - 0.15).coords[0]
+            band = LineString(middle).buffer(scene.wall_thickness / 2 + 0.05, cap_style="flat")
+            cells = rasterize_polygon(grids.spec, np.asarray(band.exterior.coords))
+            assert cells.sum() > 20 and not (on & cells).any(), (scene.name, door)
+    # With odometry drift, walls and faces are mapped twice, askew: a door can narrow below the seal,
+    # and phantom lines enclose some real floor (here 0.74 m²), which the fill then takes for a pocket;
+    # never a navigable area as large as the pocket limit.
+    scene, grids, frames, _, _ = example
+    drift = drifted_poses(frames.poses, np.random.default_rng(7))
+    noisy, noisy_plain = (map_scan(scene, frames, drift, cfg=c) for c in (None, MapperConfig(fill_pockets=False)))
+    filled = _to_scene(noisy.obstacle & ~noisy_plain.obstacle, noisy, grids)[0]
+    sizes = np.bincount(ndimage.label(filled & grids.navigable, np.ones((3, 3), bool))[0].ravel())[1:]
+    limit = MapperConfig().pocket_max_area / grids.spec.resolution ** 2
+    assert sizes.max(initial=0) < limit
 
 
 def test_odometry_drift_degrades_the_map(example):

@@ -32,9 +32,42 @@ What marks what, per update:
   floor behind furniture lower than the camera (a ray passed over it), as SemExp's whole-column
   projection does, but not behind taller things. A no-hit pixel (depth == max_depth) counts as free
   up to max_depth along its ray;
+- solid behind a surface: every obstacle point of a steep surface also marks (obstacle and explored)
+  the cell ``MapperConfig.obstacle_depth`` (0.05 m, one cell) further along its ray. A point is the
+  face of something solid; the scene format's walls are 0.1 m thick and furniture is boxes, so the
+  cell behind a face is matter too (a ray crosses at least 0.05 m of a solid 0.05 m thick, whatever
+  its angle). Steep: the point and its image neighbour above or below, both in the band, differ more
+  in height than in horizontal range; the top of a table is not steep, and behind its far edge there
+  is air. The mark only ever goes away from the camera, never into the free space before the face;
 - current_location: a (2r+1)² square at the pose (cleared each update); past_locations: the same
   squares, accumulated, joined by straight lines between consecutive poses closer than
-  ``trail_max_gap``.
+  ``trail_max_gap``;
+- pockets (``MapperConfig.fill_pockets``): after the marks above, a free region enclosed by
+  obstacle cells, which the agent can therefore never reach, is solid: it is filled (obstacle and
+  explored). A camera at 0.88 m sees only the faces of furniture taller than itself (wardrobes,
+  fridges) or topped near its height (counters, sinks, ovens at 0.86-0.92 m; couches, whose tops it
+  grazes): the map gets the outline and an empty inside, and no later view fills it, since the floor
+  under furniture is never in sight. Furniture against a wall is enclosed by its seen front and sides
+  and the wall. SemExp-style maps treat such unreachable enclosed pockets as obstacle too, and it is
+  what a person drawing the plan from these views would do. The rule: a square probe of
+  ``pocket_seal_width`` (0.25 m, 5 cells; as ``obstacle_bridge``, below the agent's 0.36 m diameter)
+  may stand wherever it covers no obstacle cell (unknown cells count as free: nothing unexplored is
+  ever assumed closed), and it reaches the cells it covers from every stand connected (8-neighbours)
+  to the agent's trail (past_locations). A 4-connected free region it cannot reach is a pocket when it
+  has at most ``pocket_max_area`` (3 m²: the size of a couch or a kitchen run; a room is larger, and
+  rooms are joined by doors anyway), no trail cell, and at most ``pocket_max_floor_fraction`` (5%) of
+  its cells with a floor point (where floor was seen it is floor, not furniture). So openings narrower
+  than the probe count as closed (the 3 cm between a piece and the wall, the holes of a face seen at a
+  grazing angle; niches that narrow are filled too: the agent cannot enter them either), while a
+  doorway, at least 0.6 m, always lets the probe through: a doorway is never closed, and a room is
+  never filled. On the scans of tests/mapping/test_quality.py no door gap and no navigable cell of the
+  complete map is filled. With drifting poses, walls and faces are mapped twice and askew: a door gap
+  can narrow below the probe, and phantom lines can enclose real floor; the fill follows that map
+  (a door so narrowed was already closed to a planner). The search is local: an update that adds
+  obstacle cells looks at a window reaching ``pocket_window_margin`` (2 m) beyond its obstacle
+  points, all a new seal can close; the window's edge counts as reachable, so a pocket is filled once
+  it lies closed inside one update's window. Filled cells are obstacle marks like any other (max
+  fusion: they stay).
 
 The mapper trusts the pose it is given (true or drifting odometry). A pose outside the map raises
 MapBoundsError, or with ``on_exit="recentre"`` moves the map's window to centre on the pose (cells
@@ -50,6 +83,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy import ndimage
 from skimage.draw import line as draw_line
 
 from dipp.categories import (
@@ -73,6 +107,57 @@ MAP_FORMAT = "dipp-map/1"
 # than the free cell in front of it (walls and boxes aligned with the grid would otherwise split
 # between the two by rounding).
 POINT_PUSH = 0.2
+_EIGHT = np.ones((3, 3), dtype=bool)
+_FOUR = ndimage.generate_binary_structure(2, 1)
+
+
+def find_pockets(obstacle: np.ndarray, floor: np.ndarray, trail: np.ndarray, probe: int,
+                 max_cells: int, max_floor_fraction: float = 0.0) -> np.ndarray:
+    """The pockets of a window of a map (boolean (rows, cols) masks), see the module doc: 4-connected
+    free regions that a square probe of ``probe`` cells a side (odd; see seal_cells) cannot enter from
+    the trail or from the window's edge (so only regions closed inside the window count), with at most
+    ``max_cells`` cells, no trail cell and at most ``max_floor_fraction`` of their cells in ``floor``
+    (where a floor point was seen)."""
+    obstacle, floor, trail = (np.asarray(a, dtype=bool) for a in (obstacle, floor, trail))
+    if obstacle.ndim != 2 or obstacle.shape != floor.shape or obstacle.shape != trail.shape:
+        raise ValueError(f"obstacle {obstacle.shape}, floor {floor.shape} and trail {trail.shape} must be "
+                         "equal 2-D shapes")
+    if probe < 1 or probe % 2 == 0:
+        raise ValueError(f"probe must be a positive odd number of cells, got {probe}")
+    out = np.zeros(obstacle.shape, dtype=bool)
+    if obstacle.size == 0 or not obstacle.any():
+        return out
+    free = ~obstacle
+    # Where the probe's centre may stand (beyond the window counts as free), and what it covers from
+    # the centres connected to the window's edge or to the trail.
+    centres = ndimage.minimum_filter(free.view(np.uint8), size=probe, mode="constant", cval=1).view(bool)
+    lab, n = ndimage.label(centres, structure=_EIGHT)
+    if n:
+        seed = np.zeros(n + 1, dtype=bool)
+        for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1], lab[trail]):
+            seed[edge] = True
+        seed[0] = False
+        reach = ndimage.maximum_filter(seed[lab].view(np.uint8), size=probe, mode="constant", cval=0)
+        unreachable = free & ~reach.view(bool)
+    else:
+        unreachable = free
+    lab, n = ndimage.label(unreachable, structure=_FOUR)
+    if n == 0:
+        return out
+    size = np.bincount(lab.ravel(), minlength=n + 1)
+    bad = size > max_cells
+    bad[0] = True
+    for edge in (lab[0], lab[-1], lab[:, 0], lab[:, -1], lab[trail]):
+        bad[edge] = True
+    bad |= np.bincount(lab[floor], minlength=n + 1) > max_floor_fraction * size
+    return ~bad[lab]
+
+
+def seal_cells(width: float, resolution: float) -> int:
+    """The probe side (cells, odd) that seals openings narrower than ``width`` metres: round(width /
+    resolution), made odd upwards (0.25 m at 5 cm: 5 cells, so openings of up to 4 cells = 0.2 m)."""
+    cells = max(1, round(width / resolution))
+    return cells if cells % 2 else cells + 1
 
 
 class MapBoundsError(ValueError):
@@ -158,6 +243,7 @@ class _Camera:
     yn: np.ndarray  # (H, 1) y / z of each row's rays
     col_scale: np.ndarray  # (W,) sqrt(1 + xn²): horizontal range = depth * col_scale
     push: np.ndarray  # (W,) depth increment that moves a point POINT_PUSH further on the floor plane
+    deep: np.ndarray  # (W,) depth increment that moves a point MapperConfig.obstacle_depth further
     max_range: float  # farthest horizontal range of any point (m)
     ray_lo: np.ndarray  # (R,) image column left of each carving ray
     ray_hi: np.ndarray  # (R,) image column right of it
@@ -167,7 +253,7 @@ class _Camera:
     left: np.ndarray  # (R * K,) leftward offsets, in cells
 
 
-def _camera(height: int, width: int, sensor: SensorConfig, resolution: float) -> _Camera:
+def _camera(height: int, width: int, sensor: SensorConfig, resolution: float, obstacle_depth: float) -> _Camera:
     intr = camera_intrinsics(width, height, sensor.hfov_deg)
     xn2d, yn2d = normalised_rays(height, width, intr)
     xn, yn = xn2d[0].copy(), yn2d[:, :1].copy()
@@ -199,7 +285,8 @@ def _camera(height: int, width: int, sensor: SensorConfig, resolution: float) ->
     fwd = (norm[:, None] * radius[None, :]) / resolution
     left = (-ray_xn * norm)[:, None] * radius[None, :] / resolution  # camera x points right
     push = (POINT_PUSH * resolution / col_scale).astype(np.float32)
-    return _Camera(xn, yn, col_scale.astype(np.float32), push, max_range, ray_lo, ray_hi, radius, first,
+    deep = (obstacle_depth / col_scale).astype(np.float32)
+    return _Camera(xn, yn, col_scale.astype(np.float32), push, deep, max_range, ray_lo, ray_hi, radius, first,
                    fwd.astype(np.float32).ravel(), left.astype(np.float32).ravel())
 
 
@@ -224,6 +311,8 @@ class SemanticMapper:
         self.batch_size = batch_size
         n = self.grid.map_size_cells
         self._data = np.zeros((batch_size, NUM_MAP_CHANNELS, n, n), dtype=np.uint8)
+        # Cells where a floor point (below the obstacle band) was seen: evidence against a pocket.
+        self._floor = np.zeros((batch_size, n, n), dtype=np.uint8)
         self._maps: list[SemanticMap | None] = [None] * batch_size
         self._cameras: dict[tuple[int, int], _Camera] = {}
         self.band = (self.grid.obstacle_min_height,
@@ -236,6 +325,7 @@ class SemanticMapper:
         envs = range(self.batch_size) if env is None else [self._check_env(env)]
         for b in envs:
             self._data[b] = 0
+            self._floor[b] = 0
             self._maps[b] = None
             if start_xy is not None:
                 self._maps[b] = self._new_map(b, start_xy)
@@ -287,9 +377,11 @@ class SemanticMapper:
         depth, semantic, poses, env_idx = self._validate(depth, semantic, poses, envs)
         for k, b in enumerate(env_idx):
             self._place(b, poses[k])
-        self._fuse(depth, semantic, poses, env_idx)
+        boxes = self._fuse(depth, semantic, poses, env_idx)
         for k, b in enumerate(env_idx):
             self._mark_location(b, poses[k])
+            if self.cfg.fill_pockets and boxes[k] is not None:
+                self._fill_pockets(b, boxes[k])
         return [self._maps[b] for b in env_idx]  # type: ignore[misc]
 
     def _validate(self, depth, semantic, poses, envs):
@@ -341,15 +433,19 @@ class SemanticMapper:
                 "use a larger GridConfig.map_size_cells or MapperConfig(on_exit='recentre')")
         new = GridSpec.centred((float(pose[0]), float(pose[1])), m.spec.resolution, m.spec.shape[0])
         self._data[b] = transfer(self._data[b], m.spec, new)
+        self._floor[b] = transfer(self._floor[b], m.spec, new)
         m.spec = new
 
     def _camera_for(self, h: int, w: int) -> _Camera:
         cam = self._cameras.get((h, w))
         if cam is None:
-            cam = self._cameras[(h, w)] = _camera(h, w, self.sensor, self.grid.resolution)
+            cam = self._cameras[(h, w)] = _camera(h, w, self.sensor, self.grid.resolution, self.cfg.obstacle_depth)
         return cam
 
-    def _fuse(self, depth: np.ndarray, semantic: np.ndarray | None, poses: np.ndarray, env_idx: list[int]) -> None:
+    def _fuse(self, depth: np.ndarray, semantic: np.ndarray | None, poses: np.ndarray,
+              env_idx: list[int]) -> list[tuple[int, int, int, int] | None]:
+        """Mark one observation per environment; returns, per row, the cell box (r0, r1, c0, c1) of its
+        obstacle points where they added obstacle cells, or None (no new cell: no pocket can close)."""
         nb, h, w = depth.shape
         cam = self._camera_for(h, w)
         n = self.grid.map_size_cells
@@ -366,7 +462,7 @@ class SemanticMapper:
         base = (np.asarray(env_idx, dtype=itype) * itype(NUM_MAP_CHANNELS * hw)).reshape(nb, 1, 1)
         # Every point lies within max_range of its camera: when all cameras are that far from the
         # map's edges, no point can fall outside and the bounds test is skipped.
-        reach = cam.max_range / res + 2
+        reach = (cam.max_range + self.cfg.obstacle_depth) / res + 2
         all_inside = bool(np.all((off_c > reach) & (off_c < n - reach) & (off_r > reach) & (off_r < n - reach)))
 
         z = np.float32(self.sensor.camera_height) - depth * cam.yn  # world height
@@ -400,8 +496,60 @@ class SemanticMapper:
         cell += base
         flat = self._data.reshape(-1)
         flat[cell[hit_px] + itype(CH_EXPLORED * hw)] = 1
+        floor_idx = cell[hit_px & (z < band_lo)]
+        if nb == 1:  # cell = env * C * hw + row * n + col; the floor grids are env * hw + row * n + col
+            floor_idx -= itype(env_idx[0] * (NUM_MAP_CHANNELS - 1) * hw)
+        else:
+            per_env = itype(NUM_MAP_CHANNELS * hw)
+            floor_idx = (floor_idx // per_env) * itype(hw) + floor_idx % per_env
+        self._floor.reshape(-1)[floor_idx] = 1
         in_band = hit_px & (z >= band_lo) & low
+        # Each environment's box of obstacle points (and of the solid behind them), and how many obstacle
+        # cells it holds before this update: a pocket can only close where one is added.
+        boxes: list[tuple[int, int, int, int] | None] = [None] * nb
+        before = [0] * nb
+        grow = 2 + math.ceil(self.cfg.obstacle_depth / res)
+        for k in range(nb):
+            sel = in_band[k]
+            if sel.any():
+                rr, cc = rowf[k][sel], colf[k][sel]
+                box = (max(math.floor(rr.min()) - grow, 0), min(math.floor(rr.max()) + grow + 1, n),
+                       max(math.floor(cc.min()) - grow, 0), min(math.floor(cc.max()) + grow + 1, n))
+                boxes[k] = box
+                before[k] = np.count_nonzero(self._data[env_idx[k], CH_OBSTACLE, box[0]:box[1], box[2]:box[3]])
         flat[cell[in_band] + itype(CH_OBSTACLE * hw)] = 1
+        if self.cfg.obstacle_depth > 0:  # the solid behind each obstacle point (module doc)
+            # Only points of steep surfaces (faces, not the tops of furniture: behind a top's far edge
+            # there is air): a pixel and the one below it in band, whose points differ more in height
+            # than in horizontal range. (The lower one's cell behind is the same or the next pair's.)
+            face = np.zeros_like(in_band)
+            pair = face[:, :-1]
+            np.logical_and(in_band[:, 1:], in_band[:, :-1], out=pair)
+            d_range = np.diff(depth * cam.col_scale, axis=1)
+            d_height = np.diff(z, axis=1)
+            pair &= np.abs(d_range, out=d_range) < np.abs(d_height, out=d_height)
+            # One pixel per cell of each image column suffices: a face's pixels in one column share
+            # their range, so all of them that share a cell share the cell behind it too.
+            face[:, 1:] &= ~face[:, :-1] | (cell[:, 1:] != cell[:, :-1])
+            px = np.flatnonzero(face)
+            # The offset to the cell behind depends on the environment and the image column only.
+            k, j = px // (h * w), px % w
+            dcol = (cos * cam.deep + sin * (cam.deep * cam.xn)).reshape(nb, w)
+            drow = (sin * cam.deep - cos * (cam.deep * cam.xn)).reshape(nb, w)
+            cf = colf.reshape(-1)[px]
+            cf += dcol[k, j]
+            rf = rowf.reshape(-1)[px]
+            rf += drow[k, j]
+            c2 = np.floor(cf).astype(itype)
+            idx = np.floor(rf).astype(itype)
+            if not all_inside:
+                ok = (c2 >= 0) & (c2 < n) & (idx >= 0) & (idx < n)
+                c2, idx, k = c2[ok], idx[ok], k[ok]
+            idx *= itype(n)
+            idx += c2
+            idx += base.reshape(-1)[k]
+            flat[idx + itype(CH_OBSTACLE * hw)] = 1
+            flat[idx + itype(CH_EXPLORED * hw)] = 1
         if self.cfg.obstacle_bridge > 0:
             for axis in (1, 2):  # neighbours in a column, then in a row
                 idx = self._bridge(colf, rowf, in_band, base, axis, itype)
@@ -424,6 +572,11 @@ class SemanticMapper:
             for k in range(nb):  # per environment: scalars beat per-sample gathers here
                 self._carve(flat, cam, ray_range[k], float(cos[k, 0, 0]), float(sin[k, 0, 0]),
                             float(off_c[k, 0, 0]), float(off_r[k, 0, 0]), int(base[k, 0, 0]), all_inside, itype)
+        for k, box in enumerate(boxes):
+            if box is not None and before[k] == np.count_nonzero(
+                    self._data[env_idx[k], CH_OBSTACLE, box[0]:box[1], box[2]:box[3]]):
+                boxes[k] = None  # nothing new: no pocket can have closed
+        return boxes
 
     def _bridge(self, colf, rowf, ok, base, axis: int, itype) -> np.ndarray:
         """Map cells between neighbouring pixels (along ``axis`` of (B, H, W)) whose points are both
@@ -486,6 +639,23 @@ class SemanticMapper:
         idx += col
         idx += itype(base + CH_EXPLORED * n * n)
         flat[idx if inside is None else idx[inside]] = 1
+
+    def _fill_pockets(self, b: int, box: tuple[int, int, int, int]) -> None:
+        """Fill the pockets (module doc) of environment b's map in a window around ``box``."""
+        n, res = self.grid.map_size_cells, self.grid.resolution
+        margin = math.ceil(self.cfg.pocket_window_margin / res)
+        r0, r1 = max(box[0] - margin, 0), min(box[1] + margin, n)
+        c0, c1 = max(box[2] - margin, 0), min(box[3] + margin, n)
+        if r1 <= r0 or c1 <= c0:
+            return
+        data = self._data[b]
+        obstacle = data[CH_OBSTACLE, r0:r1, c0:c1]
+        pockets = find_pockets(obstacle.view(bool), self._floor[b, r0:r1, c0:c1].view(bool),
+                               data[CH_PAST, r0:r1, c0:c1].view(bool), seal_cells(self.cfg.pocket_seal_width, res),
+                               round(self.cfg.pocket_max_area / (res * res)), self.cfg.pocket_max_floor_fraction)
+        if pockets.any():
+            obstacle[pockets] = 1
+            data[CH_EXPLORED, r0:r1, c0:c1][pockets] = 1
 
     def _mark_location(self, b: int, pose: np.ndarray) -> None:
         m = self._maps[b]
