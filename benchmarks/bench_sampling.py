@@ -46,8 +46,9 @@ def load_pairs(data: str | None, n: int, size: int, seed: int) -> list[dict]:
     else:
         from dipp.data.dataset import PairDataset
 
-        ds = PairDataset(Path(data))
-    items = [ds[i] for i in range(min(n, len(ds)))]
+        ds = PairDataset(Path(data), split="val", augment=False)  # held-out scenes, as stored
+    # spread over the split (consecutive pairs share a snapshot and differ only in the goal)
+    items = [ds[int(i)] for i in np.unique(np.linspace(0, len(ds) - 1, min(n, len(ds))).round())]
     for it in items:
         if "nodes" not in it:
             raise SystemExit(f"{data}: pairs carry no 'nodes' (N x 2 target cells); Node Recall needs them")
