@@ -2,21 +2,38 @@
 
 An agent sees only what Habitat's ObjectNav agent sees: the observation dict of ObjectNavEnv
 (rgb, depth, semantic, instance, pose, objectgoal) and, at reset, the episode's start position (to
-place its map) and goal. ``reset(episode)`` then ``act(observation) -> action`` each step.
+place its map) and goal. ``reset(episode)`` then ``act(observation) -> action`` each step;
+``diagnostics()`` returns what the evaluation records beside the metrics.
+
+``MapAgent`` is the part of every agent here that is not the choice of where to go: the semantic
+mapper, the FMM local planner, collision detection from the pose and the stop rule. Once the goal
+category is on the map every agent goes to it alike. It STOPs when the local planner finds it
+within the stop distance of the goal's map cells, or when the goal is in view closer than that
+(``visible_goal_distance``): the map-based distance cannot cross the furniture a goal stands on (a
+tv on a cabinet is ringed by the cabinet's obstacle cells), while success is measured through
+furniture; a goal pixel in view is joined to the camera by a free straight line at camera height,
+which no wall crosses, so its horizontal distance bounds the geodesic one from above.
+
+Time per stage (seconds) is kept for every step: ``mapping`` (the mapper update), ``local`` (the
+local planner), and whatever stages a subclass times with ``self.stage(name)``.
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 
 from dipp.categories import GOAL_CATEGORIES, category_index
-from dipp.config import MapperConfig, PlannerConfig, SimConfig
+from dipp.config import MapperConfig, PlannerConfig, SensorConfig, SimConfig
 from dipp.mapping.mapper import SemanticMap, SemanticMapper
-from dipp.planning.fmm_local import MOVE_FORWARD, FMMLocalPlanner
+from dipp.mapping.projection import camera_intrinsics
+from dipp.planning.fmm_local import MOVE_FORWARD, STOP, FMMLocalPlanner, LocalPlan
 from dipp.sim.episodes import Episode
 from dipp.sim.grid import GridSpec
 
@@ -39,11 +56,54 @@ class AgentConfig:
     mapper: MapperConfig = field(default_factory=MapperConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     collision_move_m: float = 0.05  # a forward move that advanced less than this collided (SemExp)
+    # STOP when at least this many goal pixels in view are within the stop distance (0 disables)
+    visible_stop_pixels: int = 20
+
+
+class StageTimes:
+    """Wall time per stage: totals over the episode, and the stages of the current step."""
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = {}
+        self.count: dict[str, int] = {}
+        self.step: dict[str, float] = {}
+
+    def add(self, name: str, seconds: float) -> None:
+        self.total[name] = self.total.get(name, 0.0) + seconds
+        self.count[name] = self.count.get(name, 0) + 1
+        self.step[name] = self.step.get(name, 0.0) + seconds
+
+    def summary(self) -> dict[str, dict[str, float]]:
+        """{stage: {"total_s", "calls", "mean_ms"}}, JSON-ready."""
+        return {k: {"total_s": round(v, 6), "calls": self.count[k], "mean_ms": round(1000 * v / self.count[k], 3)}
+                for k, v in sorted(self.total.items())}
+
+
+def visible_goal_distance(depth: np.ndarray, semantic: np.ndarray, goal_category: int, sensor: SensorConfig,
+                          min_pixels: int = 1) -> float:
+    """Horizontal distance (m) from the camera to the ``min_pixels``-th nearest pixel of the goal
+    category in view with a depth reading (depth < max_depth; a clipped near reading counts at
+    min_depth, which errs on the far side only if the surface is nearer still); inf when fewer
+    pixels show it."""
+    depth, semantic = np.asarray(depth), np.asarray(semantic)
+    if depth.shape != semantic.shape or depth.ndim != 2:
+        raise ValueError(f"depth {depth.shape} and semantic {semantic.shape} must be equal (H, W) images")
+    if min_pixels < 1:
+        raise ValueError(f"min_pixels must be >= 1, got {min_pixels}")
+    hit = (semantic == goal_category) & (depth < sensor.max_depth)
+    if np.count_nonzero(hit) < min_pixels:
+        return math.inf
+    h, w = depth.shape
+    fx, _, cx, _ = camera_intrinsics(w, h, sensor.hfov_deg)
+    xn = (np.arange(w) - cx) / fx  # x / z of each column: horizontal range = z * sqrt(1 + xn²)
+    rows, cols = np.nonzero(hit)
+    ranges = depth[rows, cols] * np.sqrt(1.0 + xn[cols] ** 2)
+    return float(np.partition(ranges, min_pixels - 1)[min_pixels - 1])
 
 
 class MapAgent:
-    """Mapper + FMM local planner + collision detection from the pose: the part of every agent here
-    that is not the choice of where to go. Subclasses implement ``choose_target``."""
+    """Mapper + FMM local planner + collision detection from the pose + the stop rule. Subclasses
+    implement ``choose_target``."""
 
     name = "map-agent"
 
@@ -53,6 +113,8 @@ class MapAgent:
         self.mapper = SemanticMapper(s.sensor, s.grid, self.cfg.mapper)
         self.local: FMMLocalPlanner | None = None
         self.episode: Episode | None = None
+        self.times = StageTimes()
+        self.step_log: list[dict[str, float]] = []
 
     # --------------------------------------------------------------------------------------- API
     def reset(self, episode: Episode) -> None:
@@ -67,31 +129,46 @@ class MapAgent:
         self.last_action: int | None = None
         self.last_pose: np.ndarray | None = None
         self.trajectory: list[tuple[float, float]] = []
-        self.last_plan = None
+        self.last_plan: LocalPlan | None = None
+        self.stop_reason: str | None = None
+        self.times = StageTimes()
+        self.step_log = []
         self.on_reset()
 
     def act(self, observation: dict[str, Any]) -> int:
         if self.episode is None or self.local is None:
             raise RuntimeError("call reset(episode) before act()")
+        self.times.step = {}
         pose = np.asarray(observation["pose"], dtype=float)
         self._detect_collision(pose)
-        smap = self.mapper.update(observation["depth"], observation["semantic"], pose)
+        with self.stage("mapping"):
+            smap = self.mapper.update(observation["depth"], observation["semantic"], pose)
         self.trajectory.append((float(pose[0]), float(pose[1])))
         goal_cells = smap.category(self.goal_category).astype(bool)
         if goal_cells.any():
             # The goal is on the map: go to it and stop in its success zone (every agent alike).
-            action, plan = self.local.plan(smap.data, pose, goal_cells, stop_allowed=True)
+            with self.stage("local"):
+                action, plan = self.local.plan(smap.data, pose, goal_cells, stop_allowed=True)
+            if action == STOP:
+                self.stop_reason = "map"
         else:
             target = self.choose_target(smap, pose, observation)
-            action, plan = self.local.plan(smap.data, pose, target)
+            with self.stage("local"):
+                action, plan = self.local.plan(smap.data, pose, target)
             self.after_plan(plan)
+        if action != STOP and self._goal_in_reach(observation):
+            action, plan = STOP, _stopped(plan)
+            self.stop_reason = "view"
         self.last_plan = plan
         self.last_action, self.last_pose = int(action), pose
         self.steps += 1
+        self.step_log.append({"step": self.steps, **self.times.step})
         return int(action)
 
     def diagnostics(self) -> dict[str, Any]:
-        return {"steps": self.steps}
+        """steps, the node set for Node Recall (None: this agent places none), time per stage."""
+        return {"agent": self.name, "steps": self.steps, "nodes": None, "num_nodes": 0,
+                "stop_reason": self.stop_reason, "timing": self.times.summary()}
 
     # ---------------------------------------------------------------------------------- for subclasses
     def on_reset(self) -> None:
@@ -101,13 +178,36 @@ class MapAgent:
         """Where to go while the goal is not on the map: world (x, y) or a bool mask on the map grid."""
         raise NotImplementedError
 
-    def after_plan(self, plan) -> None:
+    def after_plan(self, plan: LocalPlan) -> None:
         pass
 
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        """Time a block as stage ``name`` (adds to the step's and the episode's totals)."""
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.times.add(name, time.perf_counter() - t0)
+
     # --------------------------------------------------------------------------------------- internal
+    def _goal_in_reach(self, observation: dict[str, Any]) -> bool:
+        n = self.cfg.visible_stop_pixels
+        if n <= 0:
+            return False
+        reach = self.cfg.sim.task.success_distance - self.cfg.planner.stop_margin_m
+        d = visible_goal_distance(observation["depth"], observation["semantic"], self.goal_category,
+                                  self.cfg.sim.sensor, n)
+        return d <= reach
+
     def _detect_collision(self, pose: np.ndarray) -> None:
         if self.last_action == MOVE_FORWARD and self.last_pose is not None:
             moved = math.hypot(pose[0] - self.last_pose[0], pose[1] - self.last_pose[1])
             if moved < self.cfg.collision_move_m:
                 assert self.local is not None
                 self.local.record_collision(pose)
+
+
+def _stopped(plan: LocalPlan) -> LocalPlan:
+    """The local plan of a step on which the agent stopped because the goal was in view and near."""
+    return LocalPlan(STOP, None, plan.distance_to_goal, plan.stop_distance, True, "stop_in_view", plan.window)

@@ -1,11 +1,31 @@
 """Frontier-Based Exploration (Yamauchi 1997), the paper's FBE baseline (Table I): go to the nearest
 frontier of the agent's own map until the goal category appears on it, then go to the goal and stop.
 Same mapper, local planner and stop rule as DIPP, so the comparison isolates the choice of where to go.
+
+The nearest frontier is chosen by geodesic distance over the space the agent's centre can occupy,
+among frontier cells that are
+- part of a frontier group of at least ``min_frontier_cells`` cells (single cells beside furniture
+  are mapping specks: the floor behind them is never seen, so they never go away);
+- farther than the local planner's reach (``subgoal_reach_m``, with a margin): a target that is
+  "reached" the moment it is chosen would be dropped and chosen again, and the agent would spin;
+- not near a target given up before. A target is given up when the agent reached it but the
+  frontier there remained (it cannot be observed from where the agent can stand), when the local
+  planner finds it unreachable or makes no progress towards it, or when the agent has not come
+  closer to it in ``stall_steps`` steps (Yamauchi's inaccessible-frontier list). When every frontier
+  is excluded the list is cleared once, so the agent retries rather than stands still.
+
+Those rules fix episodes in which the agent spun in place for hundreds of steps: the old rule took
+frontier cells 0.5 m away, which the local planner counted as reached at once (a goal cell inside the
+obstacles' dilation ring is grown to the agent), so the same frontier was dropped and re-chosen every
+step while the agent turned on the spot.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from scipy import ndimage
 
 from dipp.agents.base import AgentConfig, MapAgent
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
@@ -14,49 +34,116 @@ from dipp.mapping.frontier import frontier_mask
 from dipp.mapping.mapper import SemanticMap
 from dipp.sim.geodesic import geodesic_distance
 
+_EIGHT = np.ones((3, 3), dtype=bool)
+
 
 class FrontierAgent(MapAgent):
     name = "fbe"
 
-    def __init__(self, cfg: AgentConfig | None = None, retarget_every: int = 10, min_frontier_m: float = 0.5):
+    def __init__(self, cfg: AgentConfig | None = None, retarget_every: int = 10, min_frontier_m: float | None = None,
+                 min_frontier_cells: int = 4, give_up_radius_m: float = 0.75, stall_steps: int = 30):
         super().__init__(cfg)
-        self.retarget_every = retarget_every  # the nearest frontier is re-chosen this often (steps) ...
-        self.min_frontier_m = min_frontier_m  # ... among frontier cells at least this far from the agent
+        if retarget_every < 1 or min_frontier_cells < 1 or stall_steps < 1:
+            raise ValueError("FrontierAgent: retarget_every, min_frontier_cells and stall_steps must be >= 1")
+        if give_up_radius_m < 0:
+            raise ValueError(f"FrontierAgent: give_up_radius_m must be >= 0, got {give_up_radius_m}")
+        self.retarget_every = retarget_every  # the nearest frontier is re-chosen this often (steps)
+        # frontier cells nearer than this (geodesic) do not count: beyond the planner's reach
+        self.min_frontier_m = (self.cfg.planner.subgoal_reach_m + 0.25 if min_frontier_m is None
+                               else float(min_frontier_m))
+        self.min_frontier_cells = min_frontier_cells
+        self.give_up_radius_m = give_up_radius_m  # frontier cells this close to a given-up target are skipped
+        self.stall_steps = stall_steps  # no progress towards the target for this long: give it up
 
     def on_reset(self) -> None:
         self.target: tuple[float, float] | None = None
         self.since_target = 0
+        self.given_up: list[tuple[float, float]] = []
+        self._best_d = math.inf  # closest the agent came to the current target (local planner's metres)
+        self._since_progress = 0
 
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation):
         self.since_target += 1
         if self.target is None or self.since_target >= self.retarget_every:
-            self.target = nearest_frontier(smap, pose, self.cfg.sim.task.agent_radius, self.min_frontier_m)
-            self.since_target = 0
+            self._set_target(self.pick_frontier(smap, pose))
         if self.target is None:  # nothing left to explore: look around
             return (float(pose[0]) + np.cos(pose[2]), float(pose[1]) + np.sin(pose[2]))
         return self.target
 
+    def pick_frontier(self, smap: SemanticMap, pose: np.ndarray) -> tuple[float, float] | None:
+        """The frontier target now (the list of given-up targets is cleared once when it hides all)."""
+        kw = dict(agent_radius=self.cfg.sim.task.agent_radius, min_distance=self.min_frontier_m,
+                  min_cells=self.min_frontier_cells, clear_radius_m=self.cfg.planner.agent_clear_radius_m)
+        target = nearest_frontier(smap, pose, exclude=self.given_up, exclude_radius=self.give_up_radius_m, **kw)
+        if target is None and self.given_up:
+            self.given_up.clear()
+            target = nearest_frontier(smap, pose, **kw)
+        return target
+
+    def _set_target(self, target: tuple[float, float] | None) -> None:
+        # re-choosing (nearly) the same frontier continues its progress tracking
+        if target is None or self.target is None or math.hypot(target[0] - self.target[0],
+                                                               target[1] - self.target[1]) > 0.5:
+            self._best_d, self._since_progress = math.inf, 0
+        self.target, self.since_target = target, 0
+
     def after_plan(self, plan) -> None:
-        if plan.reached or plan.reason == "unreachable":
-            self.target = None
+        if self.target is None:
+            return
+        if plan.distance_to_goal < self._best_d - 0.05:
+            self._best_d, self._since_progress = plan.distance_to_goal, 0
+        else:
+            self._since_progress += 1
+        # reached, unreachable, no heading makes progress, or no progress for a while: give it up,
+        # so the frontier there is not chosen again (a reached one that remains is unobservable)
+        if (plan.reached or plan.reason in ("unreachable", "at_goal")
+                or self._since_progress >= self.stall_steps):
+            self.given_up.append(self.target)
+            self._set_target(None)
 
 
-def nearest_frontier(smap: SemanticMap, pose: np.ndarray, agent_radius: float,
-                     min_distance: float = 0.5) -> tuple[float, float] | None:
+def nearest_frontier(smap: SemanticMap, pose: np.ndarray, agent_radius: float, min_distance: float = 1.0,
+                     min_cells: int = 1, exclude=(), exclude_radius: float = 0.0,
+                     clear_radius_m: float = 0.1) -> tuple[float, float] | None:
     """World (x, y) of the frontier cell nearest to the agent by geodesic distance over the explored
-    free space (obstacles grown by the agent radius); None when no frontier is reachable."""
+    space its centre can occupy (obstacles grown by the agent radius; the cells within
+    ``clear_radius_m`` of the agent always count, as for the local planner), among frontier cells of
+    groups (8-connected) of at least ``min_cells``, at least ``min_distance`` away and farther than
+    ``exclude_radius`` from every point of ``exclude`` (world (x, y)); None when none is reachable."""
     spec = smap.spec
     obstacle = smap.data[CH_OBSTACLE] > 0
     explored = smap.data[CH_EXPLORED] > 0
     frontier = frontier_mask(explored, obstacle)
+    if min_cells > 1 and frontier.any():
+        labels, n = ndimage.label(frontier, structure=_EIGHT)
+        sizes = np.bincount(labels.ravel(), minlength=n + 1)
+        frontier &= sizes[labels] >= min_cells
     if not frontier.any():
         return None
     free = explored & ~dilate(obstacle, agent_radius, spec.resolution)
     agent = spec.world_to_cell(pose[:2])
+    if not spec.contains_cell(agent):
+        raise ValueError(f"nearest_frontier: the agent at {tuple(np.round(pose[:2], 2))} is outside the map")
+    # the agent's own surroundings are passable even where a mapping artefact grows an obstacle onto it
+    r = int(math.ceil(clear_radius_m / spec.resolution))
+    rr, cc = np.mgrid[-r:r + 1, -r:r + 1]
+    near = (rr ** 2 + cc ** 2) * spec.resolution ** 2 <= clear_radius_m ** 2
+    rr, cc = rr[near] + agent[0], cc[near] + agent[1]
+    ok = spec.contains_cell(np.stack([rr, cc], axis=-1))
+    free[rr[ok], cc[ok]] = True
     src = np.zeros(spec.shape, bool)
     src[agent[0], agent[1]] = True
     d = geodesic_distance(free | frontier, src, spec.resolution)
-    d = np.where(frontier & (d >= min_distance), d, np.inf)
+    allowed = frontier & (d >= min_distance)
+    exclude = np.asarray(exclude, dtype=float).reshape(-1, 2)
+    if len(exclude) and exclude_radius > 0 and allowed.any():
+        cells = np.argwhere(allowed)
+        xy = spec.cell_to_world(cells)
+        gone = np.zeros(len(cells), dtype=bool)
+        for p in exclude:
+            gone |= np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]) <= exclude_radius
+        allowed[cells[gone, 0], cells[gone, 1]] = False
+    d = np.where(allowed, d, np.inf)
     best = np.unravel_index(int(np.argmin(d)), d.shape)
     if not np.isfinite(d[best]):
         return None

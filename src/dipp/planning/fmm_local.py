@@ -9,8 +9,8 @@ Each step:
    success_distance - stop_margin of the goal), so the agent heads for the near edge of the band in
    which it may stop, not for the object itself;
 3. fast marching (skfmm) from the target over a window around the agent and the goal (the whole map
-   when the target cannot be reached inside it; the agent's own component's cell nearest the goal
-   when it cannot be reached at all);
+   when the target cannot be reached inside it; when it cannot be reached at all, the cell nearest
+   the goal of the space the agent is known to reach: explored, joined to it through explored cells);
 4. the short-term goal is the point of most progress along the best of the 12 headings the agent
    can turn to (rays of ``lookahead_m`` from its true position over traversable cells, each turn
    costing ``turn_penalty_m``, no heading whose next forward move is blocked): the fast-marching
@@ -19,12 +19,20 @@ Each step:
 6. with ``stop_allowed``, STOP as soon as the agent is within success_distance - stop_margin of the
    goal, measured by fast marching from the goal cells over the undilated free space (walls count,
    as for success; the goal cells lie inside the object, so this never underestimates by more than
-   the marching's small error and the agent's offset in its cell, which the margin covers).
+   the marching's small error and the agent's offset in its cell, which the margin covers). Given a
+   (C, H, W) map, that distance and the growth of a goal's sources run over explored free cells
+   only: the wall behind a goal is hidden by it, and an unmapped gap there is no way through.
 
 ``record_collision(pose)`` marks a strip ahead of the agent in the collision map when the environment
 reports that a forward move collided (SemExp's collision map). The marks are positions of the agent's
 centre, so unlike obstacles they are not dilated again: a mark never swallows the agent's own
-surroundings and shuts it in.
+surroundings and shuts it in. Marks are evidence of one failed move, not of a wall: when the target
+can be reached only without them (a few marks in a narrow door seal it), the collision map is
+cleared.
+
+Step 3's window is only a speed-up: when the target cannot be reached inside it (the way round
+leaves the window, e.g. through a door behind the agent) the whole map is planned on; only when the
+target cannot be reached there either does the agent settle for the window's cell nearest the goal.
 """
 
 from __future__ import annotations
@@ -35,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from dipp.categories import CH_OBSTACLE
+from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import PlannerConfig, TaskConfig
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
 from dipp.sim.geodesic import geodesic_distance
@@ -67,10 +75,12 @@ class FMMLocalPlanner:
         self.spec = spec
         self.task = task or TaskConfig()
         self.collision_map = np.zeros(spec.shape, dtype=bool)
+        self.collisions_cleared = 0  # times the collision map was dropped because it alone cut the agent off
 
     def reset(self) -> None:
         """Forget the collisions (a new episode)."""
         self.collision_map[:] = False
+        self.collisions_cleared = 0
 
     # -------------------------------------------------------------------------------- collisions
     def record_collision(self, pose) -> None:
@@ -95,6 +105,8 @@ class FMMLocalPlanner:
         goal category's channel). ``semantic_map`` is the (C, H, W) map in MAP_CHANNELS layout or a
         (H, W) obstacle mask. Returns (action, LocalPlan)."""
         obstacle = self._obstacles(semantic_map)
+        m = np.asarray(semantic_map)
+        explored = m[CH_EXPLORED] > MAP_THRESHOLD if m.ndim == 3 else None
         spec, cfg = self.spec, self.cfg
         x, y, yaw = (float(v) for v in pose)
         agent = spec.world_to_cell((x, y))
@@ -105,7 +117,7 @@ class FMMLocalPlanner:
 
         stop_d, zone = None, None
         if stop_allowed:
-            zone, stop_d = self._stop_zone(obstacle, goal_cells, agent)
+            zone, stop_d = self._stop_zone(obstacle, goal_cells, agent, explored)
             if stop_d <= self.task.success_distance - cfg.stop_margin_m:
                 return STOP, LocalPlan(STOP, None, stop_d, stop_d, True, "stop",
                                        (agent[0], agent[0] + 1, agent[1], agent[1] + 1))
@@ -115,10 +127,28 @@ class FMMLocalPlanner:
                 zone = None
 
         window = self._window(agent, goal_cells, cfg.fmm_window_margin_m)
-        dist, trav, reason = self._distance(obstacle, goal_cells, agent, window, zone)
-        if not np.isfinite(dist[agent[0] - window[0], agent[1] - window[2]]) and window != self._full():
-            window = self._full()
-            dist, trav, reason = self._distance(obstacle, goal_cells, agent, window, zone)
+        dist, trav, reason = self._distance(obstacle, goal_cells, agent, window, zone, explored)
+        if reason != "goal" and window != self._full():
+            # Not reachable inside the window: the way round may leave it (e.g. through a door
+            # behind the agent), so plan on the whole map. If the goal cannot be reached there
+            # either, keep the window's nearest cell: on the whole map the cell nearest the goal in
+            # straight line can lie behind a wall, far away.
+            full = self._distance(obstacle, goal_cells, agent, self._full(), zone, explored,
+                                  reach_only=reason != "unreachable")
+            if full[2] == "goal" or reason == "unreachable":
+                window = self._full()
+                dist, trav, reason = full
+        if reason != "goal" and self.collision_map.any():
+            # Collision marks are where the centre failed to go once, not walls: a few of them in a
+            # narrow door can seal it for good. If they alone cut the agent off, forget them.
+            marks = self.collision_map.copy()
+            self.collision_map[:] = False
+            retry = self._distance(obstacle, goal_cells, agent, window, zone, explored, reach_only=True)
+            if retry[2] == "goal":
+                dist, trav, reason = retry
+                self.collisions_cleared += 1
+            else:
+                self.collision_map[:] = marks
         r0, _, c0, _ = window
         a = (agent[0] - r0, agent[1] - c0)
         d_agent = float(dist[a])
@@ -183,9 +213,12 @@ class FMMLocalPlanner:
         c1 = min(w, max(agent[1], int(goal_cells[:, 1].max())) + m + 1)
         return r0, r1, c0, c1
 
-    def _distance(self, obstacle, goal_cells, agent, window, zone=None):
+    def _distance(self, obstacle, goal_cells, agent, window, zone=None, explored=None, reach_only=False):
         """Fast-marching distance (window-sized) over the traversable window from the goal, or from
-        the stop zone's cells (K, 2) where the agent can stand in any."""
+        the stop zone's cells (K, 2) where the agent can stand in any. When the goal cannot be reached,
+        from the agent's component's cell nearest to it (straight line); with ``explored``, of the
+        part of that component joined to the agent through explored cells. With ``reach_only`` an
+        unreachable goal returns (None, trav, "fallback_nearest") without marching."""
         r0, r1, c0, c1 = window
         res = self.spec.resolution
         radius = self.task.agent_radius + self.cfg.obstacle_inflation_m
@@ -211,6 +244,10 @@ class FMMLocalPlanner:
         elif (goal & ~trav).any():
             grow = int(math.ceil(radius / res)) + 2
             passable = ~obstacle[r0:r1, c0:c1] | goal
+            if explored is not None:
+                # only through space seen to be free: the wall behind a goal is hidden by it, and
+                # growing through that unmapped gap would join the goal to the outside of the house
+                passable &= explored[r0:r1, c0:c1] | goal
             sources |= ndimage.binary_dilation(goal & ~trav, structure=np.ones((3, 3), dtype=bool),
                                                iterations=grow, mask=passable)
         reason = "goal"
@@ -219,7 +256,20 @@ class FMMLocalPlanner:
         if labels[a] == 0 or not np.any(labels[sources] == labels[a]):
             # The goal is not reachable from the agent's component: head for the cell of that
             # component nearest (straight line) to the goal instead.
+            if reach_only and labels[a] != 0 and goal.any():
+                return None, trav, "fallback_nearest"
             own = labels == labels[a]
+            if explored is not None:
+                # Optimistic unknown space joins the agent to the far side of every wall: the cell
+                # nearest the goal there is often behind the wall the goal stands against, round
+                # the house. Prefer the space the agent is known to reach: explored cells joined to
+                # it through explored cells.
+                seen = trav & explored[r0:r1, c0:c1]
+                seen[a] = True
+                seen_labels, _ = ndimage.label(seen)
+                known = seen_labels == seen_labels[a]
+                if known.sum() > 1:
+                    own = known
             if not goal.any() or not own.any():
                 return np.full(trav.shape, np.inf), trav, "unreachable"
             to_goal = ndimage.distance_transform_edt(~goal)
@@ -282,10 +332,12 @@ class FMMLocalPlanner:
             return None  # nothing nearer the goal in reach: the agent is at the goal
         return int(rr[k]), int(cc[k])
 
-    def _stop_zone(self, obstacle: np.ndarray, goal_cells: np.ndarray, agent) -> tuple[np.ndarray, float]:
+    def _stop_zone(self, obstacle: np.ndarray, goal_cells: np.ndarray, agent,
+                   explored: np.ndarray | None = None) -> tuple[np.ndarray, float]:
         """The cells (K, 2) within success_distance - stop_margin of the goal's surface, and the agent's
         distance (m) to that surface (inf when farther than the zone's box). Distances run by fast
-        marching over the free cells, undilated: walls count, as they do for success."""
+        marching over the free cells, undilated: walls count, as they do for success; with
+        ``explored``, only over cells seen to be free (an unseen wall is no passage)."""
         res = self.spec.resolution
         thr = self.task.success_distance - self.cfg.stop_margin_m
         m = int(math.ceil(thr / res)) + 3
@@ -295,6 +347,8 @@ class FMMLocalPlanner:
         goal = np.zeros((r1 - r0, c1 - c0), dtype=bool)
         goal[goal_cells[:, 0] - r0, goal_cells[:, 1] - c0] = True
         passable = ~obstacle[r0:r1, c0:c1] | goal
+        if explored is not None:
+            passable &= explored[r0:r1, c0:c1] | goal  # not through the unseen wall behind a goal
         a = (agent[0] - r0, agent[1] - c0)
         inside = 0 <= a[0] < goal.shape[0] and 0 <= a[1] < goal.shape[1]
         if inside:

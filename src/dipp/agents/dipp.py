@@ -1,0 +1,454 @@
+"""The DIPP agents (paper Sec. IV-D): map, generate potentials, grow the persistent graph, pick a
+waypoint, drive to it with the FMM local planner.
+
+Each replanning step (``PlannerConfig.replan_every_steps`` steps after the last one, as soon as the
+subgoal is reached, or when the local planner cannot make progress towards it) runs, in order:
+
+1. traversability of the current map (free / blocked space for the graph and the planners);
+2. the potential source: (Û_topo, Û_nav) on the fields' grid (the agent map's extent at the model's
+   resolution). ``ModelPotentials`` samples Topo-Diff; ``OraclePotentials`` (privileged: it holds the
+   World) returns the ground-truth U_topo and U_nav of the COMPLETE map, in the agent map's frame and
+   pooled to the model's resolution with the model's own resize rule, which makes it an upper bound;
+3. the graph update: candidates from Û_topo (and the skeleton while coverage < tau_exp), DBSCAN
+   merge, RNG edges validated by A* (``dipp.graph``); with ``graph_dir`` the graph is loaded per
+   scene at reset and saved after every update, so it persists across episodes;
+4. the waypoint: mode "hier" (the paper's main system): the goal location from Û_nav, then the
+   next node on the graph path towards it (``HierarchicalPlanner``); mode "fusion" (Table II's
+   reactive ablation): the argmax of (1 - alpha) Û_nav + alpha Û_topo (``ReactivePlanner``).
+   Between replanning steps only the mapper and the local planner run, so the potential source
+   is called only when replanning.
+
+Where the waypoint may lie (our choices; the paper names none):
+- with ``unexplored_only`` (default), the goal estimate and the fused argmax are taken over field
+  cells that are mostly unexplored: while the goal category is not on the map, an explored cell is
+  known not to hold the goal (once it is on the map every agent goes to it directly), so an
+  explored maximum of Û_nav would send the agent to a place it has already looked at, again and
+  again;
+- a target the agent reached without the goal appearing, or could not make progress towards, is
+  given up: field cells within ``give_up_radius_m`` of it are no longer chosen. A graph node
+  subgoal that fails is skipped in favour of the goal estimate until the next replanning step.
+  When nothing is left, every cell is allowed again.
+
+``diagnostics()`` returns steps, the number of replanning steps, the graph's node positions (world
+metres, for Node Recall) and edges, and the time per stage: mapping, sampling, graph, planning,
+local (the local planner) and persist (graph file).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from dipp.agents.base import AgentConfig, MapAgent
+from dipp.config import DiffusionConfig, GraphConfig, ModelConfig, PotentialsConfig
+from dipp.graph.candidates import Traversability, extract_candidates
+from dipp.graph.topograph import TopoGraph
+from dipp.mapping.mapper import SemanticMap
+from dipp.planning.fmm_local import LocalPlan
+from dipp.planning.hierarchical import HierarchicalPlanner, goal_location, should_replan
+from dipp.planning.reactive import ReactivePlanner
+from dipp.seeding import derive_seed
+from dipp.sim.episodes import Episode
+from dipp.sim.geodesic import geodesic_distance
+from dipp.sim.grid import GridSpec, transfer
+
+MODES = ("hier", "fusion")
+SAME_TARGET_M = 0.5  # a new target this close to the old one continues its progress tracking
+
+
+# ------------------------------------------------------------------------------------ potentials
+@dataclass(frozen=True)
+class Potentials:
+    """(Û_topo, Û_nav), each (S, S) float32 in [0, 1], on ``spec``: the agent map's origin and
+    extent at S x S cells."""
+
+    u_topo: np.ndarray
+    u_nav: np.ndarray
+    spec: GridSpec
+    source: str  # "model" or "oracle"
+
+
+def field_spec(map_spec: GridSpec, size: int) -> GridSpec:
+    """The fields' grid for an agent map: same origin and extent, ``size`` x ``size`` cells."""
+    rows, cols = map_spec.shape
+    if rows != cols:
+        raise ValueError(f"field_spec: the agent map must be square, got {map_spec.shape}")
+    if size < 1:
+        raise ValueError(f"field_spec: size must be >= 1, got {size}")
+    return GridSpec(map_spec.origin, rows * map_spec.resolution / size, (size, size))
+
+
+def cell_fraction(mask: np.ndarray, map_spec: GridSpec, spec: GridSpec) -> np.ndarray:
+    """Fraction of the map cells of a bool ``mask`` (on ``map_spec``) that are set, per cell of the
+    coarser grid ``spec`` (same origin and extent; each coarse cell takes the map cells whose index
+    range it covers, rounded)."""
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != tuple(map_spec.shape):
+        raise ValueError(f"cell_fraction: mask {mask.shape} does not match its grid {map_spec.shape}")
+    integral = np.pad(mask.cumsum(0, dtype=np.int64).cumsum(1), ((1, 0), (1, 0)))
+    re = np.rint(np.arange(spec.shape[0] + 1) * mask.shape[0] / spec.shape[0]).astype(int)
+    ce = np.rint(np.arange(spec.shape[1] + 1) * mask.shape[1] / spec.shape[1]).astype(int)
+    total = (integral[re[1:]][:, ce[1:]] - integral[re[:-1]][:, ce[1:]]
+             - integral[re[1:]][:, ce[:-1]] + integral[re[:-1]][:, ce[:-1]])
+    area = np.diff(re)[:, None] * np.diff(ce)[None, :]
+    return total / np.maximum(area, 1)
+
+
+def goal_distance_map(trav: Traversability, goal_xy, factor: int) -> tuple[GridSpec, np.ndarray]:
+    """Geodesic distance (m) to ``goal_xy`` on a grid ``factor`` times coarser than the map, over the
+    blocks that are not entirely blocked (optimistic: unknown space is passable, and a door that
+    leaves some free cells stays open; a dilated wall always fills a whole block across). Returns the
+    coarse GridSpec and the distances (inf where unreachable)."""
+    from dipp.graph.astar import coarse_spec
+
+    spec = coarse_spec(trav.spec, factor)
+    passable = trav.block_fraction("blocked", factor) < 1.0 - 1e-6
+    src = np.zeros(spec.shape, dtype=bool)
+    rc = spec.world_to_cell(np.asarray(goal_xy, dtype=float))
+    if not spec.contains_cell(rc):
+        return spec, np.full(spec.shape, np.inf)
+    src[rc[0], rc[1]] = True
+    return spec, geodesic_distance(passable, src, spec.resolution)
+
+
+class PotentialSource(Protocol):
+    """Where a DIPP agent's potentials come from. ``reset`` once per episode with the agent map's
+    placement; ``predict`` at each replanning step."""
+
+    name: str
+
+    def reset(self, episode: Episode, map_spec: GridSpec) -> None: ...
+
+    def predict(self, smap: SemanticMap, goal: int) -> Potentials: ...
+
+    def settings(self) -> dict[str, Any]:
+        """What the evaluation records about this source."""
+        ...
+
+
+class ModelPotentials:
+    """Topo-Diff sampling (CFG, ``dipp.model.sample``). ``checkpoint``: a checkpoint or run directory
+    (``TopoDiff.from_pretrained``), or a loaded TopoDiff. Decision k of an episode uses the seed
+    derive_seed(seed, episode_id, k), so a rerun repeats every sample."""
+
+    name = "model"
+
+    def __init__(self, checkpoint: Any, sampler: str = "dpm++", steps: int | None = None,
+                 guidance: float | None = DiffusionConfig().guidance_scale, seed: int = 0, device: str = "cpu",
+                 weights: str = "auto"):
+        from dipp.model.sampling import SAMPLERS
+        from dipp.model.topodiff import TopoDiff
+
+        if sampler not in SAMPLERS:
+            raise ValueError(f"ModelPotentials: unknown sampler {sampler!r}; expected one of {', '.join(SAMPLERS)}")
+        if steps is not None and steps < 1:
+            raise ValueError(f"ModelPotentials: steps must be >= 1, got {steps}")
+        if isinstance(checkpoint, TopoDiff):
+            self.model = checkpoint.to(device).eval()
+            self.checkpoint = checkpoint.checkpoint_info.get("path")
+        else:
+            self.model = TopoDiff.from_pretrained(checkpoint, weights=weights, map_location=device)
+            self.checkpoint = self.model.checkpoint_info.get("path", str(checkpoint))
+        self.sampler, self.steps, self.guidance, self.seed = sampler, steps, guidance, int(seed)
+        self._episode_seed = self.seed
+        self.calls = 0
+        self._spec: GridSpec | None = None
+
+    @property
+    def config(self) -> ModelConfig:
+        return self.model.config
+
+    def reset(self, episode: Episode, map_spec: GridSpec) -> None:
+        extent = map_spec.shape[0] * map_spec.resolution
+        if not math.isclose(extent, self.config.map_extent_m, rel_tol=1e-3):
+            raise ValueError(f"ModelPotentials: the model was made for maps spanning {self.config.map_extent_m} m, "
+                             f"this agent's map spans {extent:g} m (GridConfig.map_size_cells x resolution)")
+        self._spec = field_spec(map_spec, self.config.input_size)
+        self._episode_seed = derive_seed(self.seed, episode.episode_id)
+        self.calls = 0
+
+    def predict(self, smap: SemanticMap, goal: int) -> Potentials:
+        from dipp.model.sampling import sample
+
+        if self._spec is None:
+            raise RuntimeError("ModelPotentials: call reset(episode, map_spec) first")
+        seed = derive_seed(self._episode_seed, self.calls)
+        self.calls += 1
+        u_topo, u_nav = sample(self.model, smap.as_float(), int(goal), self.sampler, self.steps, self.guidance, seed)
+        return Potentials(np.asarray(u_topo, np.float32), np.asarray(u_nav, np.float32), self._spec, "model")
+
+    def settings(self) -> dict[str, Any]:
+        return {"source": "model", "checkpoint": self.checkpoint, "sampler": self.sampler, "steps": self.steps,
+                "guidance": self.guidance, "seed": self.seed, "input_size": self.config.input_size,
+                "weights": self.model.checkpoint_info.get("weights")}
+
+
+class OraclePotentials:
+    """Privileged potentials, an upper bound on the model: the ground-truth U_topo (Eq. 3) and U_nav
+    (Eq. 4) of the COMPLETE scene (``dipp.potentials``, the training targets), transferred into the
+    agent map's frame (0 outside the scene) and pooled to ``model_cfg.input_size`` cells with the
+    model's own field resize (area averaging). It is handed the World at construction, which no
+    real agent has; an episode of another scene is refused."""
+
+    name = "oracle"
+
+    def __init__(self, world, model_cfg: ModelConfig | None = None, potentials_cfg: PotentialsConfig | None = None):
+        self.world = world
+        self.model_cfg = model_cfg or ModelConfig()
+        self.potentials_cfg = potentials_cfg or PotentialsConfig()
+        self._u_topo: np.ndarray | None = None  # scene grid, computed once per world
+        self._nodes_world: np.ndarray | None = None
+        self._u_nav: dict[str, np.ndarray] = {}
+        self._fields: Potentials | None = None
+
+    def _ensure_topo(self) -> np.ndarray:
+        """U_topo of the scene grid and the ground-truth nodes, computed once per world."""
+        if self._u_topo is None:
+            from dipp.potentials import topo_nodes, topo_potential, traversable_space
+
+            grids, cfg = self.world.grids, self.potentials_cfg
+            trav = traversable_space(grids, cfg)
+            graph = topo_nodes(trav, grids.spec.resolution, cfg)
+            self._u_topo = topo_potential(trav, graph.nodes, grids.spec.resolution, cfg.cutoff_topo)
+            self._nodes_world = graph.world(grids.spec)
+        return self._u_topo
+
+    def _scene_fields(self, category: str) -> tuple[np.ndarray, np.ndarray]:
+        from dipp.potentials import ground_truth_potentials
+
+        u_topo = self._ensure_topo()
+        if category not in self._u_nav:
+            fields = ground_truth_potentials(self.world.grids, category, list(self.world.instance_categories),
+                                             self.potentials_cfg, task=self.world.config.task, u_topo=u_topo)
+            if fields is None:
+                raise ValueError(f"OraclePotentials: {self.world.name} has no reachable {category}")
+            self._u_nav[category] = fields[1]
+        return u_topo, self._u_nav[category]
+
+    @property
+    def nodes_world(self) -> np.ndarray:
+        """The scene's ground-truth topological nodes (N, 2), world metres (for Node Recall)."""
+        self._ensure_topo()
+        assert self._nodes_world is not None
+        return self._nodes_world.copy()
+
+    def reset(self, episode: Episode, map_spec: GridSpec) -> None:
+        import torch
+
+        from dipp.model.topodiff import resize_field
+
+        scene = Path(episode.scene_id).stem
+        if scene != self.world.name and Path(episode.scene_path or "").stem != self.world.name:
+            raise ValueError(f"OraclePotentials holds the world {self.world.name!r}, episode {episode.episode_id} "
+                             f"is in scene {episode.scene_id!r}")
+        u_topo, u_nav = self._scene_fields(episode.object_category)
+        both = np.stack([transfer(u_topo, self.world.grids.spec, map_spec, fill=0.0),
+                         transfer(u_nav, self.world.grids.spec, map_spec, fill=0.0)]).astype(np.float32)
+        size = self.model_cfg.input_size
+        pooled = resize_field(torch.from_numpy(both)[None], size)[0].clamp(0, 1).numpy()
+        self._fields = Potentials(pooled[0].copy(), pooled[1].copy(), field_spec(map_spec, size), "oracle")
+
+    def predict(self, smap: SemanticMap, goal: int) -> Potentials:
+        if self._fields is None:
+            raise RuntimeError("OraclePotentials: call reset(episode, map_spec) first")
+        return self._fields
+
+    def settings(self) -> dict[str, Any]:
+        return {"source": "oracle", "world": self.world.name, "input_size": self.model_cfg.input_size}
+
+
+# ------------------------------------------------------------------------------------------ agent
+class DippAgent(MapAgent):
+    """DIPP: mapper, potential source, persistent graph, hierarchical (``mode="hier"``) or reactive
+    fusion (``mode="fusion"``) waypoints, FMM local planner. See the module docstring."""
+
+    def __init__(self, potentials: PotentialSource, mode: str = "hier", cfg: AgentConfig | None = None,
+                 graph_cfg: GraphConfig | None = None, graph_dir: str | Path | None = None,
+                 alpha: float | None = None, unexplored_only: bool = True, explored_fraction: float = 0.5,
+                 give_up_radius_m: float = 1.0, stall_steps: int = 30, name: str | None = None):
+        if mode not in MODES:
+            raise ValueError(f"DippAgent: mode must be one of {MODES}, got {mode!r}")
+        if not 0.0 < explored_fraction <= 1.0:
+            raise ValueError(f"DippAgent: explored_fraction must be in (0, 1], got {explored_fraction}")
+        if give_up_radius_m < 0 or stall_steps < 1:
+            raise ValueError("DippAgent: give_up_radius_m must be >= 0 and stall_steps >= 1")
+        super().__init__(cfg)
+        self.potentials = potentials
+        self.mode = mode
+        self.name = name or f"dipp-{mode}"
+        self.graph_cfg = graph_cfg or GraphConfig()
+        self.graph_dir = None if graph_dir is None else Path(graph_dir)
+        self.alpha = self.cfg.planner.alpha if alpha is None else float(alpha)
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"DippAgent: alpha must be in [0, 1], got {self.alpha}")
+        self.unexplored_only, self.explored_fraction = unexplored_only, explored_fraction
+        self.give_up_radius_m, self.stall_steps = give_up_radius_m, stall_steps
+        self.hier = HierarchicalPlanner(self.cfg.planner)
+        self.reactive = ReactivePlanner(self.cfg.planner)
+        self.graph = TopoGraph(self.graph_cfg)
+
+    # ------------------------------------------------------------------------------------- episode
+    def on_reset(self) -> None:
+        assert self.episode is not None
+        self.potentials.reset(self.episode, self.spec)
+        self.graph = self._load_graph()
+        self.replans = 0
+        self.since_replan = 0
+        self.target: tuple[float, float] | None = None
+        self.target_kind: str | None = None  # "node", "goal" (the goal estimate) or "waypoint" (fusion)
+        self.subgoal = None  # the HierarchicalPlanner's Subgoal or the ReactivePlanner's Waypoint
+        self.goal_estimate: np.ndarray | None = None
+        self.last_potentials: Potentials | None = None
+        self.last_update = None
+        self.given_up: list[tuple[float, float]] = []
+        self._reached = False
+        self._replan_now = False
+        self._best_d, self._since_progress = math.inf, 0
+
+    def graph_path(self) -> Path | None:
+        """The scene's graph file under ``graph_dir`` (None without one)."""
+        if self.graph_dir is None or self.episode is None:
+            return None
+        return self.graph_dir / f"{Path(self.episode.scene_id).stem}.topograph.json"
+
+    def _load_graph(self) -> TopoGraph:
+        path = self.graph_path()
+        assert self.episode is not None
+        if path is not None and path.is_file():
+            return TopoGraph.load(path, self.graph_cfg)
+        return TopoGraph(self.graph_cfg, scene=Path(self.episode.scene_id).stem)
+
+    # ------------------------------------------------------------------------------------ deciding
+    def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation: dict[str, Any]):
+        self.since_replan += 1
+        if self._replan_now or should_replan(self.since_replan, self._reached, self.cfg.planner,
+                                             has_subgoal=self.target is not None):
+            self.replan(smap, pose)
+        assert self.target is not None
+        return self.target
+
+    def replan(self, smap: SemanticMap, pose: np.ndarray) -> None:
+        """One replanning step: traversability, potentials, graph update, waypoint."""
+        self.replans += 1
+        self.since_replan = 0
+        self._reached = self._replan_now = False
+        radius = self.cfg.sim.task.agent_radius
+        with self.stage("graph"):
+            trav = Traversability.from_map(smap.data, self.spec, radius)
+        with self.stage("sampling"):
+            pots = self.potentials.predict(smap, self.goal_category)
+        self.last_potentials = pots
+        with self.stage("graph"):
+            cands = extract_candidates(pots.u_topo, pots.spec, trav, self.graph_cfg,
+                                       existing_xy=self.graph.positions)
+            self.last_update = self.graph.update(cands, trav)
+        with self.stage("planning"):
+            allowed = self._allowed(smap, pots.spec)
+            if self.mode == "hier":
+                u_nav = np.where(allowed, pots.u_nav, -np.inf)
+                goal = goal_location(smap.data, self.spec, self.goal_category, pose[:2], u_nav, pots.spec)
+                sub = self.hier.plan(self.graph, pose[:2], goal, trav)
+                self.goal_estimate = goal.xy
+                node = self._node_ahead(sub, trav, pose[:2]) if sub.kind == "node" else None
+                if node is None:
+                    self._set_target(goal.xy, "goal")
+                else:
+                    self._set_target(self.graph.position(node), "node")
+            else:
+                # masked cells score -1, below any allowed cell of the [0, 1] fields
+                u_nav = np.where(allowed, pots.u_nav, -1.0)
+                u_topo = np.where(allowed, pots.u_topo, -1.0)
+                sub = self.reactive.plan(u_nav, u_topo, pots.spec, pose[:2], trav, self.alpha)
+                self.goal_estimate = sub.xy
+                self._set_target(sub.xy, "waypoint")
+            self.subgoal = sub
+        path = self.graph_path()
+        if path is not None:
+            with self.stage("persist"):
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self.graph.save(path)
+
+    def _node_ahead(self, sub, trav: Traversability, agent_xy: np.ndarray) -> int | None:
+        """The subgoal node, or a later one on the path, that is nearer the goal than the agent by
+        geodesic distance over the map (``goal_distance_map``); None when the agent is already
+        past every remaining node (the graph's node nearest the goal in straight line can lie behind
+        a wall, and the way round to the goal then leads away from it)."""
+        spec, dist = goal_distance_map(trav, sub.goal.xy, self.graph_cfg.astar_downsample)
+
+        def d(xy) -> float:
+            rc = spec.world_to_cell(xy)
+            return float(dist[rc[0], rc[1]]) if spec.contains_cell(rc) else math.inf
+
+        d_agent = d(agent_xy)
+        if not math.isfinite(d_agent):
+            return sub.node_id  # the map cannot tell: follow the graph
+        for nid in sub.path[sub.path.index(sub.node_id):]:
+            if d(self.graph.position(nid)) < d_agent - self.cfg.planner.subgoal_reach_m / 2:
+                return int(nid)
+        return None
+
+    def _allowed(self, smap: SemanticMap, spec: GridSpec) -> np.ndarray:
+        """Field cells a goal estimate or waypoint may lie on (see the module docstring)."""
+        allowed = np.ones(spec.shape, dtype=bool)
+        if self.unexplored_only:
+            allowed &= cell_fraction(smap.explored, self.spec, spec) < self.explored_fraction
+        if self.given_up and self.give_up_radius_m > 0:
+            xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
+            for p in self.given_up:
+                allowed &= np.hypot(xy[..., 0] - p[0], xy[..., 1] - p[1]) > self.give_up_radius_m
+        if not allowed.any():
+            self.given_up.clear()  # everything has been tried: start over rather than stand still
+            allowed[:] = True
+        return allowed
+
+    def _set_target(self, xy, kind: str) -> None:
+        new = (float(xy[0]), float(xy[1]))
+        # progress is tracked across replanning steps that keep (nearly) the same target, so an
+        # agent that cannot get to it is found out even when the cadence is shorter than stall_steps
+        if self.target is None or math.hypot(new[0] - self.target[0], new[1] - self.target[1]) > SAME_TARGET_M:
+            self._best_d, self._since_progress = math.inf, 0
+        self.target, self.target_kind = new, kind
+
+    def after_plan(self, plan: LocalPlan) -> None:
+        if self.target is None:
+            return
+        if plan.distance_to_goal < self._best_d - 0.05:
+            self._best_d, self._since_progress = plan.distance_to_goal, 0
+        else:
+            self._since_progress += 1
+        failed = plan.reason in ("unreachable", "at_goal") or self._since_progress >= self.stall_steps
+        if plan.reached and not failed:
+            self._reached = True
+            if self.target_kind != "node":  # the estimated goal place, and no goal there
+                self.given_up.append(self.target)
+            return
+        if failed:
+            if self.target_kind == "node" and self.goal_estimate is not None:
+                # a node it cannot get to: head for the goal estimate until the next replanning step
+                self._set_target(self.goal_estimate, "goal")
+            else:
+                self.given_up.append(self.target)
+                self._replan_now = True
+
+    # ---------------------------------------------------------------------------------- reporting
+    def diagnostics(self) -> dict[str, Any]:
+        d = super().diagnostics()
+        pos = self.graph.positions
+        d.update({
+            "mode": self.mode,
+            "replans": self.replans,
+            "nodes": [[round(float(x), 4), round(float(y), 4)] for x, y in pos],
+            "num_nodes": int(len(pos)),
+            "node_ids": [int(i) for i in self.graph.ids],
+            "edges": sorted([int(min(u, v)), int(max(u, v))] for u, v in self.graph.graph.edges),
+            "num_edges": int(self.graph.num_edges),
+            "given_up": len(self.given_up),
+            "alpha": self.alpha if self.mode == "fusion" else None,
+            "potentials": self.potentials.settings(),
+            "graph_file": None if self.graph_path() is None else str(self.graph_path()),
+        })
+        return d

@@ -1,0 +1,49 @@
+"""make_agent: every agent by name behind one interface, and clear errors."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from dipp.agents.registry import AGENT_NAMES, AgentError, make_agent
+from tests.agents.helpers import episode, run
+
+
+def test_every_agent_obeys_the_interface(flat, untrained_checkpoint):
+    ep = episode(flat, (8.0, 3.7), math.pi, "couch")
+    for name in AGENT_NAMES:
+        agent = make_agent(name, world=flat, checkpoint=untrained_checkpoint,
+                           **({"steps": 1} if name.startswith("dipp") else {}),
+                           **({"num_nodes": 4} if name.endswith("-nodes") else {}))
+        assert agent.name == name
+        _, actions = run(flat, agent, ep, max_steps=6)
+        assert len(actions) == 6 and all(a in (0, 1, 2, 3) for a in actions)
+        d = agent.diagnostics()
+        assert d["agent"] == name and d["steps"] == 6 and "timing" in d and "mapping" in d["timing"]
+        if name == "fbe":
+            assert d["nodes"] is None
+        else:
+            assert isinstance(d["nodes"], list) and d["num_nodes"] == len(d["nodes"])
+
+
+def test_oracle_takes_its_resolution_from_the_checkpoint(flat, untrained_checkpoint):
+    agent = make_agent("oracle-potential", world=flat, checkpoint=untrained_checkpoint)
+    assert agent.potentials.model_cfg.input_size == 64  # the cpu preset
+    assert make_agent("oracle-potential", world=flat).potentials.model_cfg.input_size == 128
+    assert make_agent("dipp-fusion", checkpoint=untrained_checkpoint, alpha=0.3).alpha == 0.3
+
+
+def test_clear_errors(flat, tmp_path):
+    with pytest.raises(AgentError, match="unknown agent 'dipp'"):
+        make_agent("dipp")
+    with pytest.raises(AgentError, match="needs a model"):
+        make_agent("dipp-hier")
+    with pytest.raises(AgentError, match="does not exist"):
+        make_agent("dipp-fusion", checkpoint=tmp_path / "nothing-here")
+    with pytest.raises(AgentError, match="needs the World"):
+        make_agent("oracle-potential")
+    with pytest.raises(AgentError, match="unknown option.*sampler"):
+        make_agent("fbe", sampler="ddim")
+    with pytest.raises(ValueError, match="exactly one"):
+        make_agent("random-nodes")
