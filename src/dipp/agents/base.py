@@ -126,6 +126,7 @@ class MapAgent:
         self.spec: GridSpec = self.mapper.map.spec
         self.local = FMMLocalPlanner(self.cfg.planner, self.spec, self.cfg.sim.task)
         self.steps = 0
+        self._best_d, self._since_progress = math.inf, 0  # progress towards the current target
         self.last_action: int | None = None
         self.last_pose: np.ndarray | None = None
         self.trajectory: list[tuple[float, float]] = []
@@ -169,6 +170,22 @@ class MapAgent:
         """steps, the node set for Node Recall (None: this agent places none), time per stage."""
         return {"agent": self.name, "steps": self.steps, "nodes": None, "num_nodes": 0,
                 "stop_reason": self.stop_reason, "timing": self.times.summary()}
+
+    # ------------------------------------------------------------------ progress towards a target
+    def restart_progress_if_new(self, old, new, same_target_m: float = 0.5) -> None:
+        """A target more than ``same_target_m`` from the old one starts its progress count afresh;
+        re-choosing (nearly) the same one continues it, so a target the agent cannot reach is found
+        out even when it is re-chosen more often than the stall limit."""
+        if new is None or old is None or math.hypot(new[0] - old[0], new[1] - old[1]) > same_target_m:
+            self._best_d, self._since_progress = math.inf, 0
+
+    def note_progress(self, distance: float, min_gain_m: float = 0.05) -> int:
+        """Record the local planner's distance to the target; returns the steps since it last shrank."""
+        if distance < self._best_d - min_gain_m:
+            self._best_d, self._since_progress = distance, 0
+        else:
+            self._since_progress += 1
+        return self._since_progress
 
     # ---------------------------------------------------------------------------------- for subclasses
     def on_reset(self) -> None:

@@ -307,7 +307,6 @@ class DippAgent(MapAgent):
         self.given_up: list[tuple[float, float]] = []
         self._reached = False
         self._replan_now = False
-        self._best_d, self._since_progress = math.inf, 0
 
     def graph_path(self) -> Path | None:
         """The scene's graph file under ``graph_dir`` (None without one)."""
@@ -407,20 +406,14 @@ class DippAgent(MapAgent):
 
     def _set_target(self, xy, kind: str) -> None:
         new = (float(xy[0]), float(xy[1]))
-        # progress is tracked across replanning steps that keep (nearly) the same target, so an
-        # agent that cannot get to it is found out even when the cadence is shorter than stall_steps
-        if self.target is None or math.hypot(new[0] - self.target[0], new[1] - self.target[1]) > SAME_TARGET_M:
-            self._best_d, self._since_progress = math.inf, 0
+        self.restart_progress_if_new(self.target, new, SAME_TARGET_M)
         self.target, self.target_kind = new, kind
 
     def after_plan(self, plan: LocalPlan) -> None:
         if self.target is None:
             return
-        if plan.distance_to_goal < self._best_d - 0.05:
-            self._best_d, self._since_progress = plan.distance_to_goal, 0
-        else:
-            self._since_progress += 1
-        failed = plan.reason in ("unreachable", "at_goal") or self._since_progress >= self.stall_steps
+        since_progress = self.note_progress(plan.distance_to_goal)
+        failed = plan.reason in ("unreachable", "at_goal") or since_progress >= self.stall_steps
         if plan.reached and not failed:
             self._reached = True
             if self.target_kind != "node":  # the estimated goal place, and no goal there

@@ -59,8 +59,6 @@ class FrontierAgent(MapAgent):
         self.target: tuple[float, float] | None = None
         self.since_target = 0
         self.given_up: list[tuple[float, float]] = []
-        self._best_d = math.inf  # closest the agent came to the current target (local planner's metres)
-        self._since_progress = 0
 
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation):
         self.since_target += 1
@@ -81,23 +79,17 @@ class FrontierAgent(MapAgent):
         return target
 
     def _set_target(self, target: tuple[float, float] | None) -> None:
-        # re-choosing (nearly) the same frontier continues its progress tracking
-        if target is None or self.target is None or math.hypot(target[0] - self.target[0],
-                                                               target[1] - self.target[1]) > 0.5:
-            self._best_d, self._since_progress = math.inf, 0
+        self.restart_progress_if_new(self.target, target)
         self.target, self.since_target = target, 0
 
     def after_plan(self, plan) -> None:
         if self.target is None:
             return
-        if plan.distance_to_goal < self._best_d - 0.05:
-            self._best_d, self._since_progress = plan.distance_to_goal, 0
-        else:
-            self._since_progress += 1
+        since_progress = self.note_progress(plan.distance_to_goal)
         # reached, unreachable, no heading makes progress, or no progress for a while: give it up,
         # so the frontier there is not chosen again (a reached one that remains is unobservable)
         if (plan.reached or plan.reason in ("unreachable", "at_goal")
-                or self._since_progress >= self.stall_steps):
+                or since_progress >= self.stall_steps):
             self.given_up.append(self.target)
             self._set_target(None)
 

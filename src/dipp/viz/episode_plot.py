@@ -29,7 +29,7 @@ from skimage.draw import line as draw_line
 from skimage.draw import polygon as draw_polygon
 
 from dipp.categories import CATEGORIES
-from dipp.viz.map_plot import AGENT_RGB, OBSTACLE_RGB, UNEXPLORED_RGB, crop_box, map_rgb
+from dipp.viz.map_plot import AGENT_RGB, OBSTACLE_RGB, UNEXPLORED_RGB, crop_box, fit_height, map_rgb
 
 NODE_RGB = (255, 214, 0)  # the paper's yellow dots
 NODE_EDGE_RGB = (60, 50, 0)
@@ -205,8 +205,8 @@ class EpisodeRecorder:
         """One video frame: [view | map | Û_topo + graph] at a common height, with a caption."""
         p = self.panels(k, scale)
         hgt = self.height
-        row = np.concatenate([_fit_height(p["view"], hgt), _pad(4, hgt), _fit_height(p["map"], hgt), _pad(4, hgt),
-                              _fit_height(p["topo"], hgt)], axis=1)
+        row = np.concatenate([fit_height(p["view"], hgt), _pad(4, hgt), fit_height(p["map"], hgt), _pad(4, hgt),
+                              fit_height(p["topo"], hgt)], axis=1)
         return np.concatenate([_caption(self.records[k].label, row.shape[1]), row], axis=0)
 
     def frames(self, scale: int = 2) -> list[np.ndarray]:
@@ -356,15 +356,6 @@ def _draw_graph(img: np.ndarray, to_px: _Pixels, nodes: np.ndarray, edges: np.nd
         img[draw_disk(centre, radius, shape=(h, w))] = NODE_RGB
 
 
-def _fit_height(rgb: np.ndarray, height: int) -> np.ndarray:
-    """An RGB image resized (nearest neighbour) to a height, keeping its aspect."""
-    h, w = rgb.shape[:2]
-    width = max(1, round(w * height / h))
-    rows = np.minimum((np.arange(height) * h / height).astype(int), h - 1)
-    cols = np.minimum((np.arange(width) * w / width).astype(int), w - 1)
-    return rgb[rows][:, cols]
-
-
 def _pad(width: int, height: int) -> np.ndarray:
     return np.full((height, width, 3), 255, dtype=np.uint8)
 
@@ -379,11 +370,11 @@ def _caption(text: str, width: int, height: int = 18) -> np.ndarray:
 
 def _with_inset(view: np.ndarray, map_img: np.ndarray, frac: float = 0.42) -> np.ndarray:
     """The first-person view (scaled up) with the map in its top-right corner, as in Fig. 5."""
-    big = _fit_height(view, 360)
+    big = fit_height(view, 360)
     side = int(frac * big.shape[0])
     mh, mw = map_img.shape[:2]
     s = side / max(mh, mw)
-    inset = _fit_height(map_img, max(1, int(round(mh * s))))
+    inset = fit_height(map_img, max(1, int(round(mh * s))))
     inset = inset[:, :min(inset.shape[1], big.shape[1] - 6)]
     out = big.copy()
     h, w = inset.shape[:2]

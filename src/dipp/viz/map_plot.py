@@ -185,7 +185,7 @@ class MapGifRecorder:
             y, x = (top - base_r) * s, (base_c - left) * s
             canvas[y:y + img.shape[0], x:x + img.shape[1]] = img
             if rgb is not None:
-                canvas = np.concatenate([canvas, _fit_height(rgb, height)], axis=1)
+                canvas = np.concatenate([canvas, fit_height(rgb, height)], axis=1)
             out.append(canvas)
         if any(f[3] is None for f in self._frames) and any(f[3] is not None for f in self._frames):
             w = max(f.shape[1] for f in out)
@@ -206,7 +206,7 @@ class MapGifRecorder:
         return path
 
 
-def _fit_height(rgb: np.ndarray, height: int) -> np.ndarray:
+def fit_height(rgb: np.ndarray, height: int) -> np.ndarray:
     """An RGB frame resized (nearest neighbour) to a given height, keeping its aspect."""
     h, w = rgb.shape[:2]
     width = max(1, round(w * height / h))
