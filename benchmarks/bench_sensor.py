@@ -26,6 +26,7 @@ from dipp.sim.mesh import SceneMesh, scene_mesh  # noqa: E402
 from dipp.sim.mesh_import import mesh_grids  # noqa: E402
 from dipp.sim.scene import load_scene, scene_from_dict  # noqa: E402
 from dipp.sim.sensor import Sensor  # noqa: E402
+from dipp.sim.synthetic import grid_house  # noqa: E402
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "src" / "dipp" / "assets" / "scenes" / "flat-2bed.json"
 
@@ -41,23 +42,6 @@ def one_thread(pin: bool) -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
-
-
-def grid_house(nx: int, ny: int, size: float = 3.0) -> dict:
-    """nx x ny rooms joined along rows and up the first column, two objects each."""
-    rooms, doors, objects = [], [], []
-    for j in range(ny):
-        for i in range(nx):
-            x0, y0 = i * size, j * size
-            rooms.append({"id": f"r{i}_{j}", "type": "bedroom",
-                          "polygon": [[x0, y0], [x0 + size, y0], [x0 + size, y0 + size], [x0, y0 + size]]})
-            objects.append({"category": "chair", "center": [x0 + 1.0, y0 + 1.0], "size": [0.45, 0.45, 0.9]})
-            objects.append({"category": "bed", "center": [x0 + 2.0, y0 + 2.0], "size": [1.0, 1.2, 0.6]})
-            if i > 0:
-                doors.append({"rooms": [f"r{i - 1}_{j}", f"r{i}_{j}"], "center": [x0, y0 + size / 2], "width": 0.9})
-        if j > 0:
-            doors.append({"rooms": [f"r0_{j - 1}", f"r0_{j}"], "center": [size / 2, j * size], "width": 0.9})
-    return {"format": "dipp-scene/1", "name": "grid", "rooms": rooms, "doors": doors, "objects": objects}
 
 
 def best_of(fn, repeats: int = 5) -> tuple[float, float]:
