@@ -159,9 +159,11 @@ class ModelConfig:
 
     @classmethod
     def cpu(cls) -> ModelConfig:
-        """2-core CPU: 64 x 64, channels (32, 64, 64), 1 layer, cross-attention only at the lowest
-        level (DESIGN.md's measured point, ~0.4 s per 10-step decision)."""
-        return cls(input_size=64, block_out_channels=(32, 64, 64), cross_attention_levels=(False, False, True),
+        """2-core CPU: 32 x 32 (0.75 m cells: the potentials are smooth and the planners work on the
+        5 cm map), channels (32, 64, 64), 1 layer, cross-attention only at the lowest level. One
+        training step (batch 16, one thread) takes ~0.38 s here against ~0.78 s at 48 x 48, which is
+        what lets a CPU afford the ~10k steps a usable model needs."""
+        return cls(input_size=32, block_out_channels=(32, 64, 64), cross_attention_levels=(False, False, True),
                    layers_per_block=1, norm_num_groups=16, attention_heads=4, cross_attention_dim=64,
                    context_tokens=4, encoder_widths=(16, 32, 64, 128), encoder_pool=2, map_feature_dim=128,
                    goal_embed_dim=32, context_hidden_dim=256)
@@ -231,8 +233,10 @@ class TrainConfig:
 
     @classmethod
     def cpu(cls) -> TrainConfig:
-        """Same curriculum; an EMA that tracks within the few thousand steps a CPU run affords."""
-        return cls(ema_decay=0.999, checkpoint_every_steps=200, sample_every_steps=500, num_log_samples=2)
+        """Same curriculum (epochs scaled by ``--epochs-scale``); a 3x larger step size and an EMA
+        that tracks within the few thousand steps a CPU run affords."""
+        return cls(learning_rate=3e-4, ema_decay=0.999, checkpoint_every_steps=200, sample_every_steps=500,
+                   num_log_samples=2)
 
 
 # ----------------------------------------------------------------------------------------- mapping

@@ -329,10 +329,16 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
     resume_from = periodic[-1] if resume and periodic else None
     state, st = None, _Position(step=prev_step)
     last_good: Path | None = resume_from
+    # which curriculum the weights went through, for reports (Table III): a Stage-2 run started from
+    # Stage-1 weights is "stage1+2", one from random weights "stage2-only"
+    curriculum = "stage1" if s == 1 else "stage2-only" if init == "none" else "stage1+2"
+    init_from = None
     if resume_from is not None:
         model.load_weights_file(resume_from, MODEL_WEIGHTS)
         state = load_train_state(resume_from)
         st = _Position(state["epoch"], state["batch_in_epoch"], state["step"], state["stage_step"])
+        curriculum = read_config(resume_from).get("curriculum", curriculum)
+        init_from = read_config(resume_from).get("init")
         stored = read_config(resume_from).get("train", {})
         changed = config_differences(stored, to_dict(cfg), "train.")
         if changed and main:
@@ -346,6 +352,9 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
         model.load_weights_file(src, MODEL_WEIGHTS, raw)  # live weights: fine-tuning continues training
         st.step = int(raw.get("step", 0)) if init == "auto" else 0
         last_good = src
+        init_from = str(src)
+        if raw.get("stage") == 2:  # continuing a Stage-2 model: it keeps its own curriculum
+            curriculum = raw.get("curriculum", curriculum)
 
     sampler = EpochSampler(len(train_data), derive_seed(cfg.seed, s))
     nproc = accelerator.num_processes
@@ -387,6 +396,7 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
             if accelerator.scaler is not None:
                 train_state["scaler"] = accelerator.scaler.state_dict()
             write_checkpoint(path, config={**configs, "stage": s, "step": st.step, "epoch": st.epoch,
+                                           "curriculum": curriculum, "init": init_from,
                                            "dipp_version": dipp.__version__},
                              model_state=net.state_dict(), ema_state=ema.shadow, train_state=train_state)
             others = [p for p in periodic_checkpoints(run_dir) if p != path]  # oldest first

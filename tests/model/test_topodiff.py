@@ -39,7 +39,7 @@ def test_forward_shapes_and_goal_handling(tiny_model):
 
 def test_presets_build():
     cfg = ModelConfig.cpu()
-    assert cfg.map_channels == NUM_MAP_CHANNELS and cfg.input_size == 64
+    assert cfg.map_channels == NUM_MAP_CHANNELS and cfg.input_size == 32
     unet_params = sum(p.numel() for p in TopoDiff(cfg).unet.parameters())
     assert 1.0e6 < unet_params < 2.0e6  # DESIGN.md's measured layout: ~1.4 M
     with pytest.raises(ValueError, match="divisible"):

@@ -10,7 +10,7 @@ from torch.utils.data import Dataset
 
 from dipp.config import DiffusionConfig, StageConfig
 from dipp.model import CheckpointError, SyntheticPairs, TopoDiff, make_scheduler, sample
-from dipp.model.checkpoint import file_sha256, load_train_state, periodic_checkpoints
+from dipp.model.checkpoint import file_sha256, load_train_state, periodic_checkpoints, read_config
 from dipp.train import PairCollator, TrainingDiverged, compute_loss, load_pairs, train, train_command
 
 from .conftest import TINY, TINY_TRAIN
@@ -162,6 +162,13 @@ def test_stage2_init_auto_none_and_the_curriculum(tmp_path):
     assert both.step == 8 and both.checkpoint == tmp_path / "both" / "stage2-final"
     s1, s2 = (load_train_state(tmp_path / "both" / f"stage{s}-final") for s in (1, 2))
     assert (s1["stage"], s1["step"], s2["stage"], s2["step"]) == (1, 4, 2, 8)
+    # the curriculum each model went through is recorded for reports (Table III)
+    assert read_config(tmp_path / "both" / "stage2-final")["curriculum"] == "stage1+2"
+    assert read_config(tmp_path / "both" / "stage1-final")["curriculum"] == "stage1"
+    assert read_config(tmp_path / "s2" / "stage2-final")["curriculum"] == "stage2-only"
+    more = train(data, tmp_path / "more", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=2,
+                 init=str(tmp_path / "s2" / "stage2-final"), progress=False)
+    assert read_config(more.checkpoint)["curriculum"] == "stage2-only"  # continuing keeps the curriculum
     assert any((tmp_path / "both" / "tb").iterdir())
     # evaluation loads the EMA weights of the run's final checkpoint
     assert TopoDiff.from_pretrained(tmp_path / "both").checkpoint_info == {

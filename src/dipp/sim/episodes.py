@@ -75,11 +75,16 @@ class Episode:
             raise EpisodeError(f"{where}: malformed episode ({type(e).__name__}: {e})") from None
 
 
-def save_episodes(path: str | Path, episodes: Iterable[Episode], scene_dataset: str | Path) -> None:
-    """Write episodes as JSON.gz; ``scene_dataset`` is stored relative to the file's folder."""
+def save_episodes(path: str | Path, episodes: Iterable[Episode], scene_dataset: str | Path,
+                  map_window: dict | None = None) -> None:
+    """Write episodes as JSON.gz; ``scene_dataset`` is stored relative to the file's folder.
+    ``map_window`` ({"size_cells", "resolution"}) records the agent map the starts were chosen for
+    (the whole house fits in it), so an evaluation can refuse a model built for another map."""
     path = Path(path)
     rel = os.path.relpath(Path(scene_dataset).resolve(), path.parent.resolve())
     doc = {"format": FORMAT, "scene_dataset": rel, "episodes": [e.to_dict() for e in episodes]}
+    if map_window is not None:
+        doc["map"] = {"size_cells": int(map_window["size_cells"]), "resolution": float(map_window["resolution"])}
     atomic_write_bytes(path, gzip.compress(json.dumps(doc).encode(), mtime=0))
 
 
@@ -101,6 +106,15 @@ def load_episodes(path: str | Path, check_navigable: bool = True) -> list[Episod
     if check_navigable:
         _check_starts(path, out)
     return out
+
+
+def episode_map_window(path: str | Path) -> dict | None:
+    """The agent map an episode file's starts were chosen for ({"size_cells", "resolution"}), or None
+    for a file that does not record it."""
+    path = Path(path)
+    raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
+    m = json.loads(raw).get("map")
+    return None if m is None else {"size_cells": int(m["size_cells"]), "resolution": float(m["resolution"])}
 
 
 def _check_starts(path: Path, episodes: list[Episode]) -> None:
@@ -205,7 +219,8 @@ def generate_episode_file(scenes_dir: str | Path, out: str | Path, per_scene: in
                                 map_size_cells=config.grid.map_size_cells)
         skipped += len(eps) < per_scene
         episodes.extend(eps)
-    save_episodes(out, episodes, scenes_dir)
+    save_episodes(out, episodes, scenes_dir,
+                  {"size_cells": config.grid.map_size_cells, "resolution": config.grid.resolution})
     if skipped:
         print(f"note: {skipped} scene(s) gave fewer than {per_scene} episodes (no reachable goal or no start "
               "from which the house fits the agent's map)")
