@@ -533,3 +533,22 @@ class DataConfig:
     def pair_size(self) -> int:
         """Side S of the stored maps and targets in cells (96 at the defaults)."""
         return self.sim.grid.map_size_cells // self.pool_factor
+
+
+# --------------------------------------------------------------------------------------- benchmark
+@dataclass(frozen=True)
+class BenchmarkConfig:
+    """The embedded val benchmark (issue 7; the paper's Gibson val set has 1000 episodes in 5 houses,
+    Sec. V-A): held-out procedural houses and episodes balanced over the six goals."""
+
+    name: str = "val-v1"  # bump when anything below or the generator changes
+    houses: int = 24  # >= 20 held-out houses
+    per_category: int = 36  # 6 x 36 = 216 episodes (>= 200)
+    seed: int = 1000  # house and episode seed; training sets use other seeds (0 by default)
+    min_distance: float = 1.0  # geodesic start-to-zone distance bounds, metres (Habitat's ObjectNav)
+    max_distance: float = 30.0
+    demo_episodes_per_category: int = 1  # the bundled demo set: the first episode(s) of each goal
+
+    def __post_init__(self) -> None:
+        if self.houses < 1 or self.per_category < 1 or self.demo_episodes_per_category < 0:
+            raise ValueError(f"BenchmarkConfig: houses, per_category must be >= 1 ({self.houses}, {self.per_category})")

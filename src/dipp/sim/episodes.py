@@ -133,21 +133,28 @@ def _check_starts(path: Path, episodes: list[Episode]) -> None:
 
 def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_distance: float = 1.0,
                       max_distance: float = 30.0, map_size_cells: int | None = None,
-                      max_tries: int = 2000) -> list[Episode]:
+                      max_tries: int = 2000, categories: Iterable[str] | None = None,
+                      first_index: int = 0) -> list[Episode]:
     """Draw ``count`` episodes in one world: goal categories present and reachable (drawn evenly over
     the categories the house has), starts navigable and connected, outside the success zone, with a
     geodesic distance in [min_distance, max_distance].
 
     With ``map_size_cells``, a start is kept only if the whole navigable house fits in the agent's map
     window centred on it (the agent's map is that window), so no part of the house is off its map.
+    ``categories`` restricts the goals drawn (a balanced benchmark asks for one at a time);
+    ``first_index`` numbers the episode ids from there, so several calls on one scene do not collide.
     """
     rng = np.random.default_rng(seed)
     grids = world.grids
     spec = grids.spec
     reachable = largest_component(grids.navigable)
     goals = []
+    wanted = GOAL_CATEGORIES if categories is None else tuple(categories)
+    unknown = sorted(set(wanted) - set(GOAL_CATEGORIES))
+    if unknown:
+        raise EpisodeError(f"generate_episodes: {unknown} are not goal categories")
     for cat in GOAL_CATEGORIES:
-        if cat in world.categories_present():
+        if cat in wanted and cat in world.categories_present():
             zone = world.success_zone(cat) & reachable
             if zone.any():
                 goals.append(cat)
@@ -171,7 +178,7 @@ def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_di
         if not world.is_navigable(*xy):
             continue
         yaw = float(rng.uniform(-math.pi, math.pi))
-        episodes.append(Episode(f"{scene_id.removesuffix('.json')}-{len(episodes):03d}", scene_id,
+        episodes.append(Episode(f"{scene_id.removesuffix('.json')}-{first_index + len(episodes):03d}", scene_id,
                                 (round(float(xy[0]), 4), round(float(xy[1]), 4)), round(yaw, 6), cat,
                                 round(d, 4)))
     return episodes

@@ -1,0 +1,724 @@
+"""``dipp report``: markdown tables like the paper's Tables I-III, our numbers beside the paper's.
+
+The report reads evaluation folders (``summary.json``, or ``episodes.jsonl`` when the summary is
+missing), sorts the runs into the paper's tables by agent and settings, and checks the paper's
+orderings and the issue's targets on our numbers. Everything but the file reading and the figure is
+a pure function of the loaded records, so the tables are easy to test without running a simulation.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from datetime import date
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dipp.categories import GOAL_CATEGORIES
+from dipp.config import PlannerConfig
+from dipp.eval.metrics import bootstrap_ci
+from dipp.fileio import atomic_write_bytes
+
+# ---------------------------------------------------------------------------- the paper's numbers
+#: Table I (Gibson ObjectNav val): (SR, SPL, DTS). The paper has no oracle row.
+PAPER_TABLE1: dict[str, tuple[float, float, float]] = {
+    "fbe": (0.643, 0.283, 1.78),  # "Frontier Exploration [25]"
+    "dipp-fusion": (0.748, 0.454, 1.18),  # "DIPP (Potential Fusion)"
+    "dipp-hier": (0.807, 0.476, 1.08),  # "DIPP (Hierarchical System)"
+}
+#: Table II: the reactive (fusion) planner's alpha sweep, (SR, SPL, DTS).
+PAPER_TABLE2: dict[float, tuple[float, float, float]] = {
+    0.0: (0.641, 0.347, 1.98),
+    0.3: (0.701, 0.412, 1.49),
+    0.5: (0.748, 0.454, 1.18),
+    0.7: (0.724, 0.435, 1.24),
+}
+#: Table III: the training curriculum, fusion planner at alpha 0.5, (SR, SPL, DTS).
+PAPER_TABLE3: dict[str, tuple[float, float, float]] = {
+    "stage1+2": (0.748, 0.454, 1.18),  # "Ours (Stage 1 + Stage 2)"
+    "stage2-only": (0.542, 0.291, 2.53),  # "Ours (Only Stage 2)"
+}
+#: Node Recall at 1.5 m (Sec. V-B-1, text beside Table I).
+PAPER_NODE_RECALL: dict[str, float] = {"dipp-hier": 0.61, "random-nodes": 0.11, "frontier-nodes": 0.22}
+
+#: The issue's targets (issue 7), in SR / SPL points (hundredths).
+TARGET_HIER_VS_FBE_SR = 16.0
+TARGET_HIER_VS_FBE_SPL = 19.0
+TARGET_HIER_VS_FUSION_SR = 6.0
+TARGET_NODE_RECALL = 0.61
+
+METHOD_NAMES: dict[str, str] = {
+    "dipp-hier": "DIPP (hierarchical)",
+    "dipp-fusion": "DIPP (fusion)",
+    "fbe": "FBE",
+    "oracle-potential": "Oracle potential",
+    "random-nodes": "Random nodes",
+    "frontier-nodes": "Frontier nodes",
+}
+CURRICULUM_NAMES = {"stage1+2": "Stage 1 + Stage 2", "stage2-only": "Only Stage 2"}
+MAIN_ALPHA = 0.5
+_EPS = 1e-9
+_METRICS = ("sr", "spl", "dts", "node_recall")
+_SAMPLER_COLOURS = {"ddpm": "tab:blue", "ddim": "tab:orange", "dpm++": "tab:green"}
+
+
+# --------------------------------------------------------------------------------------- records
+@dataclass(frozen=True)
+class CategoryStats:
+    """Per-goal-category means of one run."""
+
+    sr: float
+    spl: float
+    dts: float
+    node_recall: float | None
+    n: int
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One evaluation folder, as the report needs it. ``complete`` is None when unknown (recomputed
+    from episodes.jsonl); ``n_total`` is the planned episode count when the summary gives it."""
+
+    path: Path
+    agent: str
+    settings: dict[str, Any]
+    sr: float
+    spl: float
+    dts: float
+    node_recall: float | None
+    n: int
+    n_errors: int = 0
+    complete: bool | None = True
+    n_total: int | None = None
+    ci: dict[str, tuple[float, float]] = field(default_factory=dict)
+    per_category: dict[str, CategoryStats] = field(default_factory=dict)
+    source: str = "summary.json"
+
+    @property
+    def name(self) -> str:
+        return self.path.name or str(self.path)
+
+    @property
+    def model(self) -> dict[str, Any]:
+        m = self.settings.get("model")
+        return m if isinstance(m, dict) else {}
+
+    @property
+    def curriculum(self) -> str | None:
+        c = self.model.get("curriculum")
+        return str(c) if c is not None else None
+
+    @property
+    def alpha(self) -> float | None:
+        """The fusion weight; a fusion run that leaves it null used the planner's default."""
+        a = self.settings.get("alpha")
+        if a is None:
+            return PlannerConfig().alpha if self.agent == "dipp-fusion" else None
+        return float(a)
+
+    @property
+    def main_model(self) -> bool:
+        """Stage 1+2 model (or unknown curriculum): the model of Tables I and II."""
+        return self.curriculum != "stage2-only"
+
+    def value(self, metric: str) -> float | None:
+        v = getattr(self, metric)
+        return None if v is None or not math.isfinite(v) else float(v)
+
+
+def _number(obj: dict, key: str, where: str, optional: bool = False) -> float | None:
+    v = obj.get(key)
+    if v is None:
+        if optional:
+            return None
+        raise ValueError(f"{where}: missing or null {key!r}")
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ValueError(f"{where}: {key!r} must be a number, got {v!r}")
+    v = float(v)
+    if optional and not math.isfinite(v):
+        return None
+    return v
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}: not valid JSON ({e.msg}, line {e.lineno})") from None
+
+
+def _ci(raw: Any, where: str) -> dict[str, tuple[float, float]]:
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        raise ValueError(f"{where}: 'ci' must be an object of [lo, hi] pairs")
+    out: dict[str, tuple[float, float]] = {}
+    for k, v in raw.items():
+        if v is None:
+            continue
+        if not (isinstance(v, list | tuple) and len(v) == 2 and all(isinstance(x, int | float) for x in v)):
+            raise ValueError(f"{where}: ci.{k} must be [lo, hi], got {v!r}")
+        if all(math.isfinite(x) for x in v):
+            out[str(k)] = (float(v[0]), float(v[1]))
+    return out
+
+
+def _load_summary(path: Path) -> RunRecord:
+    s = _read_json(path)
+    where = str(path)
+    if not isinstance(s, dict):
+        raise ValueError(f"{where}: expected a JSON object")
+    agent = s.get("agent") or (s.get("settings") or {}).get("agent")
+    if not isinstance(agent, str):
+        raise ValueError(f"{where}: missing 'agent'")
+    settings = s.get("settings") or {}
+    if not isinstance(settings, dict):
+        raise ValueError(f"{where}: 'settings' must be an object")
+    n = _number(s, "n", where)
+    per_cat: dict[str, CategoryStats] = {}
+    raw_cat = s.get("per_category") or {}
+    if not isinstance(raw_cat, dict):
+        raise ValueError(f"{where}: 'per_category' must be an object")
+    for cat, c in raw_cat.items():
+        cw = f"{where}: per_category.{cat}"
+        if not isinstance(c, dict):
+            raise ValueError(f"{cw}: expected an object")
+        per_cat[str(cat)] = CategoryStats(sr=_number(c, "sr", cw), spl=_number(c, "spl", cw),  # type: ignore[arg-type]
+                                          dts=_number(c, "dts", cw),  # type: ignore[arg-type]
+                                          node_recall=_number(c, "node_recall", cw, optional=True),
+                                          n=int(_number(c, "n", cw)))  # type: ignore[arg-type]
+    n_total = next((s[k] for k in ("n_total", "n_planned", "n_episodes", "total") if isinstance(s.get(k), int)), None)
+    complete = s.get("complete", True)
+    return RunRecord(path=path.parent, agent=agent, settings=settings,
+                     sr=_number(s, "sr", where), spl=_number(s, "spl", where),  # type: ignore[arg-type]
+                     dts=_number(s, "dts", where),  # type: ignore[arg-type]
+                     node_recall=_number(s, "node_recall", where, optional=True), n=int(n),  # type: ignore[arg-type]
+                     n_errors=int(_number(s, "n_errors", where, optional=True) or 0),
+                     complete=bool(complete) if complete is not None else None, n_total=n_total,
+                     ci=_ci(s.get("ci"), where), per_category=per_cat, source="summary.json")
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else None
+
+
+def _recompute(path: Path, seed: int) -> RunRecord:
+    """Means and bootstrap CIs from episodes.jsonl; episodes with an 'error' are counted, not averaged."""
+    rows: list[dict] = []
+    n_errors = 0
+    agent: str | None = None
+    settings: dict[str, Any] = {}
+    for i, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        where = f"{path}:{i}"
+        try:
+            ep = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{where}: not valid JSON ({e.msg})") from None
+        if not isinstance(ep, dict):
+            raise ValueError(f"{where}: expected a JSON object per line")
+        agent = agent or ep.get("agent")
+        if not settings and isinstance(ep.get("settings"), dict):
+            settings = ep["settings"]
+        if ep.get("error"):
+            n_errors += 1
+            continue
+        if "success" not in ep:
+            raise ValueError(f"{where}: missing 'success'")
+        rows.append({"category": str(ep.get("category", "?")), "sr": float(bool(ep["success"])),
+                     "spl": _number(ep, "spl", where), "dts": _number(ep, "dts", where),
+                     "node_recall": _number(ep, "node_recall", where, optional=True)})
+    agent = agent or settings.get("agent")
+    if not isinstance(agent, str):
+        raise ValueError(f"{path}: no 'agent' in any episode")
+    if not rows:
+        raise ValueError(f"{path}: no finished episodes")
+
+    def col(rs: list[dict], k: str) -> list[float]:
+        return [np.nan if r[k] is None else r[k] for r in rs]
+
+    means = {k: _mean(col(rows, k)) for k in _METRICS}
+    ci = {k: bootstrap_ci(col(rows, k), seed=seed) for k in _METRICS}
+    ci = {k: v for k, v in ci.items() if all(math.isfinite(x) for x in v)}
+    per_cat = {}
+    for cat in sorted({r["category"] for r in rows}):
+        rs = [r for r in rows if r["category"] == cat]
+        m = {k: _mean(col(rs, k)) for k in _METRICS}
+        per_cat[cat] = CategoryStats(sr=m["sr"], spl=m["spl"], dts=m["dts"],  # type: ignore[arg-type]
+                                     node_recall=m["node_recall"], n=len(rs))
+    return RunRecord(path=path.parent, agent=agent, settings=settings, sr=means["sr"],  # type: ignore[arg-type]
+                     spl=means["spl"], dts=means["dts"], node_recall=means["node_recall"],  # type: ignore[arg-type]
+                     n=len(rows), n_errors=n_errors, complete=None, ci=ci, per_category=per_cat,
+                     source="episodes.jsonl")
+
+
+def load_run(run_dir: Path, seed: int = 0) -> RunRecord:
+    """Read an evaluation folder: summary.json, else recompute from episodes.jsonl (bootstrap ``seed``)."""
+    run_dir = Path(run_dir)
+    summary, episodes = run_dir / "summary.json", run_dir / "episodes.jsonl"
+    if summary.is_file():
+        return _load_summary(summary)
+    if episodes.is_file():
+        return _recompute(episodes, seed)
+    raise ValueError(f"{run_dir}: not an evaluation folder (no summary.json or episodes.jsonl)")
+
+
+# ---------------------------------------------------------------------------------- classifying
+@dataclass(frozen=True)
+class Classified:
+    """The runs sorted into the report's slots (each slot may hold several runs, in input order)."""
+
+    hier: list[RunRecord]  # dipp-hier, any model (Table I, Node Recall)
+    fusion_by_alpha: dict[float, list[RunRecord]]  # dipp-fusion, Stage 1+2 model (Table II)
+    fusion_by_curriculum: dict[str, list[RunRecord]]  # dipp-fusion at alpha 0.5 (Table III)
+    fbe: list[RunRecord]
+    oracle: list[RunRecord]
+    random_nodes: list[RunRecord]
+    frontier_nodes: list[RunRecord]
+    other: list[RunRecord]
+
+    @property
+    def fusion(self) -> list[RunRecord]:
+        """Table I's fusion row: alpha 0.5, Stage 1+2 model."""
+        return self.fusion_by_alpha.get(MAIN_ALPHA, [])
+
+
+def curriculum_key(run: RunRecord) -> str:
+    """Table III's row: the model's curriculum, or its checkpoint when the summary does not say."""
+    if run.curriculum is not None:
+        return run.curriculum
+    return f"checkpoint {run.settings.get('checkpoint') or '?'}"
+
+
+def classify(runs: Iterable[RunRecord]) -> Classified:
+    """Sort runs by agent and settings into the tables' slots."""
+    by_agent: dict[str, list[RunRecord]] = {}
+    by_alpha: dict[float, list[RunRecord]] = {}
+    by_curr: dict[str, list[RunRecord]] = {}
+    other: list[RunRecord] = []
+    for r in runs:
+        if r.agent == "dipp-fusion":
+            a = r.alpha
+            if a is not None and r.main_model:
+                by_alpha.setdefault(round(a, 6), []).append(r)
+            if a is not None and abs(a - MAIN_ALPHA) < _EPS:
+                by_curr.setdefault(curriculum_key(r), []).append(r)
+        elif r.agent in METHOD_NAMES:
+            by_agent.setdefault(r.agent, []).append(r)
+        else:
+            other.append(r)
+    return Classified(hier=by_agent.get("dipp-hier", []), fusion_by_alpha=dict(sorted(by_alpha.items())),
+                      fusion_by_curriculum=by_curr, fbe=by_agent.get("fbe", []),
+                      oracle=by_agent.get("oracle-potential", []), random_nodes=by_agent.get("random-nodes", []),
+                      frontier_nodes=by_agent.get("frontier-nodes", []), other=other)
+
+
+def pick(runs: Sequence[RunRecord]) -> RunRecord | None:
+    """The run a claim is checked on when a slot holds several: complete first, then the most episodes."""
+    if not runs:
+        return None
+    return max(runs, key=lambda r: (r.complete is not False, r.n))
+
+
+# ----------------------------------------------------------------------------------- formatting
+def fmt(v: float | None, digits: int = 3) -> str:
+    return "—" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def fmt_ci(run: RunRecord, metric: str) -> str:
+    """'0.712 [0.65, 0.77]': the mean with its 95 % CI when known."""
+    v = run.value(metric)
+    if v is None:
+        return "—"
+    ci = run.ci.get(metric)
+    return f"{v:.3f}" if ci is None else f"{v:.3f} [{ci[0]:.2f}, {ci[1]:.2f}]"
+
+
+def fmt_n(run: RunRecord) -> str:
+    """n, with the partial marker and the error count when they apply."""
+    s = str(run.n)
+    if run.complete is False:
+        s += f" (partial, {run.n} of {run.n_total if run.n_total is not None else '?'})"
+    if run.n_errors > 0:
+        s += f", {run.n_errors} error{'s' if run.n_errors > 1 else ''}"
+    return s
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[str]], align: str | None = None) -> list[str]:
+    align = align or "l" + "r" * (len(header) - 1)
+    sep = ["---:" if a == "r" else "---" for a in align]
+    return ["| " + " | ".join(header) + " |", "| " + " | ".join(sep) + " |",
+            *("| " + " | ".join(r) + " |" for r in rows)]
+
+
+def _paper(values: tuple[float, float, float] | None) -> list[str]:
+    return ["—"] * 3 if values is None else [fmt(values[0]), fmt(values[1]), fmt(values[2], 2)]
+
+
+def _metric_row(label: str, run: RunRecord | None, paper: tuple[float, float, float] | None) -> list[str]:
+    if run is None:
+        return [label, "not run", "—", "—", "—", "—", *_paper(paper)]
+    return [label, f"`{run.name}`", fmt_ci(run, "sr"), fmt_ci(run, "spl"), fmt_ci(run, "dts"), fmt_n(run),
+            *_paper(paper)]
+
+
+_METRIC_HEADER = ["Run", "SR", "SPL", "DTS", "n", "paper SR", "paper SPL", "paper DTS"]
+
+
+def _rows(label: str, runs: Sequence[RunRecord], paper: tuple[float, float, float] | None) -> list[list[str]]:
+    return [_metric_row(label, r, paper) for r in runs] or [_metric_row(label, None, paper)]
+
+
+# --------------------------------------------------------------------------------------- tables
+def table1(c: Classified) -> list[str]:
+    """Table I: main results, the two DIPP planners beside FBE and the oracle potential."""
+    title = "## Table I: main results (SR / SPL / DTS, 95 % CI)"
+    if not (c.hier or c.fusion or c.fbe or c.oracle):
+        return [title, "", "No runs for Table I (agents dipp-hier, dipp-fusion at alpha 0.5, fbe, oracle-potential)."]
+    rows: list[list[str]] = []
+    for r in c.hier or [None]:  # type: ignore[list-item]
+        label = METHOD_NAMES["dipp-hier"]
+        if r is not None and not r.main_model:
+            label += f" ({CURRICULUM_NAMES.get(r.curriculum or '', r.curriculum)})"
+        rows.append(_metric_row(label, r, PAPER_TABLE1["dipp-hier"]))
+    rows += _rows("DIPP (fusion, α 0.5)", c.fusion, PAPER_TABLE1["dipp-fusion"])
+    rows += _rows("FBE", c.fbe, PAPER_TABLE1["fbe"])
+    rows += _rows("Oracle potential", c.oracle, None)
+    return [title, "", *_table(["Method", *_METRIC_HEADER], rows, "llrrrrrrr")]
+
+
+def table2(c: Classified) -> list[str]:
+    """Table II: the fusion planner's alpha sweep (Stage 1+2 model)."""
+    title = "## Table II: fusion weight α (reactive planner, Stage 1+2 model)"
+    if not c.fusion_by_alpha:
+        return [title, "", "No runs for Table II (agent dipp-fusion with a Stage 1+2 model)."]
+    rows: list[list[str]] = []
+    for a in sorted(set(c.fusion_by_alpha) | set(PAPER_TABLE2)):
+        paper = next((v for k, v in PAPER_TABLE2.items() if abs(k - a) < _EPS), None)
+        rows += _rows(f"{a:.1f}", c.fusion_by_alpha.get(a, []), paper)
+    return [title, "", *_table(["α", *_METRIC_HEADER], rows, "llrrrrrrr")]
+
+
+def table3(c: Classified) -> list[str]:
+    """Table III: the two-stage curriculum against Stage 2 only (fusion planner, alpha 0.5)."""
+    title = "## Table III: training curriculum (fusion planner, α 0.5)"
+    if not c.fusion_by_curriculum:
+        return [title, "", "No runs for Table III (agent dipp-fusion at alpha 0.5)."]
+    keys = ["stage1+2", "stage2-only"] + [k for k in c.fusion_by_curriculum if k not in PAPER_TABLE3]
+    rows: list[list[str]] = []
+    for k in keys:
+        rows += _rows(CURRICULUM_NAMES.get(k, k), c.fusion_by_curriculum.get(k, []), PAPER_TABLE3.get(k))
+    return [title, "", *_table(["Training", *_METRIC_HEADER], rows, "llrrrrrrr")]
+
+
+def table_node_recall(c: Classified) -> list[str]:
+    """Node Recall at 1.5 m: DIPP's generated nodes against random and frontier node placement."""
+    title = "## Node Recall (1.5 m)"
+    slots = [("DIPP (hierarchical)", c.hier, "dipp-hier"), ("Random nodes", c.random_nodes, "random-nodes"),
+             ("Frontier nodes", c.frontier_nodes, "frontier-nodes")]
+    if not any(runs for _, runs, _ in slots):
+        return [title, "", "No runs for Node Recall (agents dipp-hier, random-nodes, frontier-nodes)."]
+    rows: list[list[str]] = []
+    for label, runs, key in slots:
+        paper = fmt(PAPER_NODE_RECALL[key], 2)
+        rows += [[label, f"`{r.name}`", fmt_ci(r, "node_recall"), fmt_n(r), paper] for r in runs]
+        if not runs:
+            rows.append([label, "not run", "—", "—", paper])
+    return [title, "", *_table(["Method", "Run", "Node Recall", "n", "paper"], rows, "llrrr")]
+
+
+def table_per_category(c: Classified) -> list[str]:
+    """SR / SPL per goal category for the hierarchical DIPP run and FBE."""
+    title = "## Per goal category (SR / SPL)"
+    runs = [(METHOD_NAMES["dipp-hier"], pick([r for r in c.hier if r.main_model] or c.hier)), ("FBE", pick(c.fbe))]
+    present = [(label, r) for label, r in runs if r is not None and r.per_category]
+    if not present:
+        return [title, "", "No per-category results (dipp-hier or fbe runs with per_category)."]
+    cats = {k for _, r in present for k in r.per_category}
+    order = [k for k in GOAL_CATEGORIES if k in cats] + sorted(cats - set(GOAL_CATEGORIES))
+    header = ["Category"]
+    for label, _ in present:
+        header += [f"{label} SR", "SPL", "n"]
+    rows = []
+    for k in order:
+        row = [k]
+        for _, r in present:
+            s = r.per_category.get(k)
+            row += ["—", "—", "0"] if s is None else [fmt(s.sr), fmt(s.spl), str(s.n)]
+        rows.append(row)
+    note = "Runs: " + ", ".join(f"{label} `{r.name}`" for label, r in present)
+    return [title, "", note, "", *_table(header, rows)]
+
+
+# --------------------------------------------------------------------------------------- claims
+@dataclass(frozen=True)
+class Claim:
+    """One checked statement: ``met`` is None when a run it needs is missing."""
+
+    text: str
+    met: bool | None
+    ours: str
+    ci_note: str
+
+    @property
+    def verdict(self) -> str:
+        return "not checked" if self.met is None else ("met" if self.met else "NOT met")
+
+
+def cis_overlap(a: RunRecord, b: RunRecord, metric: str) -> bool | None:
+    """Whether the two runs' 95 % CIs of ``metric`` overlap (None when one is unknown)."""
+    ca, cb = a.ci.get(metric), b.ci.get(metric)
+    if ca is None or cb is None:
+        return None
+    return ca[0] <= cb[1] and cb[0] <= ca[1]
+
+
+def _overlap_note(pairs: Sequence[tuple[str, RunRecord, str, RunRecord]], metric: str) -> str:
+    parts = []
+    for na, a, nb, b in pairs:
+        o = cis_overlap(a, b, metric)
+        parts.append(f"{na}/{nb}: {'unknown' if o is None else ('overlap' if o else 'disjoint')}")
+    return "; ".join(parts)
+
+
+def _missing(text: str, needed: dict[str, RunRecord | None]) -> Claim | None:
+    absent = [k for k, v in needed.items() if v is None]
+    return Claim(text, None, "missing: " + ", ".join(absent), "—") if absent else None
+
+
+def claim_order(text: str, named: Sequence[tuple[str, RunRecord | None]], metric: str) -> Claim:
+    """named[0] > named[1] > ... on ``metric`` (strictly)."""
+    miss = _missing(text, dict(named))
+    if miss is not None:
+        return miss
+    runs = [(n, r) for n, r in named if r is not None]
+    vals = [r.value(metric) for _, r in runs]
+    if any(v is None for v in vals):
+        return Claim(text, None, f"no {metric} for " + ", ".join(n for (n, _), v in zip(runs, vals) if v is None), "—")
+    met = all(x > y for x, y in zip(vals, vals[1:]))  # type: ignore[operator]
+    ours = " > ".join(fmt(v) for v in vals) if met else " vs ".join(fmt(v) for v in vals)
+    pairs = [(runs[i][0], runs[i][1], runs[i + 1][0], runs[i + 1][1]) for i in range(len(runs) - 1)]
+    return Claim(text, met, ours, _overlap_note(pairs, metric))
+
+
+def claim_all_above(text: str, tops: Sequence[tuple[str, RunRecord | None]], base: tuple[str, RunRecord | None],
+                    metric: str) -> Claim:
+    """Every run in ``tops`` beats ``base`` on ``metric``."""
+    miss = _missing(text, {**dict(tops), base[0]: base[1]})
+    if miss is not None:
+        return miss
+    b = base[1]
+    assert b is not None
+    vb = b.value(metric)
+    vals = [(n, r, r.value(metric)) for n, r in tops if r is not None]
+    if vb is None or any(v is None for _, _, v in vals):
+        return Claim(text, None, f"no {metric}", "—")
+    met = all(v > vb for _, _, v in vals)  # type: ignore[operator]
+    ours = ", ".join(f"{n} {fmt(v)}" for n, _, v in vals) + f" vs {base[0]} {fmt(vb)}"
+    return Claim(text, met, ours, _overlap_note([(n, r, base[0], b) for n, r, _ in vals], metric))
+
+
+def claim_gap(text: str, a: tuple[str, RunRecord | None], b: tuple[str, RunRecord | None], metric: str,
+              points: float) -> Claim:
+    """a - b >= ``points`` hundredths on ``metric``."""
+    miss = _missing(text, {a[0]: a[1], b[0]: b[1]})
+    if miss is not None:
+        return miss
+    ra, rb = a[1], b[1]
+    assert ra is not None and rb is not None
+    va, vb = ra.value(metric), rb.value(metric)
+    if va is None or vb is None:
+        return Claim(text, None, f"no {metric}", "—")
+    gap = 100.0 * (va - vb)
+    return Claim(text, gap >= points - _EPS, f"{gap:+.1f} points ({fmt(va)} − {fmt(vb)})",
+                 _overlap_note([(a[0], ra, b[0], rb)], metric))
+
+
+def claim_at_least(text: str, name: str, run: RunRecord | None, metric: str, target: float) -> Claim:
+    """run's ``metric`` >= target; the note says whether the CI contains the target."""
+    miss = _missing(text, {name: run})
+    if miss is not None:
+        return miss
+    assert run is not None
+    v = run.value(metric)
+    if v is None:
+        return Claim(text, None, f"no {metric} for {name}", "—")
+    ci = run.ci.get(metric)
+    note = "unknown" if ci is None else (
+        f"CI [{ci[0]:.2f}, {ci[1]:.2f}] {'contains' if ci[0] <= target <= ci[1] else 'excludes'} {target:g}")
+    return Claim(text, v >= target - _EPS, fmt(v), note)
+
+
+def claims(c: Classified) -> list[Claim]:
+    """The paper's orderings and the issue's targets, checked on our numbers."""
+    hier = pick([r for r in c.hier if r.main_model])
+    fusion = pick(c.fusion)
+    alpha0 = pick(c.fusion_by_alpha.get(0.0, []))
+    fbe = pick(c.fbe)
+    s12, s2 = pick(c.fusion_by_curriculum.get("stage1+2", [])), pick(c.fusion_by_curriculum.get("stage2-only", []))
+    rnd, fro = pick(c.random_nodes), pick(c.frontier_nodes)
+    h, f = ("hier", hier), ("fusion", fusion)
+    return [
+        claim_order("SR: hierarchical > fusion (α 0.5) > fusion α 0.0", [h, f, ("α 0.0", alpha0)], "sr"),
+        claim_all_above("SR: every DIPP planner > FBE", [h, f], ("FBE", fbe), "sr"),
+        claim_all_above("SPL: every DIPP planner > FBE", [h, f], ("FBE", fbe), "spl"),
+        claim_order("SR: Stage 1+2 > Only Stage 2", [("stage1+2", s12), ("stage2-only", s2)], "sr"),
+        claim_order("SPL: Stage 1+2 > Only Stage 2", [("stage1+2", s12), ("stage2-only", s2)], "spl"),
+        claim_order("NR: DIPP > frontier nodes > random nodes",
+                    [("DIPP", hier), ("frontier", fro), ("random", rnd)], "node_recall"),
+        claim_gap(f"target: hier − FBE ≥ +{TARGET_HIER_VS_FBE_SR:g} SR points", h, ("FBE", fbe), "sr",
+                  TARGET_HIER_VS_FBE_SR),
+        claim_gap(f"target: hier − FBE ≥ +{TARGET_HIER_VS_FBE_SPL:g} SPL points", h, ("FBE", fbe), "spl",
+                  TARGET_HIER_VS_FBE_SPL),
+        claim_gap(f"target: hier − fusion ≥ +{TARGET_HIER_VS_FUSION_SR:g} SR points", h, f, "sr",
+                  TARGET_HIER_VS_FUSION_SR),
+        claim_at_least(f"target: DIPP Node Recall ≥ {TARGET_NODE_RECALL:g}", "hier", hier, "node_recall",
+                       TARGET_NODE_RECALL),
+    ]
+
+
+def claims_section(c: Classified) -> list[str]:
+    cl = claims(c)
+    rows = [[x.text, x.ours, f"**{x.verdict}**" if x.met is False else x.verdict, x.ci_note] for x in cl]
+    met = sum(x.met is True for x in cl)
+    checked = sum(x.met is not None for x in cl)
+    return ["## Claims", "", f"{met} of {checked} checked claims met ({len(cl) - checked} not checked: runs missing).",
+            "", *_table(["Claim", "Ours", "Result", "95 % CIs"], rows, "llll")]
+
+
+# ------------------------------------------------------------------------------------- sampling
+@dataclass(frozen=True)
+class SamplingRow:
+    sampler: str
+    steps: int
+    s_per_decision: float
+    node_recall: float
+    extra: dict[str, float | None]
+
+
+def load_sampling(path: Path) -> tuple[str, list[SamplingRow]]:
+    """Read a bench_sampling.py --out JSON: (label, rows)."""
+    path = Path(path)
+    d = _read_json(path)
+    if not isinstance(d, dict) or not isinstance(d.get("rows"), list) or not d["rows"]:
+        raise ValueError(f"{path}: expected an object with a non-empty 'rows' list")
+    rows = []
+    for i, r in enumerate(d["rows"]):
+        where = f"{path}: rows[{i}]"
+        if not isinstance(r, dict) or not isinstance(r.get("sampler"), str):
+            raise ValueError(f"{where}: missing 'sampler'")
+        s = _number(r, "s_per_decision", where)
+        if s is None or s <= 0:
+            raise ValueError(f"{where}: s_per_decision must be > 0")
+        extra = {k: _number(r, k, where, optional=True) for k in
+                 ("precision", "peaks_per_map", "gt_nodes_per_map", "nr_vs_ddpm500", "speedup_vs_ddpm500")}
+        rows.append(SamplingRow(r["sampler"], int(_number(r, "steps", where)), s,  # type: ignore[arg-type]
+                                _number(r, "node_recall", where), extra))  # type: ignore[arg-type]
+    return str(d.get("label", path.stem)), rows
+
+
+def sampling_figure(rows: Sequence[SamplingRow], out: Path, label: str = "") -> Path:
+    """Fig. 4 analog: Node Recall against seconds per decision (log x), a colour per sampler."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    samplers = list(dict.fromkeys(r.sampler for r in rows))
+    for i, name in enumerate(samplers):
+        rs = sorted((r for r in rows if r.sampler == name), key=lambda r: r.steps)
+        colour = _SAMPLER_COLOURS.get(name, f"C{(i + 3) % 10}")
+        ax.plot([r.s_per_decision for r in rs], [r.node_recall for r in rs], "-o", color=colour, label=name,
+                lw=0.8, ms=6)
+        for r in rs:
+            ax.annotate(f"{r.sampler} {r.steps}", (r.s_per_decision, r.node_recall), textcoords="offset points",
+                        xytext=(4, 4), fontsize=7)
+    ax.set_xscale("log")
+    ax.margins(x=0.2, y=0.1)  # room for the labels at the edges
+    ax.set_xlabel("seconds per decision (log)")
+    ax.set_ylabel("Node Recall (1.5 m)")
+    ax.set_title("Sampler trade-off" + (f" ({label})" if label else ""))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(out, buf.getvalue())
+    return out
+
+
+def sampling_section(path: Path, figure_dir: Path | None, report_dir: Path | None) -> list[str]:
+    label, rows = load_sampling(path)
+    lines = [f"## Sampling: seconds per decision and Node Recall (Fig. 4 analog; {label})", "",
+             f"From `{path}`.", ""]
+    trows = [[r.sampler, str(r.steps), fmt(r.s_per_decision), fmt(r.node_recall), fmt(r.extra["precision"]),
+              fmt(r.extra["peaks_per_map"], 1), fmt(r.extra["gt_nodes_per_map"], 1), fmt(r.extra["nr_vs_ddpm500"]),
+              fmt(r.extra["speedup_vs_ddpm500"], 1)] for r in rows]
+    lines += _table(["sampler", "steps", "s / decision", "Node Recall", "precision", "peaks / map", "GT nodes / map",
+                     "NR / DDPM-500", "speed-up vs DDPM-500"], trows)
+    if figure_dir is None:
+        lines += ["", "(No figure: give a figure folder, `--figures DIR` or `--out FILE`.)"]
+    else:
+        png = sampling_figure(rows, Path(figure_dir) / "sampler_tradeoff.png", label)
+        link = os.path.relpath(png, report_dir) if report_dir is not None else str(png)
+        lines += ["", f"![Node Recall against seconds per decision]({Path(link).as_posix()})"]
+    return lines
+
+
+# ---------------------------------------------------------------------------------------- report
+def _settings_note(r: RunRecord) -> str:
+    s = r.settings
+    parts = [f"{k} {s[k]}" for k in ("sampler", "steps", "guidance") if s.get(k) is not None]
+    if r.alpha is not None:
+        parts.append(f"α {r.alpha:g}")
+    if r.curriculum:
+        parts.append(r.curriculum)
+    if r.model.get("step") is not None:
+        parts.append(f"step {r.model['step']}")
+    if r.source != "summary.json":
+        parts.append(f"recomputed from {r.source}")
+    return ", ".join(parts)
+
+
+def header(runs: Sequence[RunRecord], today: str, c: Classified) -> list[str]:
+    lines = ["# DIPP evaluation report", "", f"Date: {today}. Runs read: {len(runs)}.", ""]
+    rows = [[f"`{r.path}`", r.agent, fmt_n(r), _settings_note(r) or "—"] for r in runs]
+    lines += _table(["Folder", "Agent", "n", "Settings"], rows, "llrl")
+    if c.other:
+        lines += ["", "Not in any table (unknown agent): " + ", ".join(f"`{r.name}` ({r.agent})" for r in c.other)]
+    lines += ["", "Ours: mean [95 % bootstrap CI]. Paper: Gibson ObjectNav val (the paper's Tables I–III, Sec. V); "
+              "our houses are procedural, so compare orderings, not absolute values."]
+    return lines
+
+
+def render(runs: Sequence[RunRecord], today: str, sampling: Path | None = None, figure_dir: Path | None = None,
+           report_dir: Path | None = None) -> str:
+    """The markdown for loaded runs (pure, except the sampling file and the figure)."""
+    c = classify(runs)
+    sections = [header(runs, today, c), table1(c), table2(c), table3(c), table_node_recall(c),
+                table_per_category(c), claims_section(c)]
+    if sampling is not None:
+        sections.append(sampling_section(sampling, figure_dir, report_dir))
+    return "\n\n".join("\n".join(s) for s in sections) + "\n"
+
+
+def build_report(dirs: list[Path], sampling: Path | None = None, figure_dir: Path | None = None, *,
+                 report_dir: Path | None = None, seed: int = 0, today: str | None = None) -> str:
+    """Read the evaluation folders and return the markdown report. The sampler figure goes to
+    ``figure_dir`` (linked relative to ``report_dir`` when given); ``seed`` drives recomputed CIs."""
+    if not dirs:
+        raise ValueError("no evaluation folders given")
+    runs = [load_run(Path(d), seed=seed) for d in dirs]
+    return render(runs, today or date.today().isoformat(), sampling, figure_dir,
+                  report_dir if report_dir is not None else figure_dir)

@@ -1,0 +1,209 @@
+import json
+import sys
+
+import pytest
+from typer.testing import CliRunner
+
+from dipp.cli import app, main
+from dipp.eval.report import build_report, claims, classify, load_run, load_sampling
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def write_run(root, name, agent, sr, spl, dts, *, nr=None, alpha=None, curriculum="stage1+2", checkpoint="ck",
+              n=100, complete=True, n_errors=0, width=0.05, per_category=None, **extra):
+    d = root / name
+    d.mkdir(parents=True)
+    settings = {"agent": agent, "checkpoint": None, "sampler": "dpm++", "steps": 10, "guidance": 7.5,
+                "alpha": alpha, "seed": 0}
+    if agent.startswith("dipp"):
+        settings["checkpoint"] = checkpoint
+        settings["model"] = {"stage": 2, "step": 9000, "epoch": 3, "init": None}
+        if curriculum is not None:
+            settings["model"]["curriculum"] = curriculum
+    ci = {k: [v - width, v + width] for k, v in (("sr", sr), ("spl", spl), ("dts", dts))}
+    if nr is not None:
+        ci["node_recall"] = [nr - width, nr + width]
+    summary = {"agent": agent, "settings": settings, "sr": sr, "spl": spl, "dts": dts, "node_recall": nr, "n": n,
+               "n_errors": n_errors, "complete": complete, "seconds": 12.0, "ci": ci,
+               "per_category": per_category or {}, **extra}
+    (d / "summary.json").write_text(json.dumps(summary))
+    return d
+
+
+def line_of(md, *needles):
+    hits = [ln for ln in md.splitlines() if all(x in ln for x in needles)]
+    assert hits, f"no line with {needles}"
+    return hits[0]
+
+
+@pytest.fixture
+def full(tmp_path):
+    """A set of runs where the fusion-vs-alpha-0 ordering fails and everything else holds."""
+    cat = {"chair": {"sr": 0.9, "spl": 0.5, "dts": 0.3, "node_recall": 0.7, "n": 10},
+           "tv": {"sr": 0.4, "spl": 0.2, "dts": 2.0, "node_recall": 0.5, "n": 5}}
+    dirs = [
+        write_run(tmp_path, "hier", "dipp-hier", 0.90, 0.60, 0.80, nr=0.70, per_category=cat),
+        write_run(tmp_path, "fus05", "dipp-fusion", 0.70, 0.45, 1.10, alpha=0.5, nr=0.60),
+        write_run(tmp_path, "fus00", "dipp-fusion", 0.75, 0.40, 1.50, alpha=0.0),
+        write_run(tmp_path, "fus07", "dipp-fusion", 0.68, 0.41, 1.30, alpha=0.7),
+        write_run(tmp_path, "s2only", "dipp-fusion", 0.50, 0.30, 2.40, alpha=0.5, curriculum="stage2-only"),
+        write_run(tmp_path, "fbe", "fbe", 0.60, 0.30, 1.90,
+                  per_category={"chair": {"sr": 0.7, "spl": 0.3, "dts": 1.0, "node_recall": None, "n": 10}}),
+        write_run(tmp_path, "oracle", "oracle-potential", 0.95, 0.80, 0.20),
+        write_run(tmp_path, "rnd", "random-nodes", 0.0, 0.0, 5.0, nr=0.15),
+        write_run(tmp_path, "fro", "frontier-nodes", 0.0, 0.0, 5.0, nr=0.25),
+    ]
+    return dirs
+
+
+def test_tables_carry_our_numbers_beside_the_papers(full):
+    md = build_report(full, today="2025-01-02")
+    assert "Date: 2025-01-02" in md
+    row = line_of(md, "DIPP (hierarchical)", "`hier`", "0.807")
+    assert "0.900 [0.85, 0.95]" in row and "0.600 [0.55, 0.65]" in row and "| 100 |" in row
+    assert "0.476" in row and "1.08" in row
+    row = line_of(md, "DIPP (fusion, α 0.5)")
+    assert "`fus05`" in row and "0.700 [0.65, 0.75]" in row and "0.748" in row  # Stage 2 only run is not here
+    assert "0.643" in line_of(md, "| FBE |", "`fbe`")
+    assert line_of(md, "Oracle potential", "`oracle`").endswith("| — | — | — |")
+    # Table II: alphas sorted, the paper's 0.3 shown though not run
+    t2 = md.split("## Table II")[1].split("## Table III")[0]
+    rows = [ln for ln in t2.splitlines() if ln.startswith("| 0.")]
+    assert [r.split("|")[1].strip() for r in rows] == ["0.0", "0.3", "0.5", "0.7"]
+    assert "not run" in rows[1] and "0.701" in rows[1]
+    assert "`fus00`" in rows[0] and "0.750 [0.70, 0.80]" in rows[0] and "0.641" in rows[0]
+    assert "s2only" not in t2
+    # Table III
+    t3 = md.split("## Table III")[1].split("## Node Recall")[0]
+    assert "`fus05`" in line_of(t3, "Stage 1 + Stage 2") and "0.542" in line_of(t3, "Only Stage 2", "`s2only`")
+    # Node Recall
+    nr = md.split("## Node Recall")[1].split("## Per goal")[0]
+    assert "0.700 [0.65, 0.75]" in line_of(nr, "DIPP") and "0.61" in line_of(nr, "DIPP")
+    assert "0.150" in line_of(nr, "Random nodes") and "0.11" in line_of(nr, "Random nodes")
+    assert "0.250" in line_of(nr, "Frontier nodes") and "0.22" in line_of(nr, "Frontier nodes")
+    # per category: goal order, FBE missing tv
+    pc = md.split("## Per goal category")[1].split("## Claims")[0]
+    assert pc.index("| chair |") < pc.index("| tv |")
+    assert line_of(pc, "| chair |") == "| chair | 0.900 | 0.500 | 10 | 0.700 | 0.300 | 10 |"
+    assert line_of(pc, "| tv |") == "| tv | 0.400 | 0.200 | 5 | — | — | 0 |"
+
+
+def test_claims_met_and_not_met(full):
+    runs = [load_run(d) for d in full]
+    cl = {c.text: c for c in claims(classify(runs))}
+    order = cl["SR: hierarchical > fusion (α 0.5) > fusion α 0.0"]
+    assert order.met is False and order.verdict == "NOT met"
+    assert "hier/fusion: disjoint" in order.ci_note and "fusion/α 0.0: overlap" in order.ci_note
+    assert cl["SR: every DIPP planner > FBE"].met is True
+    assert cl["SPL: every DIPP planner > FBE"].met is True
+    assert cl["SR: Stage 1+2 > Only Stage 2"].met is True
+    assert cl["NR: DIPP > frontier nodes > random nodes"].met is True
+    gap = cl["target: hier − FBE ≥ +16 SR points"]
+    assert gap.met is True and gap.ours.startswith("+30.0 points")
+    assert cl["target: hier − FBE ≥ +19 SPL points"].met is True  # +30
+    assert cl["target: hier − fusion ≥ +6 SR points"].met is True  # +20
+    nr = cl["target: DIPP Node Recall ≥ 0.61"]
+    assert nr.met is True and "excludes 0.61" in nr.ci_note
+    md = build_report(full)
+    assert "**NOT met**" in line_of(md, "SR: hierarchical > fusion")
+    assert "9 of 10 checked claims met" in md
+
+
+def test_gap_target_not_met_and_missing_runs(tmp_path):
+    d = [write_run(tmp_path, "hier", "dipp-hier", 0.70, 0.40, 1.0, nr=0.5),
+         write_run(tmp_path, "fbe", "fbe", 0.60, 0.30, 1.5)]
+    cl = {c.text: c for c in claims(classify([load_run(x) for x in d]))}
+    assert cl["target: hier − FBE ≥ +16 SR points"].met is False  # +10
+    assert cl["target: DIPP Node Recall ≥ 0.61"].met is False
+    assert cl["SR: hierarchical > fusion (α 0.5) > fusion α 0.0"].met is None
+    md = build_report(d)
+    assert "No runs for Table II" in md and "No runs for Table III" in md
+    assert "not checked" in line_of(md, "SR: Stage 1+2 > Only Stage 2") and "missing: stage1+2, stage2-only" in md
+    assert "not run" in line_of(md, "DIPP (fusion, α 0.5)")
+    only = build_report([write_run(tmp_path, "o", "oracle-potential", 1.0, 0.9, 0.0)])
+    assert "No runs for Node Recall" in only and "No per-category results" in only
+
+
+def test_partial_and_errors_are_marked(tmp_path):
+    d = write_run(tmp_path, "p", "fbe", 0.5, 0.3, 1.0, n=40, complete=False, n_errors=2, n_total=100)
+    md = build_report([d])
+    assert "40 (partial, 40 of 100), 2 errors" in line_of(md, "| FBE |")
+    d2 = write_run(tmp_path, "q", "fbe", 0.5, 0.3, 1.0, n=40, complete=False)
+    assert "40 (partial, 40 of ?)" in build_report([d2])
+
+
+def test_recompute_from_episodes_jsonl(tmp_path):
+    d = tmp_path / "run"
+    d.mkdir()
+    eps = [{"id": str(i), "scene": "s", "category": "chair" if i < 3 else "bed", "success": i % 2 == 0,
+            "spl": 0.5 if i % 2 == 0 else 0.0, "dts": 0.0 if i % 2 == 0 else 2.0, "node_recall": 0.4 + 0.1 * i,
+            "agent": "dipp-hier", "settings": {"agent": "dipp-hier", "model": {"curriculum": "stage1+2"}}}
+           for i in range(4)]
+    eps.append({"id": "4", "scene": "s", "category": "bed", "error": "boom", "agent": "dipp-hier"})
+    (d / "episodes.jsonl").write_text("\n".join(json.dumps(e) for e in eps) + "\n")
+    r = load_run(d, seed=3)
+    assert r.source == "episodes.jsonl" and r.n == 4 and r.n_errors == 1
+    assert r.sr == pytest.approx(0.5) and r.spl == pytest.approx(0.25) and r.dts == pytest.approx(1.0)
+    assert r.node_recall == pytest.approx(0.55)
+    lo, hi = r.ci["sr"]
+    assert 0.0 <= lo <= 0.5 <= hi <= 1.0
+    assert r.per_category["chair"].n == 3 and r.per_category["chair"].sr == pytest.approx(2 / 3)
+    assert load_run(d, seed=3).ci == r.ci  # seeded
+    md = build_report([d])
+    assert "recomputed from episodes.jsonl" in md and "4, 1 error |" in md
+
+
+def test_bad_inputs_are_value_errors(tmp_path):
+    with pytest.raises(ValueError, match="not an evaluation folder"):
+        build_report([tmp_path / "nothing"])
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "summary.json").write_text("{not json")
+    with pytest.raises(ValueError, match=r"bad/summary.json: not valid JSON"):
+        load_run(bad)
+    (bad / "summary.json").write_text(json.dumps({"agent": "fbe", "sr": 0.5, "spl": 0.1, "n": 3}))
+    with pytest.raises(ValueError, match="missing or null 'dts'"):
+        load_run(bad)
+    s = tmp_path / "s.json"
+    s.write_text(json.dumps({"rows": [{"sampler": "ddpm", "steps": 5, "node_recall": 0.3}]}))
+    with pytest.raises(ValueError, match=r"s.json: rows\[0\]"):
+        load_sampling(s)
+
+
+def sampling_file(path):
+    rows = [{"sampler": s, "steps": k, "s_per_decision": t, "node_recall": nr, "precision": 0.5,
+             "peaks_per_map": 7.0, "gt_nodes_per_map": 6.0, "nr_vs_ddpm500": nr / 0.7, "speedup_vs_ddpm500": 20 / t}
+            for s, k, t, nr in (("ddpm", 500, 20.0, 0.70), ("ddpm", 50, 2.0, 0.5), ("ddim", 20, 0.8, 0.66),
+                                ("dpm++", 10, 0.4, 0.69))]
+    path.write_text(json.dumps({"label": "test", "rows": rows}))
+    return path
+
+
+def test_sampling_table_and_figure(tmp_path, full):
+    s = sampling_file(tmp_path / "sampling.json")
+    md = build_report(full[:1], sampling=s, figure_dir=tmp_path / "fig")
+    row = line_of(md, "| dpm++ | 10 |")
+    assert "0.400" in row and "0.690" in row and "50.0" in row
+    png = tmp_path / "fig" / "sampler_tradeoff.png"
+    assert png.read_bytes()[:8] == PNG
+    assert "](sampler_tradeoff.png)" in md
+    assert "No figure" in build_report(full[:1], sampling=s)
+
+
+def test_cli_report_writes_markdown_and_figure(tmp_path, full):
+    s = sampling_file(tmp_path / "sampling.json")
+    out = tmp_path / "rep" / "report.md"
+    r = CliRunner().invoke(app, ["report", *map(str, full), "--sampling", str(s), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "## Table I" in r.output and out.read_text().startswith("# DIPP evaluation report")
+    assert (out.parent / "sampler_tradeoff.png").read_bytes()[:8] == PNG
+    assert "](sampler_tradeoff.png)" in out.read_text()
+
+
+def test_cli_bad_dir_exits_2(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(sys, "argv", ["dipp", "report", str(tmp_path / "missing")])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2
+    assert "error:" in capsys.readouterr().err
