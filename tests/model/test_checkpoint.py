@@ -107,3 +107,22 @@ def test_ema_average_and_swap(tiny_model):
     torch.testing.assert_close(tiny_model.unet.conv_in.weight, w0 + 1.0)
     warm = EMA(tiny_model, decay=0.9999)
     assert warm.current_decay() == pytest.approx(0.1)  # (1 + 0) / (10 + 0)
+
+
+def test_export_keeps_only_the_ema_weights_and_samples_the_same(tiny_model, tmp_path):
+    from dipp.model.checkpoint import export_inference, read_config
+
+    ema_state = {k: v + 0.01 if v.is_floating_point() else v for k, v in tiny_model.state_dict().items()}
+    write_checkpoint(tmp_path / "run" / "stage2-final", config={**tiny_model.config_dict(), "stage": 2, "step": 7},
+                     model_state=tiny_model.state_dict(), ema_state=ema_state, train_state={"step": 7})
+    out = export_inference(tmp_path / "run", tmp_path / "shipped", card="# card\n")
+    assert sorted(p.name for p in out.iterdir()) == ["MODEL_CARD.md", "config.json", "ema.safetensors"]
+    raw = read_config(out)
+    assert raw["step"] == 7 and raw["exported_from"]["path"].endswith("stage2-final")
+    maps, goals = _maps()
+    a = sample(TopoDiff.from_pretrained(tmp_path / "run"), maps, goals, sampler="ddim", steps=3, seed=2)
+    b = sample(TopoDiff.from_pretrained(out), maps, goals, sampler="ddim", steps=3, seed=2)
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])
+    (out / "ema.safetensors").write_bytes(b"damaged")
+    with pytest.raises(CheckpointError, match="sha256 differs"):
+        TopoDiff.from_pretrained(out)

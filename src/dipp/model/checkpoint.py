@@ -212,3 +212,25 @@ def resolve_checkpoint(path: Path) -> Path:
     if periodic:
         return periodic[-1]
     raise CheckpointError(f"{path} holds no checkpoint (no {CONFIG_NAME}, stage*-final/ or checkpoints/)")
+
+
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parent.parent / "assets" / "checkpoints" / "topodiff-cpu"
+
+
+def export_inference(source: Path, out: Path, card: str | None = None) -> Path:
+    """An inference-only copy of a checkpoint (or a run's best one): config.json and the EMA weights,
+    no live weights or optimizer (a third of the size). ``card`` is written as MODEL_CARD.md.
+    ``source``'s provenance (its path, stage, step) is kept in the config under ``exported_from``."""
+    src = resolve_checkpoint(Path(source))
+    raw = read_config(src)
+    weights = verify_file(src, EMA_WEIGHTS, raw)
+    out = Path(out)
+    with atomic_directory(out) as tmp:
+        shutil.copyfile(weights, tmp / EMA_WEIGHTS)
+        if card is not None:
+            (tmp / "MODEL_CARD.md").write_text(card)
+        config = {k: v for k, v in raw.items() if k != "files"}
+        config["exported_from"] = {"path": str(src), "files": raw.get("files", {})}
+        config["files"] = {EMA_WEIGHTS: file_sha256(tmp / EMA_WEIGHTS)}
+        (tmp / CONFIG_NAME).write_text(json.dumps(config, indent=2))
+    return out
