@@ -114,6 +114,29 @@ def episodes_generate(
     typer.echo(f"wrote {n} episodes to {out}")
 
 
+@episodes_app.command("benchmark")
+def episodes_benchmark(
+    out: Annotated[Path, typer.Option(help="folder for scenes/, episodes.json.gz, demo.json.gz, benchmark.json")],
+    houses: Annotated[int | None, typer.Option(min=1, help="held-out houses (default: BenchmarkConfig)")] = None,
+    per_category: Annotated[int | None, typer.Option(min=1, help="episodes per goal category")] = None,
+    seed: Annotated[int | None, typer.Option(help="house and episode seed (default 1000; train uses 0)")] = None,
+) -> None:
+    """Make the embedded val benchmark: held-out houses, episodes balanced over the six goals
+    (the defaults reproduce the shipped val-v1 byte for byte)."""
+    import dataclasses
+
+    from dipp.config import BenchmarkConfig
+    from dipp.sim.benchmark import make_benchmark
+
+    changes = {k: v for k, v in (("houses", houses), ("per_category", per_category), ("seed", seed)) if v is not None}
+    cfg = BenchmarkConfig()
+    if changes:
+        cfg = dataclasses.replace(cfg, name=f"{cfg.name}-custom", **changes)
+    m = make_benchmark(out, cfg)
+    typer.echo(f"{m['name']}: {m['episodes']} episodes in {m['houses']} houses "
+               f"({', '.join(f'{k} {v}' for k, v in m['by_category'].items())}) in {out}")
+
+
 # ----------------------------------------------------------------------------------------- dataset
 @dataset_app.command("build")
 def dataset_build(
@@ -173,6 +196,72 @@ def train(
     typer.echo(f"{state}: stage {result.stage}, step {result.step}, last checkpoint {result.checkpoint}")
 
 
+# ------------------------------------------------------------------------------------------ report
+@app.command()
+def report(
+    dirs: Annotated[list[Path], typer.Argument(help="evaluation folders (summary.json or episodes.jsonl)")],
+    sampling: Annotated[Path | None,
+                        typer.Option(help="sampling benchmark JSON (benchmarks/bench_sampling.py --out)")] = None,
+    out: Annotated[Path | None, typer.Option(help="markdown file to write")] = None,
+    figures: Annotated[Path | None, typer.Option(help="folder for the figures (default: --out's folder)")] = None,
+    seed: Annotated[int, typer.Option(help="bootstrap seed for CIs recomputed from episodes.jsonl")] = 0,
+) -> None:
+    """Markdown tables like the paper's Tables I-III, our numbers beside the paper's, and the claims checked."""
+    from dipp.eval.report import build_report
+    from dipp.fileio import atomic_write_text
+
+    figure_dir = figures if figures is not None else (out.parent if out is not None else None)
+    text = build_report(dirs, sampling=sampling, figure_dir=figure_dir,
+                        report_dir=out.parent if out is not None else None, seed=seed)
+    typer.echo(text)
+    if out is not None:
+        atomic_write_text(out, text)
+        typer.echo(f"wrote {out}", err=True)
+
+
+# ---- eval --------------------------------------------------------------------------------------
+@app.command("eval")
+def eval_command(
+    agent: Annotated[str, typer.Option(help="dipp-hier, dipp-fusion, fbe, oracle-potential, random-nodes or "
+                                            "frontier-nodes")],
+    episodes: Annotated[Path, typer.Option(help="episode file (.json.gz)")],
+    out: Annotated[Path, typer.Option(help="result folder: config.json, episodes.jsonl, summary.json; a rerun "
+                                           "with the same settings resumes")],
+    checkpoint: Annotated[Path | None, typer.Option(
+        help="Topo-Diff checkpoint or run folder (DIPP and oracle agents; default: the shipped cpu one)")] = None,
+    sampler: Annotated[str | None, typer.Option(help="DIPP: ddpm, ddim or dpm++")] = None,
+    steps: Annotated[int | None, typer.Option(min=1, help="DIPP: sampler steps per decision")] = None,
+    guidance: Annotated[float | None, typer.Option(help="DIPP: classifier-free guidance scale")] = None,
+    alpha: Annotated[float | None, typer.Option(min=0.0, max=1.0, help="dipp-fusion: weight of U_topo")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="worker processes (one thread each)")] = 1,
+    limit: Annotated[int | None, typer.Option(min=1, help="only the first N episodes of the file")] = None,
+    per_category: Annotated[int | None, typer.Option(
+        min=1, help="only the first K episodes of each goal category (a balanced subset)")] = None,
+    num_nodes: Annotated[int | None, typer.Option(min=0, help="node baselines: K nodes in every episode")] = None,
+    node_counts_from: Annotated[Path | None, typer.Option(help="node baselines: per-episode K from a DIPP eval "
+                                                               "folder")] = None,
+    max_steps: Annotated[int | None, typer.Option(min=1, help="episode step limit (default: the task's 500)")] = None,
+    seed: Annotated[int, typer.Option(help="seed of every episode (with its id) and of the bootstrap")] = 0,
+) -> None:
+    """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs."""
+    from dipp.eval.runner import evaluate
+
+    if num_nodes is not None and node_counts_from is not None:
+        raise ValueError("give one of --num-nodes and --node-counts-from, not both")
+    given = {"sampler": sampler, "steps": steps, "guidance": guidance, "alpha": alpha, "num_nodes": num_nodes,
+             "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
+    s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
+                 workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category)
+
+    def fmt(key: str) -> str:
+        ci = s["ci"].get(key)
+        return "-" if s[key] is None else f"{s[key]:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+
+    typer.echo(f"{agent}: SR {fmt('sr')}  SPL {fmt('spl')}  DTS {fmt('dts')}  Node Recall {fmt('node_recall')}")
+    state = "complete" if s["complete"] else f"{s['n']} of {s['total']} episodes done"
+    typer.echo(f"{s['n']} episodes, {s['n_errors']} with errors ({state}); results in {out}")
+
+
 # ------------------------------------------------------------------------------------ main jobs
 @app.command()
 def demo(
@@ -187,6 +276,23 @@ def demo(
     report = run_demo(out, seed=seed, max_steps=steps)
     for line in report:
         typer.echo(line)
+
+
+@app.command()
+def reproduce(
+    out: Annotated[Path, typer.Option(help="folder for everything the run makes")] = Path("runs/reproduce"),
+    preset: Annotated[str, typer.Option(help="cpu (this 2-core machine) or paper (GPUs)")] = "cpu",
+    per_category: Annotated[int | None, typer.Option(
+        min=1, help="evaluate the first K episodes of each goal (default: all 216 of val-v1)")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="processes for the dataset and the evaluations")] = 2,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="print the commands only")] = False,
+) -> None:
+    """Scenes, training set, both curricula, every agent on val-v1 and the report; rerun to continue."""
+    from dipp.reproduce import reproduce as run
+
+    report = run(out, preset, per_category, workers, dry_run, echo=typer.echo)
+    if not dry_run:
+        typer.echo(f"report: {report}")
 
 
 @app.command()

@@ -1,1 +1,5 @@
 """Evaluation: metrics, the episode runner, result files and tables."""
+
+from dipp.eval.runner import evaluate, load_records, scene_nodes, summarize
+
+__all__ = ["evaluate", "load_records", "scene_nodes", "summarize"]

@@ -1,0 +1,247 @@
+"""The evaluation harness: result files, resuming, faults, refusals, workers, the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dipp.agents.registry import AgentError
+from dipp.eval.runner import evaluate, load_records, scene_nodes
+from dipp.sim.episodes import Episode, save_episodes
+from dipp.sim.world import load_world
+from tests.conftest import EXAMPLE_SCENE
+
+MAX_STEPS = 40  # short episodes: the couch one runs out of steps, the others stop in their zone
+RECORD_KEYS = {"id", "scene", "category", "success", "spl", "dts", "node_recall", "num_nodes", "steps",
+               "path_length", "geodesic_distance", "final_distance", "called_stop", "stop_reason", "seconds",
+               "error", "agent", "settings"}
+SUMMARY_KEYS = {"sr", "spl", "dts", "node_recall", "n", "n_errors", "ci", "per_category", "agent", "settings",
+                "complete", "seconds"}
+VOLATILE = ("seconds", "timing", "wall_seconds")  # wall times differ between runs
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return load_world(EXAMPLE_SCENE)
+
+
+def _episode(world, start, yaw, category, eid) -> Episode:
+    rc = world.grids.spec.world_to_cell(start)
+    return Episode(eid, EXAMPLE_SCENE.name, start, yaw, category, float(world.distance_to_goal(category)[rc[0], rc[1]]))
+
+
+@pytest.fixture(scope="module")
+def episodes_file(flat, tmp_path_factory) -> Path:
+    eps = [_episode(flat, (4.0, 2.0), -math.pi / 2, "toilet", "e0"),
+           _episode(flat, (2.0, 3.7), -math.pi / 2, "bed", "e1"),
+           _episode(flat, (8.0, 3.7), math.pi, "couch", "e2")]
+    path = tmp_path_factory.mktemp("eps") / "eps.json.gz"
+    save_episodes(path, eps, EXAMPLE_SCENE.parent, {"size_cells": 480, "resolution": 0.05})
+    return path
+
+
+@pytest.fixture(scope="module")
+def fbe_run(episodes_file, tmp_path_factory) -> Path:
+    """A complete fbe evaluation, made in two goes (limit 2, then the rest)."""
+    out = tmp_path_factory.mktemp("fbe") / "fbe"
+    first = evaluate("fbe", episodes_file, out, limit=2, progress=False, max_steps=MAX_STEPS)
+    assert first["n"] == 2 and not first["complete"]
+    evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS)
+    return out
+
+
+def _stable(obj):
+    if isinstance(obj, dict):
+        return {k: _stable(v) for k, v in obj.items() if k not in VOLATILE}
+    if isinstance(obj, list):
+        return [_stable(v) for v in obj]
+    return obj
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_records_and_summary_have_the_right_keys(fbe_run, episodes_file):
+    recs = load_records(fbe_run / "episodes.jsonl")
+    assert [r["id"] for r in recs] == ["e0", "e1", "e2"]
+    for r in recs:
+        assert RECORD_KEYS <= set(r)
+        assert r["error"] is None and r["agent"] == "fbe" and r["node_recall"] is None  # fbe places no nodes
+        assert r["settings"]["agent"] == "fbe" and r["settings"]["max_steps"] == MAX_STEPS
+    e0, e2 = recs[0], recs[2]
+    assert e0["success"] and e0["dts"] == 0.0 and 0 < e0["spl"] <= 1 and e0["called_stop"]
+    assert not e2["success"] and e2["steps"] == MAX_STEPS and e2["spl"] == 0 and e2["dts"] > 0
+    assert e2["dts"] == e2["final_distance"] and e2["geodesic_distance"] > 7
+    s = _summary(fbe_run)
+    assert SUMMARY_KEYS <= set(s) and s["complete"] and s["n"] == 3 and s["n_errors"] == 0
+    assert s["sr"] == pytest.approx(2 / 3) and s["spl"] == pytest.approx(np.mean([r["spl"] for r in recs]))
+    assert s["node_recall"] is None and s["ci"]["node_recall"] is None
+    assert set(s["ci"]) == {"sr", "spl", "dts", "node_recall"}
+    assert s["ci"]["sr"][0] <= s["sr"] <= s["ci"]["sr"][1]
+    assert s["per_category"]["couch"] == {"sr": 0.0, "spl": 0.0, "dts": e2["dts"], "node_recall": None, "n": 1}
+    cfg = json.loads((fbe_run / "config.json").read_text())
+    assert cfg["num_episodes"] == 3 and cfg["episodes"] == str(episodes_file.resolve())
+    assert len(cfg["episodes_sha256"]) == 64 and cfg["dipp_version"] and cfg["settings"] == s["settings"]
+
+
+def test_rerun_skips_finished_episodes(fbe_run, monkeypatch):
+    before = (fbe_run / "episodes.jsonl").read_text()
+    summary = _summary(fbe_run)
+    import dipp.eval.runner as runner
+
+    def no_episode(*args, **kwargs):
+        raise AssertionError("a finished episode was run again")
+
+    monkeypatch.setattr(runner, "run_episode", no_episode)
+    cfg = json.loads((fbe_run / "config.json").read_text())
+    again = evaluate("fbe", cfg["episodes"], fbe_run, progress=False, max_steps=MAX_STEPS)
+    assert (fbe_run / "episodes.jsonl").read_text() == before
+    assert _stable(again) == _stable(summary)
+
+
+def test_killed_run_resumes_to_the_same_summary(fbe_run, episodes_file, tmp_path):
+    out = tmp_path / "killed"
+    shutil.copytree(fbe_run, out)
+    text = (out / "episodes.jsonl").read_text()
+    cut = text.rstrip("\n").rfind("\n") + 1
+    (out / "episodes.jsonl").write_text(text[:cut + 40])  # the last line half written
+    assert [r["id"] for r in load_records(out / "episodes.jsonl")] == ["e0", "e1"]
+    again = evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS)
+    assert [r["id"] for r in load_records(out / "episodes.jsonl")] == ["e0", "e1", "e2"]
+    assert _stable(again) == _stable(_summary(fbe_run))
+    # a bad line that is not the last one is an error, not silently skipped
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    (out / "episodes.jsonl").write_text("\n".join([lines[0], "{oops", *lines[1:]]) + "\n")
+    with pytest.raises(ValueError, match="line 2"):
+        load_records(out / "episodes.jsonl")
+
+
+def test_a_crashing_agent_is_a_recorded_failure(episodes_file, tmp_path, monkeypatch):
+    from dipp.agents.fbe import FrontierAgent
+
+    act = FrontierAgent.act
+
+    def flaky(self, obs):
+        if self.episode.episode_id == "e1" and self.steps == 3:
+            raise RuntimeError("boom")
+        return act(self, obs)
+
+    monkeypatch.setattr(FrontierAgent, "act", flaky)
+    s = evaluate("fbe", episodes_file, tmp_path / "crash", limit=2, progress=False, max_steps=MAX_STEPS)
+    e0, e1 = load_records(tmp_path / "crash" / "episodes.jsonl")
+    assert e0["error"] is None and e0["success"]
+    assert e1["error"].startswith("RuntimeError: boom") and "flaky" in e1["error"]
+    assert not e1["success"] and e1["spl"] == 0.0 and e1["steps"] == 3
+    assert e1["dts"] == e1["final_distance"] >= 0
+    assert s["n"] == 2 and s["n_errors"] == 1 and s["sr"] == 0.5
+
+
+def test_mismatched_checkpoint_is_refused_before_any_episode(episodes_file, tmp_path):
+    import torch
+
+    from dipp.config import ModelConfig
+    from dipp.model import TopoDiff
+
+    torch.manual_seed(0)
+    TopoDiff(dataclasses.replace(ModelConfig.cpu(), map_extent_m=12.0)).save_pretrained(tmp_path / "ck12")
+    with pytest.raises(ValueError, match=r"map_extent_m=12.0 m.*spans 24 m"):
+        evaluate("dipp-hier", episodes_file, tmp_path / "out", checkpoint=tmp_path / "ck12", progress=False)
+    assert not (tmp_path / "out").exists()
+    # a matching one runs, and its settings tell which model it was
+    TopoDiff(ModelConfig.cpu()).save_pretrained(tmp_path / "ck")
+    s = evaluate("dipp-hier", episodes_file, tmp_path / "ok", checkpoint=tmp_path / "ck", options={"steps": 1},
+                 limit=1, progress=False, max_steps=MAX_STEPS)
+    assert s["n"] == 1 and s["n_errors"] == 0 and s["settings"]["checkpoint"] == str((tmp_path / "ck").resolve())
+    assert set(s["settings"]["model"]) == {"stage", "step", "epoch", "curriculum", "init"}
+    assert s["settings"]["steps"] == 1 and s["settings"]["sampler"] == "dpm++" and s["settings"]["mode"] == "hier"
+    # an episode file whose starts were chosen for another agent map
+    other = tmp_path / "other.json.gz"
+    save_episodes(other, [_episode(load_world(EXAMPLE_SCENE), (4.0, 2.0), 0.0, "toilet", "x")],
+                  EXAMPLE_SCENE.parent, {"size_cells": 240, "resolution": 0.05})
+    with pytest.raises(ValueError, match="240 cells"):
+        evaluate("fbe", other, tmp_path / "out", progress=False)
+
+
+def test_different_settings_or_episodes_into_the_same_folder_are_refused(fbe_run, tmp_path, flat):
+    cfg = json.loads((fbe_run / "config.json").read_text())
+    with pytest.raises(ValueError, match="different settings.*retarget_every"):
+        evaluate("fbe", cfg["episodes"], fbe_run, options={"retarget_every": 5}, progress=False, max_steps=MAX_STEPS)
+    with pytest.raises(ValueError, match="different settings.*max_steps"):
+        evaluate("fbe", cfg["episodes"], fbe_run, progress=False)
+    other = tmp_path / "other.json.gz"
+    save_episodes(other, [_episode(flat, (4.0, 2.0), 0.0, "toilet", "x")], EXAMPLE_SCENE.parent)
+    with pytest.raises(ValueError, match="another episode file"):
+        evaluate("fbe", other, fbe_run, progress=False, max_steps=MAX_STEPS)
+    with pytest.raises(AgentError, match="unknown agent"):
+        evaluate("nope", other, tmp_path / "a", progress=False)
+    with pytest.raises(AgentError, match="unknown option"):
+        evaluate("fbe", other, tmp_path / "b", options={"alpha": 0.3}, progress=False)
+    with pytest.raises(AgentError, match="takes no checkpoint"):
+        evaluate("fbe", other, tmp_path / "c", checkpoint=tmp_path, progress=False)
+    assert not any((tmp_path / d).exists() for d in "abc")
+
+
+def test_workers_give_the_same_results(fbe_run, episodes_file, tmp_path):
+    """Two spawn workers, node baseline with per-episode counts from another run's folder."""
+    two = tmp_path / "two"
+    opts = {"node_counts_from": str(fbe_run)}  # fbe's num_nodes is 0 everywhere: a valid (empty) count
+    evaluate("random-nodes", episodes_file, two, options={"num_nodes": 4}, workers=2, limit=2, progress=False,
+             max_steps=MAX_STEPS)
+    evaluate("random-nodes", episodes_file, tmp_path / "one", options={"num_nodes": 4}, limit=2, progress=False,
+             max_steps=MAX_STEPS)
+    by_id = {r["id"]: _stable(r) for r in load_records(two / "episodes.jsonl")}
+    one = [_stable(r) for r in load_records(tmp_path / "one" / "episodes.jsonl")]
+    assert [by_id[r["id"]] for r in one] == one and len(one) == 2
+    assert all(r["node_recall"] is not None and r["num_nodes"] == 4 for r in one)
+    assert _stable(_summary(two)) == _stable(_summary(tmp_path / "one"))
+    s = evaluate("frontier-nodes", episodes_file, tmp_path / "counts", options=opts, limit=1, progress=False,
+                 max_steps=MAX_STEPS)
+    assert s["settings"]["node_counts_from"] == str((fbe_run / "episodes.jsonl").resolve())
+    assert load_records(tmp_path / "counts" / "episodes.jsonl")[0]["num_nodes"] == 0
+
+
+def test_scene_nodes_are_the_ground_truth_skeleton_nodes(flat):
+    nodes = scene_nodes(flat)
+    assert nodes.ndim == 2 and nodes.shape[1] == 2 and len(nodes) > 3
+    assert all(flat.is_navigable(*p) for p in nodes)
+    nodes[0] = -99  # a copy: the cache is not changed
+    assert scene_nodes(flat)[0, 0] != -99
+
+
+def test_cli_eval(episodes_file, tmp_path):
+    from typer.testing import CliRunner
+
+    from dipp.cli import app
+
+    out = tmp_path / "cli"
+    args = ["eval", "--agent", "random-nodes", "--num-nodes", "3", "--episodes", str(episodes_file), "--out",
+            str(out), "--limit", "1", "--max-steps", str(MAX_STEPS), "--seed", "1"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "random-nodes: SR 1.000" in result.output and "1 of 3 episodes done" in result.output
+    s = _summary(out)
+    assert s["settings"]["num_nodes"] == 3 and s["settings"]["seed"] == 1
+    bad = CliRunner().invoke(app, [*args, "--node-counts-from", str(out)])
+    assert bad.exit_code != 0 and "not both" in str(bad.exception)
+
+
+def test_per_category_takes_a_balanced_subset(flat, tmp_path):
+    eps = [_episode(flat, (4.0, 2.0), -math.pi / 2, "toilet", "t0"),
+           _episode(flat, (4.2, 2.0), -math.pi / 2, "toilet", "t1"),
+           _episode(flat, (2.0, 3.7), -math.pi / 2, "bed", "b0")]
+    path = tmp_path / "eps.json.gz"
+    save_episodes(path, eps, EXAMPLE_SCENE.parent, {"size_cells": 480, "resolution": 0.05})
+    s = evaluate("fbe", path, tmp_path / "out", per_category=1, progress=False, max_steps=MAX_STEPS)
+    assert [r["id"] for r in load_records(tmp_path / "out" / "episodes.jsonl")] == ["t0", "b0"]
+    assert s["complete"] and s["n"] == 2 and set(s["per_category"]) == {"toilet", "bed"}
+    # a larger subset into the same folder extends it: the finished episodes are kept
+    s = evaluate("fbe", path, tmp_path / "out", per_category=2, progress=False, max_steps=MAX_STEPS)
+    assert s["n"] == 3 and s["complete"]
+    assert [r["id"] for r in load_records(tmp_path / "out" / "episodes.jsonl")] == ["t0", "b0", "t1"]
