@@ -88,6 +88,20 @@ def scenes_show(
     typer.echo(f"wrote {out}")
 
 
+@scenes_app.command("tour")
+def scenes_tour(
+    out: Annotated[Path, typer.Option(help="folder for the pictures and video")] = Path("out/tour"),
+    seed: Annotated[int, typer.Option(help="seed of the house and the episode")] = 0,
+    steps: Annotated[int, typer.Option(min=1, help="steps of the scripted exploration")] = 200,
+) -> None:
+    """The simulator alone: a generated house, a scripted (privileged) exploration episode, a
+    top-down picture and a first-person video."""
+    from dipp.sim.demo import run_demo
+
+    for line in run_demo(out, seed=seed, max_steps=steps):
+        typer.echo(line)
+
+
 @scenes_app.command("stats")
 def scenes_stats(folder: Annotated[Path, typer.Argument(help="folder of scene JSON files")]) -> None:
     """Print the distribution of rooms, areas and object instances over a folder of scenes."""
@@ -265,17 +279,17 @@ def eval_command(
 # ------------------------------------------------------------------------------------ main jobs
 @app.command()
 def demo(
-    out: Annotated[Path, typer.Option(help="folder for the pictures and video")] = Path("out/demo"),
-    seed: Annotated[int, typer.Option(help="seed of the house and the episode")] = 0,
-    steps: Annotated[int, typer.Option(min=1, help="steps of the scripted exploration")] = 200,
+    out: Annotated[Path, typer.Option(help="folder for the report, the picture and the video")] = Path("out/demo"),
+    checkpoint: Annotated[Path | None, typer.Option(help="Topo-Diff checkpoint (default: the shipped cpu one)")] = None,
+    episodes: Annotated[Path | None, typer.Option(help="episode file (default: the bundled demo set)")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="worker processes")] = 2,
+    video: Annotated[bool, typer.Option(help="also write the episode's video")] = True,
 ) -> None:
-    """The main job on the embedded default: a generated house, a scripted exploration episode,
-    a top-down picture and a first-person video."""
-    from dipp.sim.demo import run_demo
+    """The main job: DIPP's hierarchical agent with the shipped checkpoint on the bundled demo
+    episodes; prints the table, writes REPORT.md with a Fig. 5-style picture of one episode."""
+    from dipp.eval.demo import run_demo
 
-    report = run_demo(out, seed=seed, max_steps=steps)
-    for line in report:
-        typer.echo(line)
+    run_demo(out, checkpoint, episodes, workers, video, echo=typer.echo)
 
 
 @app.command()

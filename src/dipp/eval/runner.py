@@ -254,7 +254,7 @@ def _run_in_worker(ep) -> dict[str, Any]:
     return _WORKER.run(ep)
 
 
-def _seed_globals(seed: int, episode_id: str) -> None:
+def seed_episode(seed: int, episode_id: str) -> None:
     """Global generators too, per episode: whatever draws from them repeats in any worker."""
     s = derive_seed(seed, episode_id)
     random.seed(s)
@@ -285,7 +285,7 @@ def run_episode(job: _Job, ep, worker: _Worker) -> dict[str, Any]:
     succeeded = False
     try:
         world = worker.world(ep.scene_path)
-        _seed_globals(job.seed, ep.episode_id)
+        seed_episode(job.seed, ep.episode_id)
         agent = make_agent(job.agent, world=world, checkpoint=worker.checkpoint(), **job.options)
         cfg = replace(world.config, task=replace(world.config.task, max_steps=job.max_steps))
         env = ObjectNavEnv(world, cfg, seed=job.seed)
