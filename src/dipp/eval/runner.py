@@ -27,7 +27,6 @@ Why it is built this way:
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import importlib
 import json
 import math
@@ -46,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from dipp.eval.metrics import bootstrap_ci, dts, node_recall, spl
-from dipp.fileio import atomic_write_text
+from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
 
 FORMAT = "dipp-eval/1"
@@ -114,14 +113,6 @@ def load_records(path: str | Path, repair: bool = False) -> list[dict[str, Any]]
     if repair and (dropped or (text and not text.endswith("\n"))):
         atomic_write_text(path, "".join(json.dumps(r, allow_nan=False) + "\n" for r in records))
     return records
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _jsonable(v: Any) -> Any:

@@ -15,7 +15,6 @@ A run directory holds ``checkpoints/stage{S}-step{N}/`` (periodic) and ``stage{S
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import re
@@ -29,6 +28,8 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from dipp.fileio import file_sha256
+
 FORMAT = "dipp-checkpoint/1"
 CONFIG_NAME = "config.json"
 MODEL_WEIGHTS = "model.safetensors"
@@ -40,14 +41,6 @@ _PERIODIC = re.compile(r"^stage(\d)-step(\d+)$")
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: missing, corrupt, or made for another config."""
-
-
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _fsync_file(path: Path) -> None:

@@ -16,7 +16,6 @@ not depend on the order goals are visited.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections import Counter
 from dataclasses import asdict
@@ -24,17 +23,13 @@ from pathlib import Path
 
 from dipp.categories import GOAL_CATEGORIES
 from dipp.config import BenchmarkConfig, SimConfig
-from dipp.fileio import atomic_write_text
+from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
 from dipp.sim.episodes import Episode, EpisodeError, generate_episodes, save_episodes
 
 FORMAT = "dipp-benchmark/1"
 SHIPPED = Path(__file__).resolve().parent.parent / "assets" / "benchmarks" / BenchmarkConfig().name
 MAX_MISSES = 20  # consecutive failed draws after which a house is dropped for a goal
-
-
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def balanced_episodes(worlds: dict, per_category: int, seed: int, map_size_cells: int,
@@ -104,8 +99,8 @@ def make_benchmark(out_dir: str | Path, cfg: BenchmarkConfig | None = None, sim:
         "map_window": window, "houses": len(scene_paths),
         "episodes": len(episodes), "by_category": dict(Counter(e.object_category for e in episodes)),
         "episodes_per_house": dict(Counter(e.scene_id for e in episodes)),
-        "files": {name: _sha256(out / name) for name in ("episodes.json.gz", "demo.json.gz")},
-        "scenes_sha256": {p.name: _sha256(p) for p in scene_paths},
+        "files": {name: file_sha256(out / name) for name in ("episodes.json.gz", "demo.json.gz")},
+        "scenes_sha256": {p.name: file_sha256(p) for p in scene_paths},
     }
     atomic_write_text(out / "benchmark.json", json.dumps(manifest, indent=1) + "\n")
     return manifest
@@ -125,6 +120,6 @@ def verify_benchmark(directory: str | Path) -> dict:
     for name, digest in files.items():
         if not (d / name).is_file():
             raise ValueError(f"{d / name}: missing (benchmark {manifest['name']})")
-        if _sha256(d / name) != digest:
+        if file_sha256(d / name) != digest:
             raise ValueError(f"{d / name}: differs from benchmark {manifest['name']}'s manifest")
     return manifest
