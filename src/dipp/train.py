@@ -301,11 +301,25 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
             result.completed = False  # the budget ran out between two stages
             break
         final = stage_final(run_dir, s)
+        extend = None
         if resume and final.exists():
-            result = TrainResult(run_dir, final, s, int(read_config(final).get("step", 0)), True)
-            continue
+            fin = read_config(final)
+            wanted = (train_cfg.stage1 if s == 1 else train_cfg.stage2).epochs
+            if int(fin.get("epoch", 0)) >= wanted:
+                result = TrainResult(run_dir, final, s, int(fin.get("step", 0)), True)
+                continue
+            # more epochs than the finished stage ran (a larger --epochs-scale): continue it, unless a
+            # later stage already started from it (that one would then rest on the shorter stage)
+            for later in (t for t in (1, 2) if t > s):
+                if stage_final(run_dir, later).exists() or any(
+                        p.name.startswith(f"stage{later}-") for p in periodic_checkpoints(run_dir)):
+                    raise ValueError(
+                        f"{run_dir}: Stage {s} ran {fin.get('epoch')} of the {wanted} epochs now asked for, but "
+                        f"Stage {later} already started from it; extend Stage {s} in a new run (--stage {s} "
+                        f"--init is for Stage 2) or keep the epochs")
+            extend = final
         result = _train_stage(s, train_data, val_data, run_dir, model_cfg, diffusion_cfg, train_cfg, init, resume,
-                              steps_left, progress, accelerator, result.step)
+                              steps_left, progress, accelerator, result.step, extend)
         done += result.steps_this_call
         if not result.completed:
             break
@@ -318,7 +332,7 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
 
 def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir: Path, model_cfg: ModelConfig,
                  diffusion_cfg: DiffusionConfig, cfg: TrainConfig, init: str, resume: bool, max_steps: int | None,
-                 progress: bool, accelerator: Any, prev_step: int) -> TrainResult:
+                 progress: bool, accelerator: Any, prev_step: int, extend: Path | None = None) -> TrainResult:
     stage_cfg = cfg.stage1 if s == 1 else cfg.stage2
     main = accelerator.is_main_process
     configs = {"model": to_dict(model_cfg), "diffusion": to_dict(diffusion_cfg), "train": to_dict(cfg)}
@@ -327,6 +341,9 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
 
     periodic = [p for p in periodic_checkpoints(run_dir) if p.name.startswith(f"stage{s}-")]
     resume_from = periodic[-1] if resume and periodic else None
+    if extend is not None:  # a finished stage given more epochs: from its final, or a newer periodic one
+        newer = [p for p in periodic if read_config(p).get("step", 0) > read_config(extend).get("step", 0)]
+        resume_from = newer[-1] if newer else extend
     state, st = None, _Position(step=prev_step)
     last_good: Path | None = resume_from
     # which curriculum the weights went through, for reports (Table III): a Stage-2 run started from

@@ -182,3 +182,20 @@ def test_train_command_on_synthetic_data(tmp_path):
     assert len(load_pairs("synthetic:3", 32)) == 3
     with pytest.raises(ValueError, match="synthetic:N"):
         load_pairs("synthetic:x", 32)
+
+
+def test_resume_with_more_epochs_extends_a_finished_stage(tmp_path):
+    data = SyntheticPairs(8, 16, seed=2)
+    first = train(data, tmp_path / "r", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False)
+    assert first.step == 4 and read_config(first.checkpoint)["epoch"] == 2
+    longer = dataclasses.replace(TINY_TRAIN, stage1=dataclasses.replace(TINY_TRAIN.stage1, epochs=3))
+    same = train(data, tmp_path / "r", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, resume=True, progress=False)
+    assert same.step == 4 and same.steps_this_call == 0  # nothing more asked: nothing done
+    more = train(data, tmp_path / "r", model_cfg=TINY, train_cfg=longer, stage=1, resume=True, progress=False)
+    assert more.steps_this_call == 2 and more.step == 6
+    state = load_train_state(tmp_path / "r" / "stage1-final")
+    assert (state["epoch"], state["step"], state["complete"]) == (3, 6, True)
+    # a Stage 2 started from the shorter Stage 1 would rest on stale weights: refused
+    train(data, tmp_path / "b", model_cfg=TINY, train_cfg=TINY_TRAIN, stage="both", progress=False)
+    with pytest.raises(ValueError, match="Stage 2 already started from it"):
+        train(data, tmp_path / "b", model_cfg=TINY, train_cfg=longer, stage="both", resume=True, progress=False)
