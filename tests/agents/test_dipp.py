@@ -43,13 +43,14 @@ def test_oracle_potential_succeeds_on_an_easy_episode(flat):
 
 
 def test_oracle_fields_are_the_complete_map_in_the_agent_frame(flat):
+    n = ModelConfig.cpu().input_size
     oracle = OraclePotentials(flat, ModelConfig.cpu())
     ep = episode(flat, (8.0, 3.7), math.pi, "couch")
     spec = GridSpec.centred(ep.start_position, 0.05, 480)
     oracle.reset(ep, spec)
     p = oracle.predict(None, 1)
-    assert p.u_topo.shape == p.u_nav.shape == (64, 64) and p.spec == field_spec(spec, 64)
-    assert p.spec.resolution == pytest.approx(24.0 / 64)
+    assert p.u_topo.shape == p.u_nav.shape == (n, n) and p.spec == field_spec(spec, n)
+    assert p.spec.resolution == pytest.approx(24.0 / n)
     # U_nav is highest in the couch's success zone (1 m round its box, x 1..3, y 7.95..8.85), and 0
     # outside the flat
     x, y = p.spec.cell_to_world(np.unravel_index(np.argmax(p.u_nav), p.u_nav.shape))

@@ -7,6 +7,7 @@ import math
 import pytest
 
 from dipp.agents.registry import AGENT_NAMES, AgentError, make_agent
+from dipp.config import ModelConfig
 from tests.agents.helpers import episode, run
 
 
@@ -29,7 +30,7 @@ def test_every_agent_obeys_the_interface(flat, untrained_checkpoint):
 
 def test_oracle_takes_its_resolution_from_the_checkpoint(flat, untrained_checkpoint):
     agent = make_agent("oracle-potential", world=flat, checkpoint=untrained_checkpoint)
-    assert agent.potentials.model_cfg.input_size == 64  # the cpu preset
+    assert agent.potentials.model_cfg.input_size == ModelConfig.cpu().input_size  # the checkpoint's preset
     assert make_agent("oracle-potential", world=flat).potentials.model_cfg.input_size == 128
     assert make_agent("dipp-fusion", checkpoint=untrained_checkpoint, alpha=0.3).alpha == 0.3
 
