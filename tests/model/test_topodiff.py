@@ -51,7 +51,11 @@ def test_schedulers_use_the_paper_schedule():
         s = make_scheduler(name, DiffusionConfig())
         assert s.config.num_train_timesteps == 1000 and s.config.beta_schedule == "linear"
         assert s.config.beta_start == 1e-4 and s.config.beta_end == 0.02
-    assert make_scheduler("dpm++", DiffusionConfig()).config.algorithm_type == "dpmsolver++"
+    dpm = make_scheduler("dpm++", DiffusionConfig())
+    assert dpm.config.algorithm_type == "dpmsolver++"
+    # x0 clipped to the fields' [-1, 1] like DDPM / DDIM's clip_sample: unclipped, a trained cpu model's
+    # 20-step samples came out as noise (mean |row-to-row step| 0.49 against the targets' 0.04)
+    assert dpm.config.thresholding and dpm.config.sample_max_value == 1.0
     with pytest.raises(ValueError, match="unknown sampler"):
         make_scheduler("euler", DiffusionConfig())
 
@@ -114,3 +118,26 @@ def test_sample_restores_training_mode(tiny_model):
     tiny_model.train()
     sample(tiny_model, maps, goals, steps=2)
     assert tiny_model.training
+
+
+@pytest.mark.parametrize("sampler", ["ddpm", "ddim", "dpm++"])
+def test_samplers_recover_x0_from_a_slightly_wrong_noise_predictor(tiny_model, monkeypatch, sampler):
+    """Given the true noise of a known field plus a small error, every sampler lands on the field."""
+    size = tiny_model.config.input_size
+    yy, xx = np.mgrid[0:size, 0:size] / size
+    u0 = torch.tensor(np.stack([np.exp(-((yy - 0.5) ** 2 + (xx - 0.3) ** 2) / 0.02), xx]), dtype=torch.float32)
+    x0 = 2 * u0 - 1
+    abar = make_scheduler("ddpm", DiffusionConfig()).alphas_cumprod
+    gen = torch.Generator().manual_seed(0)
+
+    def oracle(x_t, t, context):
+        a = abar[int(t[0])]
+        eps = (x_t - a.sqrt() * x0) / (1 - a).sqrt()
+        return eps + 0.1 * torch.randn(eps.shape, generator=gen)
+
+    monkeypatch.setattr(tiny_model, "denoise", oracle)
+    m = torch.rand(tiny_model.config.map_channels, size, size)
+    topo, nav = sample(tiny_model, m, None, sampler=sampler, steps=100 if sampler == "ddpm" else 20, guidance=None,
+                       seed=1)
+    err = (torch.stack([torch.as_tensor(topo), torch.as_tensor(nav)]) - u0).abs().mean()
+    assert err < 0.08, f"{sampler}: mean abs error {err:.3f}"

@@ -31,7 +31,11 @@ def make_scheduler(sampler: str, cfg: DiffusionConfig) -> Any:
     if sampler == "ddim":
         return DDIMScheduler(**common, clip_sample=cfg.clip_sample, set_alpha_to_one=True)
     if sampler == "dpm++":
-        return DPMSolverMultistepScheduler(**common, algorithm_type="dpmsolver++", solver_order=2)
+        # thresholding at 1.0 clips the predicted x0 to the fields' [-1, 1], as clip_sample does for
+        # DDPM / DDIM: without it the first steps' x0 = (x - sigma eps) / alpha (alpha ~ 0.006 at
+        # t = 999 on the linear schedule) blows up an imperfect eps and the sample ends as noise
+        return DPMSolverMultistepScheduler(**common, algorithm_type="dpmsolver++", solver_order=2,
+                                           thresholding=cfg.clip_sample, sample_max_value=1.0)
     raise ValueError(f"unknown sampler {sampler!r}; expected one of {', '.join(SAMPLERS)}")
 
 
