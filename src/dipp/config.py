@@ -133,6 +133,10 @@ class ModelConfig:
     map_feature_dim: int = 512  # the map feature vector
     goal_embed_dim: int = 128  # learned goal embedding (6 goals + null token)
     context_hidden_dim: int = 1024  # hidden width of the context MLP
+    # not in the paper, whose map reaches the UNet only through the cross-attention context (Sec.
+    # IV-C-1): also stack the map, resized to the grid, onto x_t as input channels, so where the walls
+    # are need not squeeze through a feature vector (an option for short CPU runs; off in the presets)
+    map_concat: bool = False
 
     def __post_init__(self) -> None:
         if len(self.cross_attention_levels) != len(self.block_out_channels):

@@ -36,7 +36,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm.auto import tqdm
 
 import dipp
-from dipp.config import DiffusionConfig, ModelConfig, StageConfig, TrainConfig, to_dict
+from dipp.config import DiffusionConfig, ModelConfig, StageConfig, TrainConfig, from_dict, to_dict
 from dipp.model.checkpoint import (
     EMA_WEIGHTS,
     MODEL_WEIGHTS,
@@ -65,7 +65,9 @@ def preset_configs(name: str) -> tuple[ModelConfig, DiffusionConfig, TrainConfig
         return ModelConfig.paper(), DiffusionConfig(), TrainConfig.paper()
     if name == "cpu":
         return ModelConfig.cpu(), DiffusionConfig(), TrainConfig.cpu()
-    raise ValueError(f"unknown preset {name!r}; expected 'paper' or 'cpu'")
+    if name == "cpu-concat":  # the cpu preset with the map also stacked onto the UNet input (not in the paper)
+        return dataclasses.replace(ModelConfig.cpu(), map_concat=True), DiffusionConfig(), TrainConfig.cpu()
+    raise ValueError(f"unknown preset {name!r}; expected 'paper', 'cpu' or 'cpu-concat'")
 
 
 def scale_epochs(cfg: TrainConfig, factor: float) -> TrainConfig:
@@ -212,8 +214,14 @@ def _set_rng_state(state: dict[str, Any]) -> None:
 
 def _check_compatible(directory: Path, model_cfg: ModelConfig, diffusion_cfg: DiffusionConfig) -> dict[str, Any]:
     raw = read_config(directory)
-    diffs = config_differences(raw["model"], to_dict(model_cfg), "model.")
-    diffs += config_differences(raw["diffusion"], to_dict(diffusion_cfg), "diffusion.")
+    # through the dataclasses first: a field added since the checkpoint was written takes its default
+    try:
+        stored_model = from_dict(ModelConfig, raw["model"])
+        stored_diffusion = from_dict(DiffusionConfig, raw["diffusion"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {directory}: invalid config: {e}") from None
+    diffs = config_differences(to_dict(stored_model), to_dict(model_cfg), "model.")
+    diffs += config_differences(to_dict(stored_diffusion), to_dict(diffusion_cfg), "diffusion.")
     if diffs:
         raise CheckpointError(f"checkpoint {directory} was made with another config: " + "; ".join(diffs))
     return raw
@@ -552,7 +560,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="dipp-train", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, help="dataset directory, or synthetic:N")
     p.add_argument("--out", required=True, help="run directory")
-    p.add_argument("--preset", default="cpu", choices=["paper", "cpu"])
+    p.add_argument("--preset", default="cpu", choices=["paper", "cpu", "cpu-concat"])
     p.add_argument("--stage", default="both", choices=["1", "2", "both"])
     p.add_argument("--resume", action="store_true")
     p.add_argument("--init", default="auto", help="Stage-2 start: auto | none | PATH")

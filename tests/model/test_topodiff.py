@@ -130,7 +130,7 @@ def test_samplers_recover_x0_from_a_slightly_wrong_noise_predictor(tiny_model, m
     abar = make_scheduler("ddpm", DiffusionConfig()).alphas_cumprod
     gen = torch.Generator().manual_seed(0)
 
-    def oracle(x_t, t, context):
+    def oracle(x_t, t, context, spatial=None):
         a = abar[int(t[0])]
         eps = (x_t - a.sqrt() * x0) / (1 - a).sqrt()
         return eps + 0.1 * torch.randn(eps.shape, generator=gen)
@@ -141,3 +141,25 @@ def test_samplers_recover_x0_from_a_slightly_wrong_noise_predictor(tiny_model, m
                        seed=1)
     err = (torch.stack([torch.as_tensor(topo), torch.as_tensor(nav)]) - u0).abs().mean()
     assert err < 0.08, f"{sampler}: mean abs error {err:.3f}"
+
+
+def test_map_concat_stacks_the_map_onto_the_unet_input(tmp_path):
+    import dataclasses
+
+    cfg = dataclasses.replace(TINY, map_concat=True)
+    model = TopoDiff(cfg).eval()
+    assert model.unet.config.in_channels == cfg.field_channels + cfg.map_channels
+    size, b = cfg.input_size, 2
+    x, t = torch.randn(b, 2, size, size), torch.tensor([10, 500])
+    maps = torch.rand(b, cfg.map_channels, size, size)
+    with torch.no_grad():
+        eps = model(x, t, maps, torch.tensor([0, 1]))
+        other = model(x, t, maps.flip(-1), torch.tensor([0, 1]))
+    assert eps.shape == x.shape and not torch.allclose(eps, other)  # the map's layout reaches the UNet
+    with pytest.raises(ValueError, match="spatial"):
+        model.denoise(x, t, torch.zeros(b, cfg.context_tokens, cfg.cross_attention_dim))
+    model.save_pretrained(tmp_path / "m")
+    loaded = TopoDiff.from_pretrained(tmp_path / "m")
+    a = sample(model, maps[0], 1, sampler="dpm++", steps=3, seed=4)
+    c = sample(loaded, maps[0], 1, sampler="dpm++", steps=3, seed=4)
+    assert loaded.config.map_concat and torch.equal(a[0], c[0]) and torch.equal(a[1], c[1])

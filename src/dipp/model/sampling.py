@@ -40,12 +40,14 @@ def make_scheduler(sampler: str, cfg: DiffusionConfig) -> Any:
 
 
 def guided_eps(model: TopoDiff, x: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
-               guidance: float | None) -> torch.Tensor:
+               guidance: float | None, spatial: torch.Tensor | None = None) -> torch.Tensor:
     """Noise prediction for x (B, ...). With guidance, ``context`` is [cond; null] (2B tokens) and both
-    branches go through one forward pass; with None it is the conditional context only."""
+    branches go through one forward pass; with None it is the conditional context only. ``spatial``:
+    the maps on the model grid (B, ...), for a ``map_concat`` model; both branches see the map."""
     if guidance is None:
-        return model.denoise(x, t.expand(x.shape[0]), context)
-    eps = model.denoise(torch.cat([x, x]), t.expand(2 * x.shape[0]), context)
+        return model.denoise(x, t.expand(x.shape[0]), context, spatial)
+    both = None if spatial is None else torch.cat([spatial, spatial])
+    eps = model.denoise(torch.cat([x, x]), t.expand(2 * x.shape[0]), context, both)
     eps_cond, eps_null = eps.chunk(2)
     return eps_null + guidance * (eps_cond - eps_null)
 
@@ -87,6 +89,7 @@ def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", 
     model.eval()
     try:
         feat = model.encode_map(m)
+        spatial = m if model.config.map_concat else None
         g = model.goal_tensor(goal, b)
         context = model.context(feat, g)
         if guidance is not None:
@@ -100,7 +103,7 @@ def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", 
         x = (x * scheduler.init_noise_sigma).to(device)  # the solver state stays float32 under a half model
         for t in tqdm(scheduler.timesteps, disable=not progress, desc=f"{sampler} {steps}", leave=False):
             x_in = scheduler.scale_model_input(x, t).to(dtype)
-            eps = guided_eps(model, x_in, t.reshape(1).to(device), context, guidance).float()
+            eps = guided_eps(model, x_in, t.reshape(1).to(device), context, guidance, spatial).float()
             x = scheduler.step(eps, t, x, generator=gens if sampler == "ddpm" else None).prev_sample
     finally:
         model.train(was_training)

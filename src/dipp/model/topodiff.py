@@ -71,7 +71,8 @@ class TopoDiff(nn.Module):
         down = tuple("CrossAttnDownBlock2D" if a else "DownBlock2D" for a in c.cross_attention_levels)
         up = tuple("CrossAttnUpBlock2D" if a else "UpBlock2D" for a in reversed(c.cross_attention_levels))
         self.unet = UNet2DConditionModel(
-            sample_size=c.input_size, in_channels=c.field_channels, out_channels=c.field_channels,
+            sample_size=c.input_size, in_channels=c.field_channels + (c.map_channels if c.map_concat else 0),
+            out_channels=c.field_channels,
             down_block_types=down, up_block_types=up, block_out_channels=tuple(c.block_out_channels),
             layers_per_block=c.layers_per_block, norm_num_groups=c.norm_num_groups,
             cross_attention_dim=c.cross_attention_dim,
@@ -111,13 +112,20 @@ class TopoDiff(nn.Module):
         h = torch.cat([map_feature, self.goal_embedding(goal)], dim=1)
         return self.context_mlp(h).view(h.shape[0], self.config.context_tokens, self.config.cross_attention_dim)
 
-    def denoise(self, x_t: torch.Tensor, t: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    def denoise(self, x_t: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
+                spatial: torch.Tensor | None = None) -> torch.Tensor:
+        """The UNet's noise prediction; ``spatial`` is the map on the model grid (B, C, S, S), stacked
+        onto x_t when ``config.map_concat`` (and ignored otherwise)."""
+        if self.config.map_concat:
+            if spatial is None or spatial.shape[-2:] != x_t.shape[-2:]:
+                raise ValueError("map_concat: denoise needs the map on the model grid as `spatial`")
+            x_t = torch.cat([x_t, spatial.to(x_t.dtype)], dim=1)
         return self.unet(x_t, t, encoder_hidden_states=context).sample
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, map: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """Predicted noise for x_t (B, 2, S, S) at timesteps t (B,), given maps (B, C, S, S) and goals (B,)."""
         g = self.goal_tensor(goal, x_t.shape[0])
-        return self.denoise(x_t, t, self.context(self.encode_map(map), g))
+        return self.denoise(x_t, t, self.context(self.encode_map(map), g), map)
 
     # ----------------------------------------------------------------------------------- files
     def config_dict(self) -> dict[str, Any]:
