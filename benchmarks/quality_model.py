@@ -3,6 +3,7 @@
 For each val pair, one guided sample (DPM-Solver++, 20 steps by default) at the pair's own grid:
 - Node Recall at 1.5 m of the peaks of the sampled U_topo against the pair's ground-truth nodes, and
   the peaks' precision (a noise field has peaks everywhere and "recalls" every node);
+- the Pearson correlation of each sampled field with its target (1 = the target's shape);
 - goal hit: whether the argmax of the sampled U_nav lies within 0.5 m (geodesic) of the true success
   zone, i.e. where the true U_nav >= 1 - 0.5 / d_cutoff_nav; chance = the share of traversable cells
   (true U_topo > 0 or U_nav > 0) that meet the same test, the hit rate of a uniformly random pick.
@@ -30,7 +31,7 @@ def evaluate(model: TopoDiff, ds: PairDataset, n: int, sampler: str, steps: int,
     cutoff = PotentialsConfig().cutoff_nav
     idx = np.unique(np.linspace(0, len(ds) - 1, min(n, len(ds))).round().astype(int))
     recalled = total = precise = n_pred = 0.0
-    hits, chances = [], []
+    hits, chances, corr_topo, corr_nav = [], [], [], []
     for k, i in enumerate(idx):
         it = ds[int(i)]
         target = it["target"].numpy()
@@ -45,6 +46,8 @@ def evaluate(model: TopoDiff, ds: PairDataset, n: int, sampler: str, steps: int,
         if len(pred):
             precise += node_recall(pred, gt) * len(pred)
             n_pred += len(pred)
+        corr_topo.append(_corr(topo, target[0]))
+        corr_nav.append(_corr(nav, target[1]))
         near = target[1] >= 1 - hit_within_m / cutoff
         trav = (target[0] > 0) | (target[1] > 0)
         r, c = np.unravel_index(int(np.argmax(nav)), nav.shape)
@@ -52,7 +55,15 @@ def evaluate(model: TopoDiff, ds: PairDataset, n: int, sampler: str, steps: int,
         chances.append(float(near[trav].mean()) if trav.any() else 0.0)
     return {"pairs": len(idx), "node_recall": recalled / max(total, 1), "node_precision": precise / max(n_pred, 1),
             "peaks_per_map": n_pred / len(idx), "gt_nodes_per_map": total / len(idx),
-            "goal_hit_rate": float(np.mean(hits)), "goal_hit_chance": float(np.mean(chances))}
+            "goal_hit_rate": float(np.mean(hits)), "goal_hit_chance": float(np.mean(chances)),
+            "corr_topo": float(np.nanmean(corr_topo)), "corr_nav": float(np.nanmean(corr_nav))}
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation of a sampled field with its target (NaN when either is constant)."""
+    a, b = a.ravel() - a.mean(), b.ravel() - b.mean()
+    d = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum() / d) if d > 0 else float("nan")
 
 
 def main(argv=None) -> None:
