@@ -189,7 +189,8 @@ def dataset_show(
 def train(
     data: Annotated[str, typer.Option(help="dataset folder (dipp dataset build), or synthetic:N")],
     out: Annotated[Path, typer.Option(help="run folder: checkpoints, TensorBoard logs")],
-    preset: Annotated[str, typer.Option(help="cpu (2-core machines) or paper (GPUs)")] = "cpu",
+    preset: Annotated[str, typer.Option(help="cpu (2-core machines), paper (GPUs), or cpu-concat (cpu with the "
+                                             "map also stacked onto the UNet input; not in the paper)")] = "cpu",
     stage: Annotated[str, typer.Option(help="1, 2 or both (the two-stage curriculum)")] = "both",
     resume: Annotated[bool, typer.Option("--resume", help="continue from the run's last checkpoint")] = False,
     init: Annotated[str, typer.Option(help="Stage-2-only start: auto (Stage-1 weights of this run), none "
