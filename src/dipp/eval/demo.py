@@ -65,14 +65,15 @@ def run_demo(out: str | Path = "out/demo", checkpoint: str | Path | None = None,
     t0 = time.time()
     echo(f"DIPP (hierarchical) with {checkpoint} on {episodes} ({workers} worker(s))")
     summary = evaluate("dipp-hier", episodes, out / "eval", checkpoint=checkpoint, workers=workers)
-    order = {e.episode_id: i for i, e in enumerate(load_episodes(episodes, check_navigable=False))}
+    demo_episodes = load_episodes(episodes, check_navigable=False)
+    order = {e.episode_id: i for i, e in enumerate(demo_episodes)}
     records = sorted((r for r in load_records(out / "eval" / "episodes.jsonl") if r["id"] in order),
                      key=lambda r: order[r["id"]])  # file order, whichever worker finished first
     t_eval = time.time() - t0
 
     # one episode again, recorded: the evaluation's seeds and one thread, so it is the same episode
     chosen = pick_episode(records)
-    ep = next(e for e in load_episodes(episodes, check_navigable=False) if e.episode_id == chosen)
+    ep = next(e for e in demo_episodes if e.episode_id == chosen)
     world = load_world(ep.scene_path)
     seed = int(summary["settings"].get("seed", 0))
     clip = out / ("episode.mp4" if mp4_available() else "episode.gif")

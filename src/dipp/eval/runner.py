@@ -512,9 +512,9 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
         raise ValueError(f"{episodes_path}: episode id {dup!r} appears more than once")
     if per_category is not None and per_category < 1:
         raise ValueError(f"per_category must be >= 1, got {per_category}")
-    from dipp.sim.benchmark import demo_subset
+    from dipp.sim.benchmark import first_per_category
 
-    planned = all_eps if per_category is None else demo_subset(all_eps, per_category)
+    planned = all_eps if per_category is None else first_per_category(all_eps, per_category)
     selected = planned if limit is None else planned[:limit]
     if not selected:
         raise ValueError(f"{episodes_path}: no episodes")

@@ -64,8 +64,9 @@ def balanced_episodes(worlds: dict, per_category: int, seed: int, map_size_cells
     return sorted(out, key=lambda e: (order[e.scene_id], e.episode_id))
 
 
-def demo_subset(episodes: list[Episode], per_category: int = 1) -> list[Episode]:
-    """The first ``per_category`` episodes of each goal in file order (the bundled demo set)."""
+def first_per_category(episodes: list[Episode], per_category: int = 1) -> list[Episode]:
+    """The first ``per_category`` episodes of each goal in file order (the bundled demo set, and
+    `dipp eval --per-category`)."""
     taken = Counter()
     out = []
     for e in episodes:
@@ -93,7 +94,8 @@ def make_benchmark(out_dir: str | Path, cfg: BenchmarkConfig | None = None, sim:
                                  cfg.max_distance)
     window = {"size_cells": sim.grid.map_size_cells, "resolution": sim.grid.resolution}
     save_episodes(out / "episodes.json.gz", episodes, out / "scenes", window)
-    save_episodes(out / "demo.json.gz", demo_subset(episodes, cfg.demo_episodes_per_category), out / "scenes", window)
+    demo = first_per_category(episodes, cfg.demo_episodes_per_category)
+    save_episodes(out / "demo.json.gz", demo, out / "scenes", window)
     manifest = {
         "format": FORMAT, "name": cfg.name, "config": asdict(cfg),
         "map_window": window, "houses": len(scene_paths),
