@@ -9,8 +9,9 @@ include waiting for a core: compare rows of one run. Issue 5's target: a fast sa
 
     python benchmarks/bench_sampling.py [--checkpoint RUN_OR_CKPT] [--data DIR] [--pairs N] [--quick]
 
-Without --checkpoint a freshly initialised cpu-preset model is measured and labelled UNTRAINED: its
-timings are real, its recall is noise. Without --data the pairs are SyntheticPairs (nodes = the
+Without --checkpoint the shipped cpu checkpoint is measured; --untrained measures a freshly
+initialised cpu-preset model instead, labelled UNTRAINED (its timings are real, its recall is
+noise). Without --data the pairs are SyntheticPairs (nodes = the
 room centres); a dataset directory's pairs must carry "nodes" (N x 2, target-grid cells).
 """
 
@@ -28,6 +29,7 @@ from skimage.feature import peak_local_max
 from dipp.config import ModelConfig
 from dipp.eval.metrics import node_recall
 from dipp.model import SyntheticPairs, TopoDiff, sample
+from dipp.model.checkpoint import SHIPPED_CHECKPOINT
 
 SETTINGS = [("ddpm", 1000), ("ddpm", 700), ("ddpm", 500), ("ddim", 50), ("ddim", 20), ("ddim", 10),
             ("dpm++", 50), ("dpm++", 20), ("dpm++", 10)]
@@ -106,7 +108,8 @@ def table(rows: list[dict], label: str, trained: bool = True) -> str:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", default=None, help="checkpoint or run directory (EMA weights)")
+    p.add_argument("--checkpoint", default=None, help="checkpoint or run directory (default: the shipped one)")
+    p.add_argument("--untrained", action="store_true", help="a freshly initialised cpu-preset model instead")
     p.add_argument("--data", default=None, help="dataset directory with 'nodes' per pair (default: synthetic)")
     p.add_argument("--pairs", type=int, default=2, help="validation pairs")
     p.add_argument("--quick", action="store_true", help="DDPM at 500 steps only (the reference), 2 pairs")
@@ -121,8 +124,9 @@ def main(argv=None) -> None:
     p.add_argument("--out", default=None, help="write the rows as JSON here")
     a = p.parse_args(argv)
     torch.set_num_threads(a.threads)
-    if a.checkpoint:
-        model = TopoDiff.from_pretrained(a.checkpoint)
+    checkpoint = a.checkpoint or (None if a.untrained else SHIPPED_CHECKPOINT)
+    if checkpoint is not None:
+        model = TopoDiff.from_pretrained(checkpoint)
         label = f"{model.checkpoint_info['path']}, {model.checkpoint_info['weights']} weights"
     else:
         torch.manual_seed(a.seed)
@@ -140,7 +144,7 @@ def main(argv=None) -> None:
     rows = run(model, pairs, QUICK_SETTINGS if a.quick else SETTINGS, guidance, a.min_distance, a.threshold,
                a.radius_m, mpc, a.seed)
     print()
-    print(table(rows, label, trained=bool(a.checkpoint)))
+    print(table(rows, label, trained=checkpoint is not None))
     if a.out:
         Path(a.out).write_text(json.dumps({"label": label, "rows": rows}, indent=2))
 

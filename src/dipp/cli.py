@@ -21,6 +21,8 @@ app.add_typer(scenes_app, name="scenes")
 dataset_app = typer.Typer(no_args_is_help=True, help="Build and inspect the training set.")
 app.add_typer(episodes_app, name="episodes")
 app.add_typer(dataset_app, name="dataset")
+model_app = typer.Typer(no_args_is_help=True, help="Inspect trained potential models.")
+app.add_typer(model_app, name="model")
 
 
 def main() -> None:
@@ -189,8 +191,8 @@ def dataset_show(
 def train(
     data: Annotated[str, typer.Option(help="dataset folder (dipp dataset build), or synthetic:N")],
     out: Annotated[Path, typer.Option(help="run folder: checkpoints, TensorBoard logs")],
-    preset: Annotated[str, typer.Option(help="cpu (2-core machines), paper (GPUs), or cpu-concat (cpu with the "
-                                             "map also stacked onto the UNet input; not in the paper)")] = "cpu",
+    preset: Annotated[str, typer.Option(help="cpu (the CPU recipe), cpu-paper (the paper's layout at CPU size), "
+                                             "paper (GPUs), regress-cpu (the regression twin) or cpu-concat")] = "cpu",
     stage: Annotated[str, typer.Option(help="1, 2 or both (the two-stage curriculum)")] = "both",
     resume: Annotated[bool, typer.Option("--resume", help="continue from the run's last checkpoint")] = False,
     init: Annotated[str, typer.Option(help="Stage-2-only start: auto (Stage-1 weights of this run), none "
@@ -199,6 +201,10 @@ def train(
     val: Annotated[str | None, typer.Option(help="validation dataset folder")] = None,
     max_steps: Annotated[int | None, typer.Option(help="stop after this many optimiser steps")] = None,
     mixed_precision: Annotated[str | None, typer.Option(help="no, fp16 or bf16 (GPUs)")] = None,
+    batch_size: Annotated[int | None, typer.Option(min=1, help="per-process batch (default: the preset's)")] = None,
+    seed: Annotated[int | None, typer.Option(help="training seed (default: the preset's)")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="SECTION.FIELD=VALUE: change one field of the "
+                                                                 "preset's model / diffusion / train config")] = None,
 ) -> None:
     """Train Topo-Diff with the two-stage curriculum (runs under `accelerate launch -m dipp.train` too)."""
     from dipp.train import train_command
@@ -206,9 +212,40 @@ def train(
     if stage not in ("1", "2", "both"):
         raise ValueError(f"--stage must be 1, 2 or both, not {stage!r}")
     result = train_command(data, str(out), preset=preset, stage=stage, resume=resume, init=init,
-                           epochs_scale=epochs_scale, val=val, max_steps=max_steps, mixed_precision=mixed_precision)
+                           epochs_scale=epochs_scale, val=val, max_steps=max_steps, mixed_precision=mixed_precision,
+                           batch_size=batch_size, seed=seed, settings=set_ or ())
     state = "finished" if result.completed else "stopped early (resume with --resume)"
     typer.echo(f"{state}: stage {result.stage}, step {result.step}, last checkpoint {result.checkpoint}")
+
+
+@model_app.command("quality")
+def model_quality_command(
+    checkpoint: Annotated[Path, typer.Option(help="checkpoint or run folder (diffusion or regression)")],
+    data: Annotated[Path, typer.Option(help="dataset folder (dipp dataset build); its val split is scored")],
+    pairs: Annotated[int, typer.Option(min=1, help="val pairs, spread evenly over the split")] = 200,
+    sampler: Annotated[str, typer.Option(help="ddpm, ddim or dpm++ (diffusion models)")] = "dpm++",
+    steps: Annotated[int | None, typer.Option(min=1, help="sampler steps (default: the sampler's)")] = 20,
+    guidance: Annotated[float, typer.Option(help="classifier-free guidance scale w")] = 7.5,
+    samples: Annotated[int | None, typer.Option(min=1, help="samples averaged per decision "
+                                                            "(default: the model's)")] = None,
+    seed: Annotated[int, typer.Option(help="sampling seed")] = 0,
+    threads: Annotated[int, typer.Option(min=1, help="torch threads (the timing is per decision)")] = 1,
+    out: Annotated[Path | None, typer.Option(help="JSON file for the figures")] = None,
+) -> None:
+    """The model's fields against their targets on val pairs, split by whether the goal is on the map,
+    beside chance and a hand rule on the same pairs."""
+    import json
+
+    from dipp.eval.model_quality import model_quality, quality_lines
+
+    res = model_quality(checkpoint, data, pairs=pairs, sampler=sampler, steps=steps, guidance=guidance,
+                        samples=samples, seed=seed, threads=threads, out=out)
+    for line in quality_lines(res):
+        typer.echo(line)
+    if out is None:
+        typer.echo(json.dumps(res, indent=1))
+    else:
+        typer.echo(f"wrote {out}")
 
 
 # ------------------------------------------------------------------------------------------ report
@@ -237,16 +274,18 @@ def report(
 # ---- eval --------------------------------------------------------------------------------------
 @app.command("eval")
 def eval_command(
-    agent: Annotated[str, typer.Option(help="dipp-hier, dipp-fusion, fbe, oracle-potential, random-nodes or "
-                                            "frontier-nodes")],
+    agent: Annotated[str, typer.Option(help="dipp-hier, dipp-fusion, dipp-regress, fbe, oracle-potential, "
+                                            "random-nodes or frontier-nodes")],
     episodes: Annotated[Path, typer.Option(help="episode file (.json.gz)")],
     out: Annotated[Path, typer.Option(help="result folder: config.json, episodes.jsonl, summary.json; a rerun "
                                            "with the same settings resumes")],
     checkpoint: Annotated[Path | None, typer.Option(
-        help="Topo-Diff checkpoint or run folder (DIPP and oracle agents; default: the shipped cpu one)")] = None,
+        help="checkpoint or run folder, diffusion or regression (DIPP and oracle agents; default: the shipped "
+             "cpu one, or the shipped regression twin for dipp-regress)")] = None,
     sampler: Annotated[str | None, typer.Option(help="DIPP: ddpm, ddim or dpm++")] = None,
     steps: Annotated[int | None, typer.Option(min=1, help="DIPP: sampler steps per decision")] = None,
     guidance: Annotated[float | None, typer.Option(help="DIPP: classifier-free guidance scale")] = None,
+    samples: Annotated[int | None, typer.Option(min=1, help="DIPP: samples averaged per decision")] = None,
     alpha: Annotated[float | None, typer.Option(min=0.0, max=1.0, help="dipp-fusion: weight of U_topo")] = None,
     workers: Annotated[int, typer.Option(min=1, help="worker processes (one thread each)")] = 1,
     limit: Annotated[int | None, typer.Option(min=1, help="only the first N episodes of the file")] = None,
@@ -263,7 +302,8 @@ def eval_command(
 
     if num_nodes is not None and node_counts_from is not None:
         raise ValueError("give one of --num-nodes and --node-counts-from, not both")
-    given = {"sampler": sampler, "steps": steps, "guidance": guidance, "alpha": alpha, "num_nodes": num_nodes,
+    given = {"sampler": sampler, "steps": steps, "guidance": guidance, "samples": samples, "alpha": alpha,
+             "num_nodes": num_nodes,
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
                  workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category)

@@ -137,6 +137,10 @@ class ModelConfig:
     # IV-C-1): also stack the map, resized to the grid, onto x_t as input channels, so where the walls
     # are need not squeeze through a feature vector (an option for short CPU runs; off in the presets)
     map_concat: bool = False
+    # not in the paper either: six goal one-hot planes (all zero for the null token) stacked onto x_t,
+    # so that where the goal's marks are on the map meets which goal is asked for at every cell
+    # (image-to-image conditioning, as Palette / SR3 condition on their source image)
+    goal_planes: bool = False
 
     def __post_init__(self) -> None:
         if len(self.cross_attention_levels) != len(self.block_out_channels):
@@ -156,21 +160,61 @@ class ModelConfig:
     def metres_per_cell(self) -> float:
         return self.map_extent_m / self.input_size
 
+    @property
+    def unet_in_channels(self) -> int:
+        """x_t's channels plus whatever is stacked onto it (map_concat, goal_planes)."""
+        return (self.field_channels + (self.map_channels if self.map_concat else 0)
+                + (self.num_goals if self.goal_planes else 0))
+
     @classmethod
     def paper(cls) -> ModelConfig:
         """GPU-sized: 128 x 128, channels (128, 256, 512, 512), 2 layers, cross-attention at 32 and 16."""
         return cls()
 
     @classmethod
-    def cpu(cls) -> ModelConfig:
-        """2-core CPU: 32 x 32 (0.75 m cells: the potentials are smooth and the planners work on the
-        5 cm map), channels (32, 64, 64), 1 layer, cross-attention only at the lowest level. One
-        training step (batch 16, one thread) takes ~0.38 s here against ~0.78 s at 48 x 48, which is
-        what lets a CPU afford the ~10k steps a usable model needs."""
+    def cpu_paper(cls) -> ModelConfig:
+        """The paper's layout (the map reaches the UNet through the ResNet vector and cross-attention
+        only) at a 2-core CPU's size: 32 x 32 (0.75 m cells: the potentials are smooth and the planners
+        work on the 5 cm map), channels (32, 64, 64), 1 layer, cross-attention only at the lowest level.
+        One training step (batch 16, one thread) takes ~0.38 s against ~0.78 s at 48 x 48."""
         return cls(input_size=32, block_out_channels=(32, 64, 64), cross_attention_levels=(False, False, True),
                    layers_per_block=1, norm_num_groups=16, attention_heads=4, cross_attention_dim=64,
                    context_tokens=4, encoder_widths=(16, 32, 64, 128), encoder_pool=2, map_feature_dim=128,
                    goal_embed_dim=32, context_hidden_dim=256)
+
+    @classmethod
+    def cpu(cls) -> ModelConfig:
+        """The recipe that learns on a CPU budget (docs/model-recipe.md has the ablation behind each
+        choice): cpu_paper's UNet at 48 x 48 (0.5 m cells) with the map and the goal planes stacked
+        onto its input; the ResNet vector and cross-attention stay, so the paper's path is still there."""
+        return dataclasses.replace(cls.cpu_paper(), input_size=48, map_concat=True, goal_planes=True)
+
+
+@dataclass(frozen=True)
+class RegressorConfig:
+    """The regression twin (not in the paper; PONI's approach on DIPP's targets): a plain convolutional
+    UNet from the same inputs (map channels + six goal planes) to [U_topo, U_nav] in one forward pass,
+    trained with MSE. It is the reference the diffusion model must beat and a baseline of its own."""
+
+    input_size: int = 48  # model grid side in cells, as ModelConfig.input_size
+    map_extent_m: float = 24.0  # metres the grid spans, as ModelConfig.map_extent_m
+    map_channels: int = NUM_MAP_CHANNELS
+    field_channels: int = 2  # [U_topo, U_nav]
+    num_goals: int = NUM_GOALS  # goal planes; the null goal is all-zero planes
+    widths: tuple[int, ...] = (32, 64, 128, 128)  # one level per width, halving the grid between levels
+    norm_num_groups: int = 8
+
+    def __post_init__(self) -> None:
+        if not self.widths or any(w < 1 or w % self.norm_num_groups for w in self.widths):
+            raise ValueError(f"RegressorConfig: widths {self.widths} must be positive multiples of "
+                             f"norm_num_groups={self.norm_num_groups}")
+        if self.input_size < 1 or self.input_size % 2 ** (len(self.widths) - 1):
+            raise ValueError(f"RegressorConfig: input_size {self.input_size} must be divisible by "
+                             f"{2 ** (len(self.widths) - 1)} (one halving per level)")
+
+    @property
+    def metres_per_cell(self) -> float:
+        return self.map_extent_m / self.input_size
 
 
 @dataclass(frozen=True)
@@ -181,12 +225,29 @@ class DiffusionConfig:
     beta_start: float = 1e-4  # linear beta schedule, beta_0 = 1e-4 (Sec. V-C)
     beta_end: float = 0.02  # ... beta_T = 0.02 (Sec. V-C)
     beta_schedule: str = "linear"  # (Sec. V-C)
-    prediction_type: str = "epsilon"  # the network predicts the added noise (Sec. IV-A, Eq. 2)
+    # the network predicts the added noise (Sec. IV-A, Eq. 2); or "sample" (x0) or "v_prediction" (not in the paper)
+    prediction_type: str = "epsilon"
     guidance_scale: float = 7.5  # classifier-free guidance scale w (Sec. V-C)
     ddpm_steps: int = 500  # accelerated 500-step DDPM sampling used in all experiments (Sec. V-C, Fig. 4)
     fast_steps: int = 20  # default steps of DDIM / DPM-Solver++ (issue 5's <= 20-step target; not in the paper)
     timestep_spacing: str = "trailing"  # few-step samplers then start at t = T-1 (not in the paper)
     clip_sample: bool = True  # clip predicted x0 to [-1, 1], the fields' range (DDPM / DDIM)
+    samples_per_decision: int = 1  # samples averaged into one decision's fields (one batched call; not in the paper)
+
+    def __post_init__(self) -> None:
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"DiffusionConfig.prediction_type must be one of {PREDICTION_TYPES}, got "
+                             f"{self.prediction_type!r}")
+        if self.samples_per_decision < 1:
+            raise ValueError(f"DiffusionConfig.samples_per_decision must be >= 1, got {self.samples_per_decision}")
+
+    @classmethod
+    def cpu(cls) -> DiffusionConfig:
+        """The CPU recipe's diffusion (docs/model-recipe.md): the network predicts x0 instead of the noise."""
+        return cls(prediction_type="sample")
+
+
+PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")  # diffusers' names
 
 
 @dataclass(frozen=True)
@@ -220,6 +281,9 @@ class TrainConfig:
     ema_warmup: bool = True  # decay ramps as (1+n)/(10+n) so early EMA weights are not the random init
     batch_size: int = 16  # per process; not in the paper
     grad_clip_norm: float = 1.0  # not in the paper; guards the first steps of a fresh stage
+    # min-SNR-gamma loss weighting (Hang et al. 2023; not in the paper): each sample's loss is weighted by
+    # min(SNR(t), gamma) relative to plain x0-MSE, so the nearly noise-free steps do not dominate. None: off
+    snr_gamma: float | None = None
     mixed_precision: str | None = None  # None: accelerate's launch config ("no" in a plain run); "bf16"/"fp16"
     num_workers: int = 0  # DataLoader workers per process
     seed: int = 0
@@ -241,6 +305,11 @@ class TrainConfig:
         that tracks within the few thousand steps a CPU run affords."""
         return cls(learning_rate=3e-4, ema_decay=0.999, checkpoint_every_steps=200, sample_every_steps=500,
                    num_log_samples=2)
+
+    @classmethod
+    def regression_cpu(cls) -> TrainConfig:
+        """The regression twin on the cpu curriculum, at the 1e-3 step size a plain MSE net takes."""
+        return dataclasses.replace(cls.cpu(), learning_rate=1e-3)
 
 
 # ----------------------------------------------------------------------------------------- mapping

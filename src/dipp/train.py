@@ -31,12 +31,11 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm.auto import tqdm
 
 import dipp
-from dipp.config import DiffusionConfig, ModelConfig, StageConfig, TrainConfig, from_dict, to_dict
+from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, StageConfig, TrainConfig, from_dict, to_dict
 from dipp.model.checkpoint import (
     EMA_WEIGHTS,
     MODEL_WEIGHTS,
@@ -51,7 +50,9 @@ from dipp.model.checkpoint import (
     write_checkpoint,
 )
 from dipp.model.ema import EMA
-from dipp.model.sampling import make_scheduler, sample
+from dipp.model.inference import predict_fields
+from dipp.model.regressor import PotentialRegressor
+from dipp.model.sampling import make_scheduler
 from dipp.model.topodiff import TopoDiff, resize_field, resize_map
 from dipp.seeding import derive_seed
 
@@ -59,15 +60,70 @@ log = logging.getLogger("dipp.train")
 
 
 # ----------------------------------------------------------------------------------- configuration
-def preset_configs(name: str) -> tuple[ModelConfig, DiffusionConfig, TrainConfig]:
-    """The ``paper`` (GPU-sized) or ``cpu`` preset: model, diffusion and training configs."""
+PRESETS = ("paper", "cpu", "cpu-paper", "cpu-concat", "regress-cpu")
+
+
+def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionConfig, TrainConfig]:
+    """Model, diffusion and training configs of a preset:
+
+    - ``paper``: the paper's layout at GPU size (Sec. IV-C, V-C);
+    - ``cpu-paper``: the paper's layout at a 2-core CPU's size (the map reaches the UNet through the
+      ResNet vector and cross-attention only; epsilon prediction);
+    - ``cpu``: the CPU recipe (docs/model-recipe.md): map and goal planes stacked onto the UNet input,
+      x0 prediction, 48 x 48;
+    - ``cpu-concat``: cpu-paper with the map stacked onto the UNet input (the first side experiment);
+    - ``regress-cpu``: the regression twin (dipp.model.regressor) on the Stage-2 objective.
+    """
     if name == "paper":
         return ModelConfig.paper(), DiffusionConfig(), TrainConfig.paper()
     if name == "cpu":
-        return ModelConfig.cpu(), DiffusionConfig(), TrainConfig.cpu()
-    if name == "cpu-concat":  # the cpu preset with the map also stacked onto the UNet input (not in the paper)
-        return dataclasses.replace(ModelConfig.cpu(), map_concat=True), DiffusionConfig(), TrainConfig.cpu()
-    raise ValueError(f"unknown preset {name!r}; expected 'paper', 'cpu' or 'cpu-concat'")
+        return ModelConfig.cpu(), DiffusionConfig.cpu(), TrainConfig.cpu()
+    if name == "cpu-paper":
+        return ModelConfig.cpu_paper(), DiffusionConfig(), TrainConfig.cpu()
+    if name == "cpu-concat":
+        return dataclasses.replace(ModelConfig.cpu_paper(), map_concat=True), DiffusionConfig(), TrainConfig.cpu()
+    if name == "regress-cpu":
+        return RegressorConfig(), DiffusionConfig(), TrainConfig.regression_cpu()
+    raise ValueError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+
+
+def apply_overrides(configs: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """``SECTION.FIELD=VALUE`` overrides (``--set``) applied to {"model": .., "diffusion": .., "train": ..}
+    configs; VALUE is read as JSON (``true``, ``3e-4``, ``[32, 64]``, ``"sample"``) or else as a string;
+    nested fields take more dots (``train.stage2.epochs=3``). An unknown section or field is an error."""
+    out = dict(configs)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        path = key.strip().split(".")
+        if not sep or len(path) < 2 or path[0] not in out:
+            raise ValueError(f"--set {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {', '.join(out)}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        out[path[0]] = _replace_path(out[path[0]], path[1:], value, item)
+    return out
+
+
+def _replace_path(cfg: Any, path: list[str], value: Any, item: str) -> Any:
+    names = {f.name for f in dataclasses.fields(cfg)}
+    if path[0] not in names:
+        raise ValueError(f"--set {item!r}: {type(cfg).__name__} has no field {path[0]!r}")
+    if len(path) > 1:
+        value = _replace_path(getattr(cfg, path[0]), path[1:], value, item)
+    elif isinstance(value, list):
+        value = tuple(value)
+    try:
+        return dataclasses.replace(cfg, **{path[0]: value})
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"--set {item!r}: {e}") from None
+
+
+def build_model(model_cfg: ModelConfig | RegressorConfig, diffusion_cfg: DiffusionConfig) -> torch.nn.Module:
+    """A fresh model of the config's kind: Topo-Diff, or the regression twin for a RegressorConfig."""
+    if isinstance(model_cfg, RegressorConfig):
+        return PotentialRegressor(model_cfg)
+    return TopoDiff(model_cfg, diffusion_cfg)
 
 
 def scale_epochs(cfg: TrainConfig, factor: float) -> TrainConfig:
@@ -147,36 +203,89 @@ class LossOutput:
     loss: torch.Tensor  # lambda_topo * L_topo + lambda_nav * L_nav (Eq. 5)
     l_topo: torch.Tensor
     l_nav: torch.Tensor  # always reported; it enters the loss only when lambda_nav > 0
-    x0: torch.Tensor  # the (masked) clean fields in [-1, 1] that were noised
+    x0: torch.Tensor  # the (masked) clean fields in [-1, 1] (diffusion) or [0, 1] (regression)
     goal: torch.Tensor  # the goals fed to the model after dropout
-    eps_pred: torch.Tensor
-    noise: torch.Tensor
-    t: torch.Tensor
+    pred: torch.Tensor  # what the network predicted: noise, x0 or v (diffusion), the fields (regression)
+    target: torch.Tensor  # what it was trained to predict
+    noise: torch.Tensor | None = None  # diffusion only
+    t: torch.Tensor | None = None  # diffusion only
 
 
-def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
-                 generator: torch.Generator, null_goal: int) -> LossOutput:
-    """Per-channel epsilon-MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout.
-    All random draws come from ``generator`` (CPU) so they do not depend on the device."""
+def _stage_inputs(batch: dict[str, torch.Tensor], stage: StageConfig, generator: torch.Generator,
+                  null_goal: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The stage's (masked) target fields in [0, 1] and the goals after dropout."""
     target, device = batch["target"], batch["target"].device
     if stage.mask_nav:
         target = target.clone()
         target[:, 1] = 0.0  # Stage 1: the nav channel of x_0 is set to zero, a potential of 0 (Sec. IV-C-2a)
-    x0 = target * 2 - 1  # the model works on fields in [-1, 1]
-    b = x0.shape[0]
-    drop = (torch.rand(b, generator=generator) < stage.goal_drop_prob).to(device)
-    goal = torch.where(drop, torch.full_like(batch["goal"], null_goal), batch["goal"])
-    noise = torch.randn(x0.shape, generator=generator).to(device=device, dtype=x0.dtype)
-    t = torch.randint(0, noise_scheduler.config.num_train_timesteps, (b,), generator=generator).to(device)
-    x_t = noise_scheduler.add_noise(x0, noise, t)
-    eps = model(x_t, t, batch["map"], goal).float()
-    l_topo = F.mse_loss(eps[:, 0], noise[:, 0])
-    l_nav = F.mse_loss(eps[:, 1], noise[:, 1])
+    drop = (torch.rand(target.shape[0], generator=generator) < stage.goal_drop_prob).to(device)
+    return target, torch.where(drop, torch.full_like(batch["goal"], null_goal), batch["goal"])
+
+
+def _weighted_loss(pred: torch.Tensor, target: torch.Tensor, stage: StageConfig,
+                   weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-channel MSE (Eq. 5), each sample weighted by ``weights`` (B,) when given."""
+    per = ((pred - target) ** 2).mean(dim=(2, 3))  # (B, 2)
+    if weights is not None:
+        per = per * weights[:, None]
+    l_topo, l_nav = per[:, 0].mean(), per[:, 1].mean()
     # a zero weight drops the term, so its gradient is exactly zero (and a NaN there cannot leak in)
     terms = [w * lo for w, lo in ((stage.lambda_topo, l_topo), (stage.lambda_nav, l_nav)) if w != 0]
     if not terms:
         raise ValueError("lambda_topo and lambda_nav are both zero: nothing to train")
-    return LossOutput(sum(terms), l_topo, l_nav, x0, goal, eps, noise, t)  # type: ignore[arg-type]
+    return sum(terms), l_topo, l_nav  # type: ignore[return-value]
+
+
+def min_snr_weights(noise_scheduler: Any, t: torch.Tensor, gamma: float, prediction_type: str) -> torch.Tensor:
+    """Min-SNR-gamma weights (B,) for the given prediction type, relative to its plain MSE: the
+    x0-MSE weight min(SNR, gamma) expressed for an epsilon (/ SNR) or v (/ (SNR + 1)) loss."""
+    ac = noise_scheduler.alphas_cumprod.to(t.device)[t].float()
+    snr = ac / (1 - ac)
+    w = torch.clamp(snr, max=gamma)
+    if prediction_type == "epsilon":
+        return w / snr
+    if prediction_type == "v_prediction":
+        return w / (snr + 1)
+    return w
+
+
+def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
+                 generator: torch.Generator, null_goal: int, snr_gamma: float | None = None) -> LossOutput:
+    """Per-channel MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout: on the noise
+    (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted. All
+    random draws come from ``generator`` (CPU) so they do not depend on the device."""
+    target, goal = _stage_inputs(batch, stage, generator, null_goal)
+    device = target.device
+    x0 = target * 2 - 1  # the model works on fields in [-1, 1]
+    b = x0.shape[0]
+    noise = torch.randn(x0.shape, generator=generator).to(device=device, dtype=x0.dtype)
+    t = torch.randint(0, noise_scheduler.config.num_train_timesteps, (b,), generator=generator).to(device)
+    x_t = noise_scheduler.add_noise(x0, noise, t)
+    pred = model(x_t, t, batch["map"], goal).float()
+    kind = noise_scheduler.config.prediction_type
+    goal_of = {"epsilon": noise, "sample": x0}
+    aim = goal_of[kind] if kind in goal_of else noise_scheduler.get_velocity(x0, noise, t)
+    weights = min_snr_weights(noise_scheduler, t, snr_gamma, kind) if snr_gamma else None
+    loss, l_topo, l_nav = _weighted_loss(pred, aim, stage, weights)
+    return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
+
+
+def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
+                    generator: torch.Generator, null_goal: int) -> LossOutput:
+    """The regression twin's loss: per-channel MSE of the predicted fields (Eq. 5's weights), with the
+    same stage masking and goal dropout as the diffusion model."""
+    target, goal = _stage_inputs(batch, stage, generator, null_goal)
+    pred = model(batch["map"], goal).float()
+    loss, l_topo, l_nav = _weighted_loss(pred, target, stage)
+    return LossOutput(loss, l_topo, l_nav, target, goal, pred, target)
+
+
+def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
+               noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None) -> LossOutput:
+    """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper)."""
+    if isinstance(net, PotentialRegressor):
+        return regression_loss(model, batch, stage, generator, net.null_goal)
+    return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma)
 
 
 # ------------------------------------------------------------------------------------------- train
@@ -212,16 +321,22 @@ def _set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _check_compatible(directory: Path, model_cfg: ModelConfig, diffusion_cfg: DiffusionConfig) -> dict[str, Any]:
+def _check_compatible(directory: Path, model_cfg: ModelConfig | RegressorConfig,
+                      diffusion_cfg: DiffusionConfig) -> dict[str, Any]:
     raw = read_config(directory)
+    regression = isinstance(model_cfg, RegressorConfig)
+    if (raw.get("kind") == "regression") != regression:
+        raise CheckpointError(f"checkpoint {directory} holds a {raw.get('kind', 'diffusion')} model; this run "
+                              f"trains a {'regression' if regression else 'diffusion'} one")
     # through the dataclasses first: a field added since the checkpoint was written takes its default
     try:
-        stored_model = from_dict(ModelConfig, raw["model"])
-        stored_diffusion = from_dict(DiffusionConfig, raw["diffusion"])
+        stored_model = from_dict(type(model_cfg), raw["model"])
+        diffs = config_differences(to_dict(stored_model), to_dict(model_cfg), "model.")
+        if not regression:
+            stored_diffusion = from_dict(DiffusionConfig, raw["diffusion"])
+            diffs += config_differences(to_dict(stored_diffusion), to_dict(diffusion_cfg), "diffusion.")
     except (TypeError, ValueError) as e:
         raise CheckpointError(f"checkpoint {directory}: invalid config: {e}") from None
-    diffs = config_differences(to_dict(stored_model), to_dict(model_cfg), "model.")
-    diffs += config_differences(to_dict(stored_diffusion), to_dict(diffusion_cfg), "diffusion.")
     if diffs:
         raise CheckpointError(f"checkpoint {directory} was made with another config: " + "; ".join(diffs))
     return raw
@@ -238,12 +353,13 @@ def _render_map(m: np.ndarray) -> np.ndarray:
     return rgb.clip(0, 1)
 
 
-def _log_images(writer: Any, model: TopoDiff, batch: dict[str, torch.Tensor], cfg: TrainConfig,
+def _log_images(writer: Any, model: TopoDiff | PotentialRegressor, batch: dict[str, torch.Tensor], cfg: TrainConfig,
                 stage: int, step: int) -> None:
-    """One row per pair: map | U_topo target | sampled U_topo | U_nav target | sampled U_nav."""
+    """One row per pair: map | U_topo target | predicted U_topo | U_nav target | predicted U_nav."""
     goals = None if stage == 1 else batch["goal"]  # Stage 1 never sees a goal
-    topo, nav = sample(model, batch["map"], goals, sampler=cfg.log_sampler, steps=cfg.log_sampler_steps,
-                       guidance=None if stage == 1 else model.diffusion_config.guidance_scale, seed=cfg.seed)
+    guidance = None if stage == 1 or isinstance(model, PotentialRegressor) else model.diffusion_config.guidance_scale
+    topo, nav = predict_fields(model, batch["map"], goals, sampler=cfg.log_sampler, steps=cfg.log_sampler_steps,
+                               guidance=guidance, seed=cfg.seed)
     rows = []
     for i in range(batch["map"].shape[0]):
         gt = batch["target"][i].numpy()
@@ -343,9 +459,9 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
                  progress: bool, accelerator: Any, prev_step: int, extend: Path | None = None) -> TrainResult:
     stage_cfg = cfg.stage1 if s == 1 else cfg.stage2
     main = accelerator.is_main_process
-    configs = {"model": to_dict(model_cfg), "diffusion": to_dict(diffusion_cfg), "train": to_dict(cfg)}
+    configs = build_model(model_cfg, diffusion_cfg).config_dict() | {"train": to_dict(cfg)}
     torch.manual_seed(derive_seed(cfg.seed, s, 0))  # the same initial weights on every process
-    model = TopoDiff(model_cfg, diffusion_cfg)
+    model = build_model(model_cfg, diffusion_cfg)
 
     periodic = [p for p in periodic_checkpoints(run_dir) if p.name.startswith(f"stage{s}-")]
     resume_from = periodic[-1] if resume and periodic else None
@@ -389,7 +505,7 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
     optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.learning_rate, betas=tuple(cfg.adam_betas),
                                   weight_decay=cfg.weight_decay)
     model, optimizer, loader = accelerator.prepare(model, optimizer, loader)
-    net: TopoDiff = accelerator.unwrap_model(model)
+    net: TopoDiff | PotentialRegressor = accelerator.unwrap_model(model)
     ema = EMA(net, cfg.ema_decay, cfg.ema_warmup)
     if state is not None:
         optimizer.load_state_dict(state["optimizer"])
@@ -451,7 +567,7 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
             for batch in batches:
                 gen = torch.Generator().manual_seed(derive_seed(cfg.seed, s, st.step, accelerator.process_index))
                 model.train()
-                out = compute_loss(model, batch, stage_cfg, noise_scheduler, gen, net.null_goal)
+                out = model_loss(model, net, batch, stage_cfg, noise_scheduler, gen, cfg.snr_gamma)
                 finite = torch.isfinite(out.loss.detach()).float().reshape(1)
                 if nproc > 1:  # every process must take the same decision, or the others hang
                     finite = accelerator.gather(finite)
@@ -515,7 +631,7 @@ def _val_loss(model: TopoDiff, data: Dataset, stage: StageConfig, noise_schedule
             break
         batch = {k: v.to(device) for k, v in batch.items()}
         gen = torch.Generator().manual_seed(derive_seed(cfg.seed, i))
-        out = compute_loss(model, batch, stage, noise_scheduler, gen, model.null_goal)
+        out = model_loss(model, model, batch, stage, noise_scheduler, gen, cfg.snr_gamma)
         total, n = total + out.loss.item(), n + 1
     model.train(was_training)
     return total / max(n, 1)
@@ -525,11 +641,12 @@ def _val_loss(model: TopoDiff, data: Dataset, stage: StageConfig, noise_schedule
 def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both", resume: bool = False,
                   init: str = "auto", epochs_scale: float = 1.0, val: str | None = None,
                   mixed_precision: str | None = None, batch_size: int | None = None, max_steps: int | None = None,
-                  seed: int | None = None, progress: bool = True) -> TrainResult:
+                  seed: int | None = None, progress: bool = True, settings: Sequence[str] = ()) -> TrainResult:
     """``dipp train --data DIR --out RUN [--preset paper|cpu] [--stage 1|2|both] [--resume]
     [--init none|auto|PATH] [--epochs-scale F]``. ``--data synthetic:N`` trains on SyntheticPairs.
     On --resume the preset's model config must match the run's (else CheckpointError naming the
-    fields); a changed training config (e.g. another epochs scale) is logged and used."""
+    fields); a changed training config (e.g. another epochs scale) is logged and used. ``settings``:
+    ``SECTION.FIELD=VALUE`` changes to the preset (``--set``, see apply_overrides), applied last."""
     model_cfg, diffusion_cfg, train_cfg = preset_configs(preset)
     train_cfg = scale_epochs(train_cfg, epochs_scale)
     overrides: dict[str, Any] = {}
@@ -540,6 +657,9 @@ def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both",
     if seed is not None:
         overrides["seed"] = seed
     train_cfg = dataclasses.replace(train_cfg, **overrides)
+    if settings:
+        changed = apply_overrides({"model": model_cfg, "diffusion": diffusion_cfg, "train": train_cfg}, settings)
+        model_cfg, diffusion_cfg, train_cfg = changed["model"], changed["diffusion"], changed["train"]
     train_data = load_pairs(data, model_cfg.input_size, train_cfg.seed)
     val_data = None
     if val is not None:
@@ -560,7 +680,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="dipp-train", description=__doc__.split("\n\n")[0])
     p.add_argument("--data", required=True, help="dataset directory, or synthetic:N")
     p.add_argument("--out", required=True, help="run directory")
-    p.add_argument("--preset", default="cpu", choices=["paper", "cpu", "cpu-concat"])
+    p.add_argument("--preset", default="cpu", choices=list(PRESETS))
     p.add_argument("--stage", default="both", choices=["1", "2", "both"])
     p.add_argument("--resume", action="store_true")
     p.add_argument("--init", default="auto", help="Stage-2 start: auto | none | PATH")
@@ -570,11 +690,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--max-steps", type=int, default=None)
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                   help="change one field of the preset's model / diffusion / train config (repeatable)")
     a = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         r = train_command(a.data, a.out, a.preset, a.stage, a.resume, a.init, a.epochs_scale, a.val,
-                          a.mixed_precision, a.batch_size, a.max_steps, a.seed)
+                          a.mixed_precision, a.batch_size, a.max_steps, a.seed, settings=a.set)
     except (TrainingDiverged, CheckpointError, FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

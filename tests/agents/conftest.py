@@ -6,8 +6,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from dipp.config import ModelConfig
+from dipp.config import ModelConfig, RegressorConfig
 from dipp.model import TopoDiff
+from dipp.model.regressor import PotentialRegressor
 from dipp.sim.world import load_world
 from tests.conftest import EXAMPLE_SCENE
 
@@ -29,4 +30,13 @@ def untrained_checkpoint(tmp_path_factory):
     torch.manual_seed(0)
     path = tmp_path_factory.mktemp("ckpt") / "untrained-cpu"
     TopoDiff(ModelConfig.cpu()).save_pretrained(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def untrained_regression(tmp_path_factory):
+    """A freshly initialised regression twin (the preset's layout)."""
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("ckpt") / "untrained-regress"
+    PotentialRegressor(RegressorConfig()).save_pretrained(path)
     return path

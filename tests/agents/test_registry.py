@@ -11,10 +11,11 @@ from dipp.config import ModelConfig
 from tests.agents.helpers import episode, run
 
 
-def test_every_agent_obeys_the_interface(flat, untrained_checkpoint):
+def test_every_agent_obeys_the_interface(flat, untrained_checkpoint, untrained_regression):
     ep = episode(flat, (8.0, 3.7), math.pi, "couch")
     for name in AGENT_NAMES:
-        agent = make_agent(name, world=flat, checkpoint=untrained_checkpoint,
+        ckpt = untrained_regression if name == "dipp-regress" else untrained_checkpoint
+        agent = make_agent(name, world=flat, checkpoint=ckpt,
                            **({"steps": 1} if name.startswith("dipp") else {}),
                            **({"num_nodes": 4} if name.endswith("-nodes") else {}))
         assert agent.name == name
@@ -35,16 +36,30 @@ def test_oracle_takes_its_resolution_from_the_checkpoint(flat, untrained_checkpo
     assert make_agent("dipp-fusion", checkpoint=untrained_checkpoint, alpha=0.3).alpha == 0.3
 
 
-def test_clear_errors(flat, tmp_path):
+def test_clear_errors(flat, tmp_path, untrained_checkpoint):
     with pytest.raises(AgentError, match="unknown agent 'dipp'"):
         make_agent("dipp")
     with pytest.raises(AgentError, match="needs a model"):
         make_agent("dipp-hier")
     with pytest.raises(AgentError, match="does not exist"):
         make_agent("dipp-fusion", checkpoint=tmp_path / "nothing-here")
+    with pytest.raises(AgentError, match="regression twin"):
+        make_agent("dipp-regress", checkpoint=untrained_checkpoint)
     with pytest.raises(AgentError, match="needs the World"):
         make_agent("oracle-potential")
     with pytest.raises(AgentError, match="unknown option.*sampler"):
         make_agent("fbe", sampler="ddim")
     with pytest.raises(ValueError, match="exactly one"):
         make_agent("random-nodes")
+
+
+def test_a_regression_checkpoint_drives_any_dipp_agent_and_says_so(flat, untrained_regression):
+    ep = episode(flat, (8.0, 3.7), math.pi, "couch")
+    for name in ("dipp-regress", "dipp-hier", "dipp-fusion"):
+        agent = make_agent(name, world=flat, checkpoint=untrained_regression)
+        _, actions = run(flat, agent, ep, max_steps=4)
+        assert len(actions) == 4
+        s = agent.potentials.settings()
+        assert s["kind"] == "regression" and "sampler" not in s
+    oracle = make_agent("oracle-potential", world=flat, checkpoint=untrained_regression)
+    assert oracle.potentials.model_cfg.input_size == 48  # the twin's grid, read from its config

@@ -38,12 +38,64 @@ def test_forward_shapes_and_goal_handling(tiny_model):
 
 
 def test_presets_build():
-    cfg = ModelConfig.cpu()
-    assert cfg.map_channels == NUM_MAP_CHANNELS and cfg.input_size == 32
-    unet_params = sum(p.numel() for p in TopoDiff(cfg).unet.parameters())
+    paper_layout = ModelConfig.cpu_paper()
+    assert paper_layout.map_channels == NUM_MAP_CHANNELS and paper_layout.input_size == 32
+    assert not paper_layout.map_concat and not paper_layout.goal_planes  # the paper's conditioning only
+    unet_params = sum(p.numel() for p in TopoDiff(paper_layout).unet.parameters())
     assert 1.0e6 < unet_params < 2.0e6  # DESIGN.md's measured layout: ~1.4 M
+    recipe = ModelConfig.cpu()
+    assert recipe.input_size == 48 and recipe.map_concat and recipe.goal_planes
+    assert TopoDiff(recipe).unet.config.in_channels == 2 + NUM_MAP_CHANNELS + NUM_GOALS
+    assert DiffusionConfig().prediction_type == "epsilon" and DiffusionConfig.cpu().prediction_type == "sample"
     with pytest.raises(ValueError, match="divisible"):
         ModelConfig(input_size=100)
+    with pytest.raises(ValueError, match="prediction_type"):
+        DiffusionConfig(prediction_type="x0")
+
+
+def test_goal_planes_carry_the_goal_and_the_null_branch_gets_none():
+    import dataclasses
+
+    from dipp.model.topodiff import goal_planes
+
+    planes = goal_planes(torch.tensor([2, NUM_GOALS]), NUM_GOALS, (4, 4))
+    assert planes.shape == (2, NUM_GOALS, 4, 4)
+    assert planes[0, 2].eq(1).all() and planes[0].sum() == 16 and planes[1].sum() == 0  # null: all zero
+    cfg = dataclasses.replace(TINY, goal_planes=True)
+    torch.manual_seed(0)
+    model = TopoDiff(cfg).eval()
+    assert model.unet.config.in_channels == cfg.field_channels + NUM_GOALS
+    x, t, m = torch.randn(2, 2, 16, 16), torch.tensor([10, 10]), torch.rand(2, NUM_MAP_CHANNELS, 16, 16)
+    with torch.no_grad():
+        a, b = model(x, t, m, torch.tensor([0, 0])), model(x, t, m, torch.tensor([3, 3]))
+        # guidance 1 is the conditional branch, 0 the null branch: each with its own goal planes
+        g = model.goal_tensor(3, 2)
+        null = torch.full_like(g, model.null_goal)
+        ctx = torch.cat([model.context(model.encode_map(m), g), model.context(model.encode_map(m), null)])
+        spatial = torch.cat([model.spatial(m, g), model.spatial(m, null)])
+        torch.testing.assert_close(guided_eps(model, x, t[:1], ctx, 1.0, spatial), b)
+        torch.testing.assert_close(guided_eps(model, x, t[:1], ctx, 0.0, spatial), model(x, t, m, null))
+    assert not torch.allclose(a, b)
+
+
+def test_several_samples_per_decision_are_one_batched_call_and_their_mean(tiny_model, monkeypatch):
+    m = torch.rand(NUM_MAP_CHANNELS, 16, 16)
+    one = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5)
+    again = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5, samples=1)
+    assert torch.equal(one[0], again[0])
+    batches = []
+    real = tiny_model.denoise
+
+    def spy(x_t, t, context, spatial=None):
+        batches.append(x_t.shape[0])
+        return real(x_t, t, context, spatial)
+
+    monkeypatch.setattr(tiny_model, "denoise", spy)
+    four = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5, samples=4)
+    assert batches == [8, 8]  # 4 samples x (cond + null), in one forward per step
+    assert four[0].shape == one[0].shape and not torch.equal(four[0], one[0])
+    with pytest.raises(ValueError, match="samples"):
+        sample(tiny_model, m, 1, sampler="ddim", steps=2, samples=0)
 
 
 def test_schedulers_use_the_paper_schedule():
@@ -120,9 +172,12 @@ def test_sample_restores_training_mode(tiny_model):
     assert tiny_model.training
 
 
+@pytest.mark.parametrize("prediction", ["epsilon", "sample", "v_prediction"])
 @pytest.mark.parametrize("sampler", ["ddpm", "ddim", "dpm++"])
-def test_samplers_recover_x0_from_a_slightly_wrong_noise_predictor(tiny_model, monkeypatch, sampler):
-    """Given the true noise of a known field plus a small error, every sampler lands on the field."""
+def test_samplers_recover_x0_from_a_slightly_wrong_predictor(monkeypatch, sampler, prediction):
+    """Given the true noise (x0, v) of a known field plus a small error, every sampler lands on the field."""
+    torch.manual_seed(0)
+    tiny_model = TopoDiff(TINY, DiffusionConfig(prediction_type=prediction)).eval()
     size = tiny_model.config.input_size
     yy, xx = np.mgrid[0:size, 0:size] / size
     u0 = torch.tensor(np.stack([np.exp(-((yy - 0.5) ** 2 + (xx - 0.3) ** 2) / 0.02), xx]), dtype=torch.float32)
@@ -133,7 +188,8 @@ def test_samplers_recover_x0_from_a_slightly_wrong_noise_predictor(tiny_model, m
     def oracle(x_t, t, context, spatial=None):
         a = abar[int(t[0])]
         eps = (x_t - a.sqrt() * x0) / (1 - a).sqrt()
-        return eps + 0.1 * torch.randn(eps.shape, generator=gen)
+        out = {"epsilon": eps, "sample": x0, "v_prediction": a.sqrt() * eps - (1 - a).sqrt() * x0}[prediction]
+        return out + 0.1 * torch.randn(eps.shape, generator=gen)
 
     monkeypatch.setattr(tiny_model, "denoise", oracle)
     m = torch.rand(tiny_model.config.map_channels, size, size)

@@ -27,9 +27,9 @@ def test_stage1_zeroes_the_nav_loss_and_always_uses_the_null_goal(tiny_model):
                        torch.Generator().manual_seed(0), tiny_model.null_goal)
     assert out.goal.tolist() == [6] * 6
     assert torch.all(out.x0[:, 1] == -1)  # a potential of 0, in the model's [-1, 1] scale
-    out.eps_pred.retain_grad()
+    out.pred.retain_grad()
     out.loss.backward()
-    assert torch.all(out.eps_pred.grad[:, 1] == 0) and out.eps_pred.grad[:, 0].abs().sum() > 0
+    assert torch.all(out.pred.grad[:, 1] == 0) and out.pred.grad[:, 0].abs().sum() > 0
     conv_out = tiny_model.unet.conv_out
     assert torch.all(conv_out.weight.grad[1] == 0) and torch.all(conv_out.bias.grad[1] == 0)
     assert out.loss.item() == pytest.approx(out.l_topo.item())  # lambda_topo = 1, L_nav left out
@@ -199,3 +199,63 @@ def test_resume_with_more_epochs_extends_a_finished_stage(tmp_path):
     train(data, tmp_path / "b", model_cfg=TINY, train_cfg=TINY_TRAIN, stage="both", progress=False)
     with pytest.raises(ValueError, match="Stage 2 already started from it"):
         train(data, tmp_path / "b", model_cfg=TINY, train_cfg=longer, stage="both", resume=True, progress=False)
+
+
+@pytest.mark.parametrize("prediction", ["epsilon", "sample", "v_prediction"])
+def test_the_loss_aims_at_what_the_scheduler_says_the_network_predicts(tiny_model, prediction):
+    sched = make_scheduler("ddpm", DiffusionConfig(prediction_type=prediction))
+    with torch.no_grad():
+        out = compute_loss(tiny_model, _batch(4), TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(0), 6)
+    expected = {"epsilon": out.noise, "sample": out.x0,
+                "v_prediction": sched.get_velocity(out.x0, out.noise, out.t)}[prediction]
+    torch.testing.assert_close(out.target, expected)
+    manual = ((out.pred - expected) ** 2).mean(dim=(0, 2, 3))
+    assert float(out.l_topo) == pytest.approx(float(manual[0]), rel=1e-5)
+
+
+def test_min_snr_weights_cap_the_x0_weight_at_gamma():
+    from dipp.train import min_snr_weights
+
+    sched = make_scheduler("ddpm", DiffusionConfig())
+    t = torch.tensor([0, 100, 500, 999])
+    ac = sched.alphas_cumprod[t]
+    snr = ac / (1 - ac)
+    w_x0 = min_snr_weights(sched, t, 5.0, "sample")
+    torch.testing.assert_close(w_x0, torch.clamp(snr, max=5.0))
+    assert w_x0[0] == 5.0 and w_x0[-1] < 1e-3  # the nearly clean step is capped, the noisiest barely counts
+    # the same weight expressed for an epsilon loss (||eps||² = SNR ||x0||²) and a v loss
+    torch.testing.assert_close(min_snr_weights(sched, t, 5.0, "epsilon") * snr, w_x0)
+    torch.testing.assert_close(min_snr_weights(sched, t, 5.0, "v_prediction") * (snr + 1), w_x0)
+    x0_sched = make_scheduler("ddpm", DiffusionConfig(prediction_type="sample"))
+    with torch.no_grad():
+        torch.manual_seed(0)
+        model = TopoDiff(TINY)
+        plain = compute_loss(model, _batch(4), TINY_TRAIN.stage2, x0_sched, torch.Generator().manual_seed(1), 6)
+        weighted = compute_loss(model, _batch(4), TINY_TRAIN.stage2, x0_sched, torch.Generator().manual_seed(1), 6,
+                                snr_gamma=5.0)
+    assert torch.equal(plain.t, weighted.t) and float(plain.loss) != pytest.approx(float(weighted.loss))
+
+
+def test_set_overrides_change_one_field_and_refuse_unknown_ones():
+    from dipp.train import apply_overrides, preset_configs
+
+    model, diffusion, train_cfg = preset_configs("cpu-paper")
+    out = apply_overrides({"model": model, "diffusion": diffusion, "train": train_cfg},
+                          ["model.goal_planes=true", "diffusion.prediction_type=sample", "train.snr_gamma=5",
+                           "train.stage2.epochs=3", "model.block_out_channels=[16, 32, 32]"])
+    assert out["model"].goal_planes and out["diffusion"].prediction_type == "sample"
+    assert out["train"].snr_gamma == 5 and out["train"].stage2.epochs == 3
+    assert out["model"].block_out_channels == (16, 32, 32)
+    assert dataclasses.replace(out["model"], goal_planes=False, block_out_channels=model.block_out_channels) == model
+    for bad, match in (("model.nope=1", "no field"), ("weights.x=1", "SECTION"), ("model.input_size", "SECTION"),
+                       ("diffusion.prediction_type=x0", "prediction_type"), ("model.input_size=33", "divisible")):
+        with pytest.raises(ValueError, match=match):
+            apply_overrides({"model": model, "diffusion": diffusion, "train": train_cfg}, [bad])
+
+
+def test_train_command_applies_set_and_records_it(tmp_path):
+    r = train_command("synthetic:4", str(tmp_path / "run"), preset="cpu-paper", batch_size=2, max_steps=1,
+                      progress=False, settings=["model.goal_planes=true", "diffusion.prediction_type=sample"])
+    raw = read_config(r.checkpoint)
+    assert raw["model"]["goal_planes"] and raw["diffusion"]["prediction_type"] == "sample"
+    assert raw["kind"] == "diffusion"

@@ -131,15 +131,19 @@ class PotentialSource(Protocol):
 
 
 class ModelPotentials:
-    """Topo-Diff sampling (CFG, ``dipp.model.sample``). ``checkpoint``: a checkpoint or run directory
-    (``TopoDiff.from_pretrained``), or a loaded TopoDiff. Decision k of an episode uses the seed
-    derive_seed(seed, episode_id, k), so a rerun repeats every sample."""
+    """A learned potential model: Topo-Diff sampling (CFG, ``dipp.model.sample``) or the regression twin's
+    one forward pass, whichever the checkpoint holds (``dipp.model.load_model``). ``checkpoint``: a
+    checkpoint or run directory, or a loaded model. Decision k of an episode uses the seed
+    derive_seed(seed, episode_id, k), so a rerun repeats every sample. ``samples``: fields averaged per
+    decision (default the checkpoint's ``samples_per_decision``)."""
 
     name = "model"
 
     def __init__(self, checkpoint: Any, sampler: str = "dpm++", steps: int | None = None,
                  guidance: float | None = DiffusionConfig().guidance_scale, seed: int = 0, device: str = "cpu",
-                 weights: str = "auto"):
+                 weights: str = "auto", samples: int | None = None):
+        from dipp.model.inference import load_model
+        from dipp.model.regressor import PotentialRegressor
         from dipp.model.sampling import SAMPLERS
         from dipp.model.topodiff import TopoDiff
 
@@ -147,13 +151,16 @@ class ModelPotentials:
             raise ValueError(f"ModelPotentials: unknown sampler {sampler!r}; expected one of {', '.join(SAMPLERS)}")
         if steps is not None and steps < 1:
             raise ValueError(f"ModelPotentials: steps must be >= 1, got {steps}")
-        if isinstance(checkpoint, TopoDiff):
+        if samples is not None and samples < 1:
+            raise ValueError(f"ModelPotentials: samples must be >= 1, got {samples}")
+        if isinstance(checkpoint, TopoDiff | PotentialRegressor):
             self.model = checkpoint.to(device).eval()
             self.checkpoint = checkpoint.checkpoint_info.get("path")
         else:
-            self.model = TopoDiff.from_pretrained(checkpoint, weights=weights, map_location=device)
+            self.model = load_model(checkpoint, weights=weights, map_location=device)
             self.checkpoint = self.model.checkpoint_info.get("path", str(checkpoint))
         self.sampler, self.steps, self.guidance, self.seed = sampler, steps, guidance, int(seed)
+        self.samples = samples
         self._episode_seed = self.seed
         self.calls = 0
         self._spec: GridSpec | None = None
@@ -161,6 +168,12 @@ class ModelPotentials:
     @property
     def config(self) -> ModelConfig:
         return self.model.config
+
+    @property
+    def kind(self) -> str:
+        from dipp.model.inference import model_kind
+
+        return model_kind(self.model)
 
     def reset(self, episode: Episode, map_spec: GridSpec) -> None:
         extent = map_spec.shape[0] * map_spec.resolution
@@ -172,19 +185,24 @@ class ModelPotentials:
         self.calls = 0
 
     def predict(self, smap: SemanticMap, goal: int) -> Potentials:
-        from dipp.model.sampling import sample
+        from dipp.model.inference import predict_fields
 
         if self._spec is None:
             raise RuntimeError("ModelPotentials: call reset(episode, map_spec) first")
         seed = derive_seed(self._episode_seed, self.calls)
         self.calls += 1
-        u_topo, u_nav = sample(self.model, smap.as_float(), int(goal), self.sampler, self.steps, self.guidance, seed)
+        u_topo, u_nav = predict_fields(self.model, smap.as_float(), int(goal), self.sampler, self.steps,
+                                       self.guidance, seed, samples=self.samples)
         return Potentials(np.asarray(u_topo, np.float32), np.asarray(u_nav, np.float32), self._spec, "model")
 
     def settings(self) -> dict[str, Any]:
-        return {"source": "model", "checkpoint": self.checkpoint, "sampler": self.sampler, "steps": self.steps,
-                "guidance": self.guidance, "seed": self.seed, "input_size": self.config.input_size,
-                "weights": self.model.checkpoint_info.get("weights")}
+        out = {"source": "model", "kind": self.kind, "checkpoint": self.checkpoint,
+               "input_size": self.config.input_size, "weights": self.model.checkpoint_info.get("weights"),
+               "seed": self.seed}
+        if self.kind == "diffusion":  # the regression twin has no sampler
+            out.update(sampler=self.sampler, steps=self.steps, guidance=self.guidance,
+                       samples=self.samples or self.model.diffusion_config.samples_per_decision)
+        return out
 
 
 class OraclePotentials:

@@ -56,6 +56,7 @@ TARGET_NODE_RECALL = 0.61
 METHOD_NAMES: dict[str, str] = {
     "dipp-hier": "DIPP (hierarchical)",
     "dipp-fusion": "DIPP (fusion)",
+    "dipp-regress": "Regression twin (hierarchical)",
     "fbe": "FBE",
     "oracle-potential": "Oracle potential",
     "random-nodes": "Random nodes",
@@ -281,6 +282,7 @@ class Classified:
     fusion_by_alpha: dict[float, list[RunRecord]]  # dipp-fusion, Stage 1+2 model (Table II)
     fusion_by_curriculum: dict[str, list[RunRecord]]  # dipp-fusion at alpha 0.5 (Table III)
     fbe: list[RunRecord]
+    regress: list[RunRecord]  # dipp-regress: the hierarchical agent on the regression twin (Table I)
     oracle: list[RunRecord]
     random_nodes: list[RunRecord]
     frontier_nodes: list[RunRecord]
@@ -318,6 +320,7 @@ def classify(runs: Iterable[RunRecord]) -> Classified:
             other.append(r)
     return Classified(hier=by_agent.get("dipp-hier", []), fusion_by_alpha=dict(sorted(by_alpha.items())),
                       fusion_by_curriculum=by_curr, fbe=by_agent.get("fbe", []),
+                      regress=by_agent.get("dipp-regress", []),
                       oracle=by_agent.get("oracle-potential", []), random_nodes=by_agent.get("random-nodes", []),
                       frontier_nodes=by_agent.get("frontier-nodes", []), other=other)
 
@@ -382,7 +385,7 @@ def _rows(label: str, runs: Sequence[RunRecord], paper: tuple[float, float, floa
 def table1(c: Classified) -> list[str]:
     """Table I: main results, the two DIPP planners beside FBE and the oracle potential."""
     title = "## Table I: main results (SR / SPL / DTS, 95 % CI)"
-    if not (c.hier or c.fusion or c.fbe or c.oracle):
+    if not (c.hier or c.fusion or c.fbe or c.oracle or c.regress):
         return [title, "", "No runs for Table I (agents dipp-hier, dipp-fusion at alpha 0.5, fbe, oracle-potential)."]
     rows: list[list[str]] = []
     for r in c.hier or [None]:  # type: ignore[list-item]
@@ -392,6 +395,7 @@ def table1(c: Classified) -> list[str]:
         rows.append(_metric_row(label, r, PAPER_TABLE1["dipp-hier"]))
     rows += _rows("DIPP (fusion, α 0.5)", c.fusion, PAPER_TABLE1["dipp-fusion"])
     rows += _rows("FBE", c.fbe, PAPER_TABLE1["fbe"])
+    rows += _rows(METHOD_NAMES["dipp-regress"], c.regress, None)  # not in the paper
     rows += _rows("Oracle potential", c.oracle, None)
     return [title, "", *_table(["Method", *_METRIC_HEADER], rows, "llrrrrrrr")]
 

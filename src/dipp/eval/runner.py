@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from dipp.agents.registry import MODEL_AGENTS
 from dipp.eval.metrics import bootstrap_ci, dts, node_recall, spl
 from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
@@ -56,9 +57,9 @@ SUMMARY_EVERY = 5  # episodes between rewrites of summary.json during a run
 METRICS = ("sr", "spl", "dts", "node_recall")
 MODEL_KEYS = ("stage", "step", "epoch", "curriculum", "init")  # what a report needs to tell models apart
 
-_DIPP_AGENTS = ("dipp-hier", "dipp-fusion")
-_SEEDED_AGENTS = ("dipp-hier", "dipp-fusion", "random-nodes", "frontier-nodes")  # agents that take seed=
-_CHECKPOINT_AGENTS = ("dipp-hier", "dipp-fusion", "oracle-potential")
+_DIPP_AGENTS = MODEL_AGENTS
+_SEEDED_AGENTS = (*MODEL_AGENTS, "random-nodes", "frontier-nodes")  # agents that take seed=
+_CHECKPOINT_AGENTS = (*MODEL_AGENTS, "oracle-potential")
 # attributes of a made agent that are its effective settings (defaults included)
 _AGENT_ATTRS = ("mode", "alpha", "unexplored_only", "explored_fraction", "give_up_radius_m", "stall_steps",
                 "retarget_every", "min_frontier_m", "min_frontier_cells", "frontier_merge_m", "num_nodes")
@@ -214,10 +215,10 @@ class _Worker:
         if job.agent == "oracle-potential":
             return job.checkpoint
         if self._model is None:
-            from dipp.model.topodiff import TopoDiff
+            from dipp.model.inference import load_model
 
-            self._model = TopoDiff.from_pretrained(job.checkpoint, weights=job.options.get("weights", "auto"),
-                                                   map_location=job.options.get("device", "cpu"))
+            self._model = load_model(job.checkpoint, weights=job.options.get("weights", "auto"),
+                                     map_location=job.options.get("device", "cpu"))
         return self._model
 
     def run(self, ep) -> dict[str, Any]:
@@ -528,10 +529,11 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     settings: dict[str, Any] = {"agent": agent, "checkpoint": None}
     ckpt_dir = None
     if checkpoint is None and agent in _CHECKPOINT_AGENTS:
-        from dipp.model.checkpoint import SHIPPED_CHECKPOINT
+        from dipp.model.checkpoint import SHIPPED_CHECKPOINT, SHIPPED_REGRESSION
 
-        if (SHIPPED_CHECKPOINT / "config.json").is_file():
-            checkpoint = SHIPPED_CHECKPOINT
+        shipped = SHIPPED_REGRESSION if agent == "dipp-regress" else SHIPPED_CHECKPOINT
+        if (shipped / "config.json").is_file():
+            checkpoint = shipped
     if checkpoint is not None:
         if agent not in _CHECKPOINT_AGENTS:
             raise AgentError(f"{agent} takes no checkpoint (only {', '.join(_CHECKPOINT_AGENTS)} do)")

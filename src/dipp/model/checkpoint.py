@@ -90,7 +90,8 @@ def read_config(directory: Path) -> dict[str, Any]:
     if not isinstance(cfg, dict) or cfg.get("format") != FORMAT:
         found = cfg.get("format") if isinstance(cfg, dict) else type(cfg).__name__
         raise CheckpointError(f"{path}: format {found!r}, expected {FORMAT!r}")
-    for key in ("model", "diffusion"):
+    # a diffusion model's config has a noise schedule; a regression one (``"kind": "regression"``) has none
+    for key in ("model",) if cfg.get("kind") == "regression" else ("model", "diffusion"):
         if not isinstance(cfg.get(key), dict):
             raise CheckpointError(f"{path}: missing the {key!r} config")
     return cfg
@@ -113,6 +114,32 @@ def load_weights(directory: Path, name: str, cfg: Mapping[str, Any]) -> dict[str
         return load_file(str(path))
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"corrupt checkpoint file {path}: {e}") from None
+
+
+def open_checkpoint(path: Path, weights: str = "auto") -> tuple[Path, dict[str, Any], str]:
+    """(directory, config, weights file name) of a checkpoint or a run's best one (resolve_checkpoint).
+    ``weights``: "ema" (what evaluation uses), "model" (live weights) or "auto" (EMA when present)."""
+    directory = resolve_checkpoint(Path(path))
+    raw = read_config(directory)
+    if weights == "auto":
+        weights = "ema" if (directory / EMA_WEIGHTS).is_file() else "model"
+    if weights not in ("ema", "model"):
+        raise ValueError(f"weights must be 'ema', 'model' or 'auto', not {weights!r}")
+    return directory, raw, EMA_WEIGHTS if weights == "ema" else MODEL_WEIGHTS
+
+
+def load_into(model: torch.nn.Module, directory: Path, name: str, raw_config: Mapping[str, Any] | None = None) -> None:
+    """Load one weights file of a checkpoint into ``model``, checking every key and shape."""
+    raw = raw_config if raw_config is not None else read_config(directory)
+    state = load_weights(directory, name, raw)
+    check_state_dict(model.state_dict(), state, str(Path(directory) / name))
+    model.load_state_dict(state)
+
+
+def loaded_info(directory: Path, name: str, raw: Mapping[str, Any]) -> dict[str, Any]:
+    """What a loaded model records of where it came from (``checkpoint_info``)."""
+    return {"path": str(directory), "weights": "ema" if name == EMA_WEIGHTS else "model",
+            **{k: raw[k] for k in ("stage", "step") if k in raw}}
 
 
 def check_state_dict(expected: Mapping[str, torch.Tensor], loaded: Mapping[str, torch.Tensor],
@@ -208,6 +235,7 @@ def resolve_checkpoint(path: Path) -> Path:
 
 
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parent.parent / "assets" / "checkpoints" / "topodiff-cpu"
+SHIPPED_REGRESSION = SHIPPED_CHECKPOINT.parent / "regress-cpu"  # the regression twin, trained alike
 
 
 def export_inference(source: Path, out: Path, card: str | None = None) -> Path:

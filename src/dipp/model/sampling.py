@@ -41,18 +41,18 @@ def make_scheduler(sampler: str, cfg: DiffusionConfig) -> Any:
 
 def guided_eps(model: TopoDiff, x: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
                guidance: float | None, spatial: torch.Tensor | None = None) -> torch.Tensor:
-    """Noise prediction for x (B, ...). With guidance, ``context`` is [cond; null] (2B tokens) and both
-    branches go through one forward pass; with None it is the conditional context only. ``spatial``:
-    the maps on the model grid (B, ...), for a ``map_concat`` model; both branches see the map."""
+    """The guided prediction for x (B, ...). With guidance, ``context`` (and ``spatial``, when the model
+    stacks condition channels) are [cond; null] (2B items) and both branches go through one forward
+    pass; with None they are the conditional branch's only. Guidance combines whatever the network
+    predicts (noise, x0 or v): each is an affine function of the other two given x_t."""
     if guidance is None:
         return model.denoise(x, t.expand(x.shape[0]), context, spatial)
-    both = None if spatial is None else torch.cat([spatial, spatial])
-    eps = model.denoise(torch.cat([x, x]), t.expand(2 * x.shape[0]), context, both)
-    eps_cond, eps_null = eps.chunk(2)
-    return eps_null + guidance * (eps_cond - eps_null)
+    out = model.denoise(torch.cat([x, x]), t.expand(2 * x.shape[0]), context, spatial)
+    cond, null = out.chunk(2)
+    return null + guidance * (cond - null)
 
 
-def _as_map_tensor(m: Any) -> tuple[torch.Tensor, bool, bool]:
+def as_map_tensor(m: Any) -> tuple[torch.Tensor, bool, bool]:
     is_numpy = not isinstance(m, torch.Tensor)
     t = torch.as_tensor(np.asarray(m, dtype=np.float32)) if is_numpy else m.float()
     batched = t.ndim == 4
@@ -66,7 +66,7 @@ def _as_map_tensor(m: Any) -> tuple[torch.Tensor, bool, bool]:
 @torch.inference_mode()
 def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", steps: int | None = None,
            guidance: float | None = 7.5, seed: int = 0, out_size: int | tuple[int, int] | None = None,
-           progress: bool = False) -> tuple[Any, Any]:
+           progress: bool = False, samples: int | None = None) -> tuple[Any, Any]:
     """Generate (U_topo, U_nav) in [0, 1] for map(s) and goal(s).
 
     map: (C, H, W) or (B, C, H, W), numpy or torch, values in [0, 1]; resized to the model's grid.
@@ -75,29 +75,40 @@ def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", 
     ``diffusion_config.fast_steps`` for the others.
     guidance: CFG scale w (paper: 7.5); None runs the conditional branch alone (half the cost).
     seed: same seed, same output; item i of a batch uses its own generator.
+    samples: fields averaged per map (default ``diffusion_config.samples_per_decision``), drawn in the
+    same batched call; sample 0 of item i is the one a single-sample call draws.
     out_size: output grid (default the model's input_size).
     Returns arrays shaped (H', W') for one map, (B, H', W') for a batch; numpy for numpy input.
     """
     cfg = model.diffusion_config
     steps = steps or (cfg.ddpm_steps if sampler == "ddpm" else cfg.fast_steps)
-    m, batched, is_numpy = _as_map_tensor(map)
+    m, batched, is_numpy = as_map_tensor(map)
     device, dtype = next(model.parameters()).device, next(model.parameters()).dtype
     size = model.config.input_size
     m = resize_map(m, size).to(device=device, dtype=dtype)
+    k = cfg.samples_per_decision if samples is None else int(samples)
+    if k < 1:
+        raise ValueError(f"samples must be >= 1, got {k}")
+    b0 = m.shape[0]
+    goal = model.goal_tensor(goal, b0)
+    if k > 1:  # item-major: item i's samples are rows i*k .. i*k + k-1
+        m, goal = m.repeat_interleave(k, 0), goal.repeat_interleave(k, 0)
     b = m.shape[0]
     was_training = model.training
     model.eval()
     try:
         feat = model.encode_map(m)
-        spatial = m if model.config.map_concat else None
         g = model.goal_tensor(goal, b)
-        context = model.context(feat, g)
+        context, spatial = model.context(feat, g), model.spatial(m, g)
         if guidance is not None:
-            context = torch.cat([context, model.context(feat, torch.full_like(g, model.null_goal))])
+            null = torch.full_like(g, model.null_goal)
+            context = torch.cat([context, model.context(feat, null)])
+            spatial = None if spatial is None else torch.cat([spatial, model.spatial(m, null)])
         scheduler = make_scheduler(sampler, cfg)
         scheduler.set_timesteps(steps, device=device)
         # one generator per item: a map's starting noise does not depend on its batch-mates
-        gens = [torch.Generator("cpu").manual_seed(derive_seed(seed, i)) for i in range(b)]
+        gens = [torch.Generator("cpu").manual_seed(derive_seed(seed, i) if j == 0 else derive_seed(seed, i, j))
+                for i in range(b0) for j in range(k)]
         # noise is drawn on the CPU so that a seed gives the same start on any device
         x = torch.cat([torch.randn((1, model.config.field_channels, size, size), generator=gn) for gn in gens])
         x = (x * scheduler.init_noise_sigma).to(device)  # the solver state stays float32 under a half model
@@ -108,6 +119,14 @@ def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", 
     finally:
         model.train(was_training)
     u = ((x.float().clamp(-1, 1) + 1) / 2).cpu()
+    if k > 1:
+        u = u.reshape(b0, k, *u.shape[1:]).mean(1)
+    return split_fields(u, batched, is_numpy, out_size)
+
+
+def split_fields(u: torch.Tensor, batched: bool, is_numpy: bool,
+                 out_size: int | tuple[int, int] | None = None) -> tuple[Any, Any]:
+    """(B, 2, S, S) fields in [0, 1] -> (U_topo, U_nav), resized to ``out_size``, shaped like the input."""
     if out_size is not None:
         u = resize_field(u, out_size).clamp(0, 1)
     topo, nav = u[:, 0], u[:, 1]

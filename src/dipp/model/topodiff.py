@@ -20,17 +20,16 @@ from torch import nn
 from dipp.config import DiffusionConfig, ModelConfig, from_dict, to_dict
 from dipp.model.checkpoint import (
     CONFIG_NAME,
-    EMA_WEIGHTS,
-    MODEL_WEIGHTS,
     CheckpointError,
-    check_state_dict,
     config_differences,
-    load_weights,
-    read_config,
-    resolve_checkpoint,
+    load_into,
+    loaded_info,
+    open_checkpoint,
     write_checkpoint,
 )
 from dipp.model.encoder import ResNet18Encoder
+
+KIND = "diffusion"  # config.json's "kind" (absent in older checkpoints, which are all diffusion models)
 
 
 def resize_map(m: torch.Tensor, size: int) -> torch.Tensor:
@@ -52,6 +51,27 @@ def resize_field(u: torch.Tensor, size: int | tuple[int, int]) -> torch.Tensor:
     return F.interpolate(u, size=hw, mode=mode, **({} if mode == "area" else {"align_corners": False}))
 
 
+def goal_indices(goal: Any, batch: int, num_goals: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """Goal indices as a (batch,) int64 tensor; None or -1 mean the null token (index num_goals)."""
+    if goal is None:
+        return torch.full((batch,), num_goals, dtype=torch.long, device=device)
+    g = torch.as_tensor(goal, dtype=torch.long, device=device).reshape(-1)
+    if g.numel() == 1 and batch > 1:
+        g = g.expand(batch)
+    if g.numel() != batch:
+        raise ValueError(f"{g.numel()} goals for a batch of {batch} maps")
+    g = torch.where(g < 0, torch.full_like(g, num_goals), g)
+    if bool((g > num_goals).any()):
+        raise ValueError(f"goal index out of range 0..{num_goals - 1} (or -1 / {num_goals} for null)")
+    return g
+
+
+def goal_planes(goal: torch.Tensor, num_goals: int, hw: tuple[int, int] | torch.Size) -> torch.Tensor:
+    """(B,) goal indices -> (B, num_goals, H, W) one-hot planes; the null token (index num_goals) is all zeros."""
+    onehot = F.one_hot(goal.long().clamp(0, num_goals), num_goals + 1)[:, :num_goals].float()
+    return onehot[:, :, None, None].expand(-1, -1, *hw)
+
+
 class TopoDiff(nn.Module):
     """eps_theta(x_t, t, m, g). ``goal`` is an int64 tensor of goal indices; ``null_goal`` (= 6) or -1
     selects the null token."""
@@ -71,7 +91,7 @@ class TopoDiff(nn.Module):
         down = tuple("CrossAttnDownBlock2D" if a else "DownBlock2D" for a in c.cross_attention_levels)
         up = tuple("CrossAttnUpBlock2D" if a else "UpBlock2D" for a in reversed(c.cross_attention_levels))
         self.unet = UNet2DConditionModel(
-            sample_size=c.input_size, in_channels=c.field_channels + (c.map_channels if c.map_concat else 0),
+            sample_size=c.input_size, in_channels=c.unet_in_channels,
             out_channels=c.field_channels,
             down_block_types=down, up_block_types=up, block_out_channels=tuple(c.block_out_channels),
             layers_per_block=c.layers_per_block, norm_num_groups=c.norm_num_groups,
@@ -89,18 +109,7 @@ class TopoDiff(nn.Module):
     # ------------------------------------------------------------------------------- condition
     def goal_tensor(self, goal: Any, batch: int) -> torch.Tensor:
         """Goal indices as a (batch,) int64 tensor; None or -1 mean the null token."""
-        device = self.goal_embedding.weight.device
-        if goal is None:
-            return torch.full((batch,), self.null_goal, dtype=torch.long, device=device)
-        g = torch.as_tensor(goal, dtype=torch.long, device=device).reshape(-1)
-        if g.numel() == 1 and batch > 1:
-            g = g.expand(batch)
-        if g.numel() != batch:
-            raise ValueError(f"{g.numel()} goals for a batch of {batch} maps")
-        g = torch.where(g < 0, torch.full_like(g, self.null_goal), g)
-        if bool((g > self.null_goal).any()):
-            raise ValueError(f"goal index out of range 0..{self.null_goal - 1} (or -1 / {self.null_goal} for null)")
-        return g
+        return goal_indices(goal, batch, self.config.num_goals, self.goal_embedding.weight.device)
 
     def encode_map(self, m: torch.Tensor) -> torch.Tensor:
         if m.ndim != 4 or m.shape[1] != self.config.map_channels:
@@ -112,24 +121,37 @@ class TopoDiff(nn.Module):
         h = torch.cat([map_feature, self.goal_embedding(goal)], dim=1)
         return self.context_mlp(h).view(h.shape[0], self.config.context_tokens, self.config.cross_attention_dim)
 
+    def spatial(self, m: torch.Tensor, goal: torch.Tensor) -> torch.Tensor | None:
+        """What is stacked onto x_t (B, C', S, S): the map on the model grid (``map_concat``) and the goal
+        planes (``goal_planes``); None when the config stacks nothing (the paper's layout)."""
+        parts = []
+        if self.config.map_concat:
+            parts.append(m)
+        if self.config.goal_planes:
+            parts.append(goal_planes(goal, self.config.num_goals, m.shape[-2:]).to(m.dtype))
+        return torch.cat(parts, dim=1) if parts else None
+
     def denoise(self, x_t: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
                 spatial: torch.Tensor | None = None) -> torch.Tensor:
-        """The UNet's noise prediction; ``spatial`` is the map on the model grid (B, C, S, S), stacked
-        onto x_t when ``config.map_concat`` (and ignored otherwise)."""
-        if self.config.map_concat:
-            if spatial is None or spatial.shape[-2:] != x_t.shape[-2:]:
-                raise ValueError("map_concat: denoise needs the map on the model grid as `spatial`")
+        """The UNet's prediction (noise, x0 or v: ``diffusion_config.prediction_type``); ``spatial`` is
+        ``self.spatial(map, goal)`` for the same items, stacked onto x_t (ignored when the config stacks
+        nothing)."""
+        extra = self.config.unet_in_channels - x_t.shape[1]
+        if extra:
+            if spatial is None or spatial.shape[1] != extra or spatial.shape[-2:] != x_t.shape[-2:]:
+                raise ValueError(f"this model stacks {extra} condition channels onto x_t: denoise needs them "
+                                 "on the model grid as `spatial` (TopoDiff.spatial)")
             x_t = torch.cat([x_t, spatial.to(x_t.dtype)], dim=1)
         return self.unet(x_t, t, encoder_hidden_states=context).sample
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, map: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """Predicted noise for x_t (B, 2, S, S) at timesteps t (B,), given maps (B, C, S, S) and goals (B,)."""
+        """The prediction for x_t (B, 2, S, S) at timesteps t (B,), given maps (B, C, S, S) and goals (B,)."""
         g = self.goal_tensor(goal, x_t.shape[0])
-        return self.denoise(x_t, t, self.context(self.encode_map(map), g), map)
+        return self.denoise(x_t, t, self.context(self.encode_map(map), g), self.spatial(map, g))
 
     # ----------------------------------------------------------------------------------- files
     def config_dict(self) -> dict[str, Any]:
-        return {"model": to_dict(self.config), "diffusion": to_dict(self.diffusion_config)}
+        return {"kind": KIND, "model": to_dict(self.config), "diffusion": to_dict(self.diffusion_config)}
 
     def save_pretrained(self, directory: str | Path) -> Path:
         """Write config.json + model.safetensors (atomically) to ``directory``."""
@@ -144,8 +166,10 @@ class TopoDiff(nn.Module):
         ``config``: the model config the caller expects; a checkpoint made for another raises
         CheckpointError naming the differing fields.
         """
-        directory = resolve_checkpoint(Path(path))
-        raw = read_config(directory)
+        directory, raw, name = open_checkpoint(Path(path), weights)
+        if raw.get("kind", KIND) != KIND:
+            raise CheckpointError(f"{directory} holds a {raw['kind']} model, not a diffusion one "
+                                  "(dipp.model.load_model opens either)")
         try:
             model_cfg = from_dict(ModelConfig, raw["model"])
             diffusion_cfg = from_dict(DiffusionConfig, raw["diffusion"])
@@ -154,19 +178,11 @@ class TopoDiff(nn.Module):
         if config is not None and model_cfg != config:
             diffs = config_differences(to_dict(model_cfg), to_dict(config))
             raise CheckpointError(f"checkpoint {directory} was made for another model config: " + "; ".join(diffs))
-        if weights == "auto":
-            weights = "ema" if (directory / EMA_WEIGHTS).is_file() else "model"
-        if weights not in ("ema", "model"):
-            raise ValueError(f"weights must be 'ema', 'model' or 'auto', not {weights!r}")
         model = cls(model_cfg, diffusion_cfg)
-        model.load_weights_file(directory, EMA_WEIGHTS if weights == "ema" else MODEL_WEIGHTS, raw)
-        model.checkpoint_info = {"path": str(directory), "weights": weights,
-                                 **{k: raw[k] for k in ("stage", "step") if k in raw}}
+        load_into(model, directory, name, raw)
+        model.checkpoint_info = loaded_info(directory, name, raw)
         return model.to(map_location).eval()
 
     def load_weights_file(self, directory: Path, name: str, raw_config: dict[str, Any] | None = None) -> None:
         """Load one weights file of a checkpoint into this model, checking every key and shape."""
-        raw = raw_config if raw_config is not None else read_config(directory)
-        state = load_weights(directory, name, raw)
-        check_state_dict(self.state_dict(), state, str(Path(directory) / name))
-        self.load_state_dict(state)
+        load_into(self, directory, name, raw_config)

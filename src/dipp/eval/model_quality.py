@@ -1,0 +1,250 @@
+"""``dipp model quality``: a potential model's fields against their targets on a dataset's val pairs,
+beside two references measured on the same pairs.
+
+Per val pair (map m_t, goal g, targets [U_topo, U_nav], ground-truth nodes), the model is asked for
+its fields at the decision setting the agents use (the sampler, steps, guidance and samples given)
+and scored on the pair's grid:
+
+- ``goal_hit``: the argmax of Û_nav lies within 0.5 m (geodesic) of the true success zone, i.e. where
+  the true U_nav >= 1 - 0.5 / d_cutoff^nav (Eq. 4);
+- ``goal_hit_chance``: the share of traversable cells (true U_topo > 0 or U_nav > 0) that pass the
+  same test: the hit rate of a uniformly random pick;
+- ``corr_topo`` / ``corr_nav``: Pearson correlation of each field with its target;
+- ``node_recall`` / ``node_precision`` / ``peaks_per_map``: the peaks of Û_topo (local maxima >= 0.5,
+  2 cells apart) against the ground-truth nodes at 1.5 m (paper Sec. V-A), both ways;
+- ``seconds_per_decision``: wall time of one call (one map; one thread unless told otherwise).
+
+Every figure is also given split by whether the goal is on the map (any cell of the goal's category
+channel marked): ``on_map`` / ``off_map``, and flat as ``goal_hit_on_map``, ``goal_hit_off_map``,
+``goal_hit_off_map_chance``. Off the map, a hit is the learned prior at work.
+
+References on the same pairs:
+- ``chance``: the random pick above (its goal hit is the chance rate; it has no fields);
+- ``hand_rule``: when the goal is on the map, the seen free cell within 1 m of the goal's marks with
+  the most clearance from obstacles (a random traversable cell when there is none); otherwise a random
+  traversable cell. A random pick is scored by its expected hit rate (the chance rate), not a draw.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+from skimage.feature import peak_local_max
+
+from dipp.categories import CH_EXPLORED, CH_OBSTACLE, category_channel
+from dipp.config import PotentialsConfig
+from dipp.eval.metrics import node_recall
+
+HIT_WITHIN_M = 0.5  # a goal guess this close (geodesic) to the success zone is a hit
+HAND_RULE_RADIUS_M = 1.0  # the hand rule looks this far from the goal's marks
+PEAK_THRESHOLD = 0.5  # Û_topo peaks at least this high count as nodes
+PEAK_MIN_DISTANCE = 2  # cells between peaks
+
+
+# ------------------------------------------------------------------------------------ per pair
+def pearson(a: np.ndarray, b: np.ndarray) -> float:
+    """Pearson correlation of two fields (NaN when either is constant)."""
+    a, b = a.ravel() - a.mean(), b.ravel() - b.mean()
+    d = float(np.sqrt((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum() / d) if d > 0 else float("nan")
+
+
+def near_zone(target_nav: np.ndarray, cutoff_nav: float, within_m: float = HIT_WITHIN_M) -> np.ndarray:
+    """Cells within ``within_m`` (geodesic) of the success zone, read off the true U_nav (Eq. 4)."""
+    return target_nav >= 1 - within_m / cutoff_nav
+
+
+def traversable(target: np.ndarray) -> np.ndarray:
+    """Cells the targets call traversable (either potential above 0 there)."""
+    return (target[0] > 0) | (target[1] > 0)
+
+
+def goal_on_map(map_: np.ndarray, goal: int) -> bool:
+    return bool(np.asarray(map_)[category_channel(int(goal))].max() > 0)
+
+
+def hand_rule_pick(map_: np.ndarray, goal: int, metres_per_cell: float,
+                   radius_m: float = HAND_RULE_RADIUS_M) -> tuple[int, int] | None:
+    """The seen free cell within ``radius_m`` of the goal's marks with the most clearance from obstacles,
+    or None when the goal is not on the map or no seen free cell is that near."""
+    m = np.asarray(map_)
+    marks = m[category_channel(int(goal))] > 0
+    if not marks.any():
+        return None
+    obstacle = m[CH_OBSTACLE] > 0
+    free = (m[CH_EXPLORED] > 0) & ~obstacle & ~marks
+    near = ndimage.distance_transform_edt(~marks) * metres_per_cell <= radius_m
+    candidates = free & near
+    if not candidates.any():
+        return None
+    clearance = ndimage.distance_transform_edt(~obstacle)
+    score = np.where(candidates, clearance, -1.0)
+    r, c = np.unravel_index(int(np.argmax(score)), score.shape)
+    return int(r), int(c)
+
+
+def peaks(field: np.ndarray) -> np.ndarray:
+    return peak_local_max(field, min_distance=PEAK_MIN_DISTANCE, threshold_abs=PEAK_THRESHOLD, exclude_border=False)
+
+
+def score_pair(topo: np.ndarray, nav: np.ndarray, item: dict[str, Any], metres_per_cell: float,
+               cutoff_nav: float) -> dict[str, Any]:
+    """The model's figures on one pair, with the chance and hand-rule goal hits on the same pair."""
+    target = np.asarray(item["target"])
+    near, trav = near_zone(target[1], cutoff_nav), traversable(target)
+    chance = float(near[trav].mean()) if trav.any() else 0.0
+    r, c = np.unravel_index(int(np.argmax(nav)), nav.shape)
+    pick = hand_rule_pick(item["map"], int(item["goal"]), metres_per_cell)
+    gt = np.asarray(item["nodes"], dtype=float).reshape(-1, 2) * metres_per_cell
+    pred = peaks(topo) * metres_per_cell
+    return {"on_map": goal_on_map(item["map"], int(item["goal"])), "hit": bool(near[r, c]), "chance": chance,
+            "hand_rule_hit": chance if pick is None else float(near[pick]),
+            "corr_topo": pearson(topo, target[0]), "corr_nav": pearson(nav, target[1]),
+            "gt_nodes": len(gt), "peaks": len(pred),
+            "recalled": node_recall(gt, pred) * len(gt) if len(gt) else 0.0,
+            "precise": node_recall(pred, gt) * len(pred) if len(pred) and len(gt) else 0.0}
+
+
+# ------------------------------------------------------------------------------------- summary
+def _nanmean(values: Sequence[float]) -> float | None:
+    x = np.asarray(values, dtype=float)
+    x = x[np.isfinite(x)]
+    return float(x.mean()) if len(x) else None
+
+
+def summarize_pairs(rows: Sequence[dict[str, Any]], seconds: Sequence[float] = ()) -> dict[str, Any]:
+    """The figures of a set of scored pairs (score_pair's rows): the model's, then the references'."""
+    if not rows:
+        return {"pairs": 0}
+    gt, n_peaks = sum(r["gt_nodes"] for r in rows), sum(r["peaks"] for r in rows)
+    return {
+        "pairs": len(rows),
+        "goal_hit": _nanmean([r["hit"] for r in rows]), "goal_hit_chance": _nanmean([r["chance"] for r in rows]),
+        "corr_topo": _nanmean([r["corr_topo"] for r in rows]), "corr_nav": _nanmean([r["corr_nav"] for r in rows]),
+        "node_recall": sum(r["recalled"] for r in rows) / gt if gt else None,
+        "node_precision": sum(r["precise"] for r in rows) / n_peaks if n_peaks else None,
+        "peaks_per_map": n_peaks / len(rows), "gt_nodes_per_map": gt / len(rows),
+        "seconds_per_decision": float(np.mean(seconds)) if len(seconds) else None,
+    }
+
+
+def _reference(rows: Sequence[dict[str, Any]], hit_key: str) -> dict[str, Any]:
+    """A reference's figures: only its goal hits are defined (it produces no fields)."""
+    def rate(sub):
+        return _nanmean([r[hit_key] for r in sub]) if sub else None
+
+    on = [r for r in rows if r["on_map"]]
+    off = [r for r in rows if not r["on_map"]]
+    return {"goal_hit": rate(rows), "goal_hit_on_map": rate(on), "goal_hit_off_map": rate(off),
+            "pairs": len(rows), "corr_topo": None, "corr_nav": None, "node_recall": None, "node_precision": None,
+            "peaks_per_map": None, "seconds_per_decision": None}
+
+
+def summarize(rows: Sequence[dict[str, Any]], seconds: Sequence[float]) -> dict[str, Any]:
+    """Overall figures, the on-map / off-map split (flat and nested) and the two references."""
+    on = [i for i, r in enumerate(rows) if r["on_map"]]
+    off = [i for i, r in enumerate(rows) if not r["on_map"]]
+    whole = summarize_pairs(rows, seconds)
+    split = {name: summarize_pairs([rows[i] for i in idx], [seconds[i] for i in idx] if seconds else ())
+             for name, idx in (("on_map", on), ("off_map", off))}
+    return {**whole,
+            "goal_hit_on_map": split["on_map"].get("goal_hit"), "goal_hit_off_map": split["off_map"].get("goal_hit"),
+            "goal_hit_on_map_chance": split["on_map"].get("goal_hit_chance"),
+            "goal_hit_off_map_chance": split["off_map"].get("goal_hit_chance"),
+            "on_map_fraction": len(on) / len(rows) if rows else None,
+            **split,
+            "references": {"chance": _reference(rows, "chance"), "hand_rule": _reference(rows, "hand_rule_hit")}}
+
+
+# ------------------------------------------------------------------------------------------ run
+def pair_indices(n_total: int, n: int) -> np.ndarray:
+    """``n`` val pairs spread evenly over the split (all of them when n >= n_total)."""
+    return np.unique(np.linspace(0, n_total - 1, min(n, n_total)).round().astype(int))
+
+
+def evaluate_model(predict: Callable[[Any, int, int], tuple[np.ndarray, np.ndarray]], dataset, n: int,
+                   metres_per_cell: float, cutoff_nav: float | None = None,
+                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Score ``predict(map, goal, k) -> (topo, nav)`` (fields on the pair's grid; k the pair's number,
+    for seeding) on ``n`` of ``dataset``'s pairs."""
+    cutoff = PotentialsConfig().cutoff_nav if cutoff_nav is None else cutoff_nav
+    rows, seconds = [], []
+    idx = pair_indices(len(dataset), n)
+    for k, i in enumerate(idx):
+        item = {key: np.asarray(v) for key, v in dataset[int(i)].items()}
+        t0 = time.perf_counter()
+        topo, nav = predict(item["map"], int(item["goal"]), k)
+        seconds.append(time.perf_counter() - t0)
+        rows.append(score_pair(np.asarray(topo), np.asarray(nav), item, metres_per_cell, cutoff))
+        if progress is not None:
+            progress(k + 1, len(idx))
+    return summarize(rows, seconds)
+
+
+def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sampler: str = "dpm++",
+                  steps: int | None = 20, guidance: float | None = 7.5, samples: int | None = None, seed: int = 0,
+                  threads: int | None = 1, out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
+    """``dipp model quality``: load the model and the dataset's val split, score, optionally write JSON."""
+    import torch
+    from tqdm.auto import tqdm
+
+    from dipp.data.dataset import PairDataset
+    from dipp.fileio import atomic_write_text
+    from dipp.model.inference import load_model, model_kind, predict_fields
+
+    if threads:
+        torch.set_num_threads(threads)
+    model = load_model(checkpoint)
+    ds = PairDataset(data, split="val", augment=False)
+    cfg = ds.manifests[0].get("config", {})
+    mpc = float(cfg.get("cell_size", 0.25))
+    cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
+    size = None
+
+    def predict(m, g, k):
+        nonlocal size
+        size = m.shape[-1]
+        return predict_fields(model, m, g, sampler=sampler, steps=steps, guidance=guidance, seed=seed + k,
+                              out_size=size, samples=samples)
+
+    bar = tqdm(total=min(pairs, len(ds)), desc="pairs", disable=not progress, dynamic_ncols=True)
+    try:
+        res = evaluate_model(predict, ds, pairs, mpc, cutoff, progress=lambda k, n: bar.update(1))
+    finally:
+        bar.close()
+    kind = model_kind(model)
+    diffusion = kind == "diffusion"
+    res["setting"] = {"checkpoint": str(model.checkpoint_info.get("path", checkpoint)), "kind": kind,
+                      "data": str(data), "sampler": sampler if diffusion else None,
+                      "steps": steps if diffusion else None, "guidance": guidance if diffusion else None,
+                      "samples": (samples or model.diffusion_config.samples_per_decision) if diffusion else None,
+                      "seed": seed, "threads": threads, "metres_per_cell": mpc}
+    if out is not None:
+        atomic_write_text(Path(out), json.dumps(res, indent=1) + "\n")
+    return res
+
+
+def quality_lines(res: dict[str, Any]) -> list[str]:
+    """A short table of the headline figures: the model beside the references, overall / on / off the map."""
+    def f(v):
+        return "-" if v is None else f"{v:.3f}"
+
+    refs = res.get("references", {})
+    lines = [f"{res.get('pairs', 0)} val pairs, goal on the map in {f(res.get('on_map_fraction'))} of them",
+             f"{'':22s}{'goal hit':>10s}{'on map':>10s}{'off map':>10s}{'corr topo':>11s}{'corr nav':>10s}"
+             f"{'NR':>7s}{'prec':>7s}{'s/dec':>8s}",
+             f"{'model':22s}{f(res.get('goal_hit')):>10s}{f(res.get('goal_hit_on_map')):>10s}"
+             f"{f(res.get('goal_hit_off_map')):>10s}{f(res.get('corr_topo')):>11s}{f(res.get('corr_nav')):>10s}"
+             f"{f(res.get('node_recall')):>7s}{f(res.get('node_precision')):>7s}"
+             f"{f(res.get('seconds_per_decision')):>8s}"]
+    for name in ("chance", "hand_rule"):
+        r = refs.get(name, {})
+        lines.append(f"{name.replace('_', ' '):22s}{f(r.get('goal_hit')):>10s}{f(r.get('goal_hit_on_map')):>10s}"
+                     f"{f(r.get('goal_hit_off_map')):>10s}")
+    return lines

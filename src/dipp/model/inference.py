@@ -1,0 +1,54 @@
+"""One interface over both kinds of potential model: Topo-Diff (sampled, paper Sec. IV-D-b) and the
+regression twin (one forward pass). Agents, the quality command and the benchmarks go through here,
+so a ``--checkpoint`` of either kind works wherever a model is asked for."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dipp.config import ModelConfig, RegressorConfig, from_dict
+from dipp.model.checkpoint import CheckpointError, open_checkpoint
+from dipp.model.regressor import KIND as REGRESSION
+from dipp.model.regressor import PotentialRegressor
+from dipp.model.sampling import as_map_tensor, sample, split_fields
+from dipp.model.topodiff import TopoDiff
+
+PotentialModel = TopoDiff | PotentialRegressor
+
+
+def load_model(path: str | Path, weights: str = "auto", map_location: str | torch.device = "cpu") -> PotentialModel:
+    """The model of a checkpoint (or a run's best one), whichever kind its config says it is."""
+    _, raw, _ = open_checkpoint(Path(path), weights)
+    cls = PotentialRegressor if raw.get("kind") == REGRESSION else TopoDiff
+    return cls.from_pretrained(path, weights=weights, map_location=map_location)
+
+
+def checkpoint_model_config(checkpoint: Any) -> ModelConfig | RegressorConfig:
+    """The model config of a loaded model or of a checkpoint on disk (read without loading weights)."""
+    if isinstance(checkpoint, TopoDiff | PotentialRegressor):
+        return checkpoint.config
+    _, raw, _ = open_checkpoint(Path(checkpoint))
+    cls = RegressorConfig if raw.get("kind") == REGRESSION else ModelConfig
+    try:
+        return from_dict(cls, raw["model"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{checkpoint}: invalid model config: {e}") from None
+
+
+def model_kind(model: PotentialModel) -> str:
+    return REGRESSION if isinstance(model, PotentialRegressor) else "diffusion"
+
+
+def predict_fields(model: PotentialModel, map: Any, goal: Any = None, sampler: str = "dpm++", steps: int | None = None,
+                   guidance: float | None = 7.5, seed: int = 0, out_size: int | tuple[int, int] | None = None,
+                   samples: int | None = None) -> tuple[Any, Any]:
+    """(U_topo, U_nav) in [0, 1] for map(s) and goal(s), as ``dipp.model.sample`` returns them. The
+    sampler settings apply to a diffusion model; the regression twin ignores them (it is deterministic)."""
+    if isinstance(model, TopoDiff):
+        return sample(model, map, goal, sampler=sampler, steps=steps, guidance=guidance, seed=seed,
+                      out_size=out_size, samples=samples)
+    m, batched, is_numpy = as_map_tensor(map)
+    return split_fields(model.predict(m, goal).cpu(), batched, is_numpy, out_size)

@@ -1,0 +1,124 @@
+"""The regression twin of Topo-Diff (not in the paper; PONI's approach on DIPP's targets).
+
+The same inputs as the diffusion model's stacked condition (the map channels on the model grid and
+six goal one-hot planes, all zero for the null goal), the same outputs ([U_topo, U_nav] in [0, 1] on
+the same grid), one forward pass, trained with MSE. A plain convolutional UNet: per level two 3x3
+convolutions with GroupNorm and SiLU, halving by max-pooling on the way down, doubling by nearest
+upsampling and a skip concatenation on the way up, a sigmoid at the end.
+
+Its checkpoints are ordinary ``dipp-checkpoint/1`` directories whose config says ``"kind":
+"regression"``; ``dipp.model.load_model`` opens either kind.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from dipp.config import RegressorConfig, from_dict, to_dict
+from dipp.model.checkpoint import (
+    CONFIG_NAME,
+    CheckpointError,
+    config_differences,
+    load_into,
+    loaded_info,
+    open_checkpoint,
+    write_checkpoint,
+)
+from dipp.model.topodiff import goal_indices, goal_planes, resize_map
+
+KIND = "regression"
+
+
+def _block(c_in: int, c_out: int, groups: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, padding=1), nn.GroupNorm(groups, c_out), nn.SiLU(),
+        nn.Conv2d(c_out, c_out, 3, padding=1), nn.GroupNorm(groups, c_out), nn.SiLU())
+
+
+class PotentialRegressor(nn.Module):
+    """f_theta(m, g) -> [U_topo, U_nav]. ``goal`` as in TopoDiff: indices 0..5, -1 or 6 for null."""
+
+    def __init__(self, config: RegressorConfig | None = None):
+        super().__init__()
+        self.config = config or RegressorConfig()
+        self.checkpoint_info: dict[str, Any] = {}
+        c = self.config
+        widths, g = tuple(c.widths), c.norm_num_groups
+        self.down = nn.ModuleList()
+        c_in = c.map_channels + c.num_goals
+        for w in widths:
+            self.down.append(_block(c_in, w, g))
+            c_in = w
+        self.up = nn.ModuleList(_block(widths[i + 1] + widths[i], widths[i], g)
+                                for i in reversed(range(len(widths) - 1)))
+        self.head = nn.Conv2d(widths[0], c.field_channels, 1)
+
+    @property
+    def null_goal(self) -> int:
+        return self.config.num_goals
+
+    def num_parameters(self) -> int:
+        return sum(p.numel() for p in self.parameters())
+
+    def goal_tensor(self, goal: Any, batch: int) -> torch.Tensor:
+        return goal_indices(goal, batch, self.config.num_goals, self.head.weight.device)
+
+    def forward(self, map: torch.Tensor, goal: Any) -> torch.Tensor:
+        """Fields (B, 2, S, S) in [0, 1] for maps (B, C, S, S) on the model grid and goals (B,)."""
+        if map.ndim != 4 or map.shape[1] != self.config.map_channels:
+            raise ValueError(f"map must be (B, {self.config.map_channels}, H, W), got {tuple(map.shape)}")
+        g = self.goal_tensor(goal, map.shape[0])
+        h = torch.cat([map, goal_planes(g, self.config.num_goals, map.shape[-2:]).to(map.dtype)], dim=1)
+        skips = []
+        for i, block in enumerate(self.down):
+            h = block(h if i == 0 else F.max_pool2d(h, 2))
+            skips.append(h)
+        for block, skip in zip(self.up, reversed(skips[:-1])):
+            h = block(torch.cat([F.interpolate(h, size=skip.shape[-2:], mode="nearest"), skip], dim=1))
+        return torch.sigmoid(self.head(h))
+
+    @torch.inference_mode()
+    def predict(self, map: Any, goal: Any = None) -> torch.Tensor:
+        """Fields (B, 2, S, S) for maps (B, C, H, W) at any size (resized as TopoDiff's are), in eval mode."""
+        m = torch.as_tensor(map, dtype=torch.float32) if not isinstance(map, torch.Tensor) else map.float()
+        m = resize_map(m, self.config.input_size).to(self.head.weight.device)
+        was_training = self.training
+        self.eval()
+        try:
+            return self(m, goal).float()
+        finally:
+            self.train(was_training)
+
+    # ----------------------------------------------------------------------------------- files
+    def config_dict(self) -> dict[str, Any]:
+        return {"kind": KIND, "model": to_dict(self.config)}
+
+    def save_pretrained(self, directory: str | Path) -> Path:
+        return write_checkpoint(Path(directory), config=self.config_dict(), model_state=self.state_dict())
+
+    @classmethod
+    def from_pretrained(cls, path: str | Path, weights: str = "auto", config: RegressorConfig | None = None,
+                        map_location: str | torch.device = "cpu") -> PotentialRegressor:
+        """As TopoDiff.from_pretrained, for a regression checkpoint (or a run directory of one)."""
+        directory, raw, name = open_checkpoint(Path(path), weights)
+        if raw.get("kind") != KIND:
+            raise CheckpointError(f"{directory} holds a {raw.get('kind', 'diffusion')} model, not a regression one")
+        try:
+            cfg = from_dict(RegressorConfig, raw["model"])
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"{directory / CONFIG_NAME}: invalid config: {e}") from None
+        if config is not None and cfg != config:
+            diffs = config_differences(to_dict(cfg), to_dict(config))
+            raise CheckpointError(f"checkpoint {directory} was made for another model config: " + "; ".join(diffs))
+        model = cls(cfg)
+        load_into(model, directory, name, raw)
+        model.checkpoint_info = loaded_info(directory, name, raw)
+        return model.to(map_location).eval()
+
+    def load_weights_file(self, directory: Path, name: str, raw_config: dict[str, Any] | None = None) -> None:
+        load_into(self, directory, name, raw_config)

@@ -1,0 +1,108 @@
+"""dipp model quality: the scoring on hand-made pairs, the references, and the command on a tiny build."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from dipp.categories import CH_EXPLORED, CH_OBSTACLE, NUM_MAP_CHANNELS, category_channel
+from dipp.eval.model_quality import evaluate_model, hand_rule_pick, near_zone, pearson, score_pair, summarize
+
+S = 20  # a 20 x 20 pair grid at 0.25 m
+
+
+def _pair(goal_on_map: bool) -> dict:
+    """An open explored room, walls on the border; the goal (chair, 0) at cells (4..5, 14..15); U_nav
+    rises toward it, U_topo peaks at the centre node (10, 10)."""
+    m = np.zeros((NUM_MAP_CHANNELS, S, S), np.float32)
+    m[CH_EXPLORED] = 1
+    m[CH_OBSTACLE, 0, :] = m[CH_OBSTACLE, -1, :] = m[CH_OBSTACLE, :, 0] = m[CH_OBSTACLE, :, -1] = 1
+    if goal_on_map:
+        m[category_channel(0), 4:6, 14:16] = 1
+    rr, cc = np.mgrid[0:S, 0:S]
+    d_goal = np.hypot(rr - 4.5, cc - 14.5) * 0.25
+    nav = np.clip(1 - np.maximum(d_goal - 1.0, 0) / 10.0, 0, 1)
+    topo = np.clip(1 - np.hypot(rr - 10, cc - 10) * 0.25 / 3.0, 0, 1)
+    return {"map": m, "goal": np.int64(0), "target": np.stack([topo, nav]).astype(np.float32),
+            "nodes": np.array([[10.0, 10.0]], np.float32)}
+
+
+def test_hand_rule_picks_the_clearest_seen_free_cell_near_the_goal():
+    pair = _pair(True)
+    pick = hand_rule_pick(pair["map"], 0, 0.25)
+    assert pick is not None
+    r, c = pick
+    marks = np.argwhere(pair["map"][category_channel(0)] > 0)
+    assert np.hypot(*(marks - [r, c]).T).min() * 0.25 <= 1.0  # within 1 m of the goal's marks
+    assert pair["map"][CH_OBSTACLE, r, c] == 0 and pair["map"][category_channel(0), r, c] == 0
+    assert r > 4  # it moved away from the wall at row 0, toward open space
+    assert hand_rule_pick(_pair(False)["map"], 0, 0.25) is None
+
+
+def test_score_pair_counts_hits_nodes_and_the_references():
+    pair = _pair(True)
+    topo, nav = pair["target"]
+    row = score_pair(topo, nav, pair, 0.25, 10.0)  # the targets themselves: a perfect model
+    assert row["on_map"] and row["hit"] and row["hand_rule_hit"] == 1.0
+    assert row["corr_topo"] == pytest.approx(1.0) and row["recalled"] == 1 and row["precise"] == 1
+    near = near_zone(pair["target"][1], 10.0)
+    assert row["chance"] == pytest.approx(near[(topo > 0) | (nav > 0)].mean())
+    off = _pair(False)
+    wrong = score_pair(topo, np.roll(nav, 10, axis=1), off, 0.25, 10.0)
+    assert not wrong["on_map"] and not wrong["hit"] and wrong["hand_rule_hit"] == wrong["chance"]
+    assert pearson(np.ones((3, 3)), np.eye(3)) != pearson(np.ones((3, 3)), np.eye(3))  # NaN: a constant field
+
+
+def test_summary_splits_by_goal_on_map_and_names_the_figures():
+    class Pairs:
+        def __init__(self):
+            self.items = [_pair(True), _pair(True), _pair(False)]
+
+        def __len__(self):
+            return len(self.items)
+
+        def __getitem__(self, i):
+            return self.items[i]
+
+    def perfect(m, g, k):
+        return Pairs().items[0]["target"]
+
+    res = evaluate_model(perfect, Pairs(), 10, 0.25, 10.0)
+    for key in ("goal_hit", "goal_hit_chance", "goal_hit_on_map", "goal_hit_off_map", "goal_hit_off_map_chance",
+                "corr_topo", "corr_nav", "node_recall", "node_precision", "peaks_per_map", "seconds_per_decision",
+                "pairs"):
+        assert key in res, key
+    assert res["pairs"] == 3 and res["on_map_fraction"] == pytest.approx(2 / 3)
+    assert res["on_map"]["pairs"] == 2 and res["off_map"]["pairs"] == 1
+    assert res["goal_hit"] == 1.0 and res["node_recall"] == 1.0
+    chance = res["references"]["chance"]
+    assert chance["goal_hit"] == pytest.approx(res["goal_hit_chance"]) and chance["corr_topo"] is None
+    hand = res["references"]["hand_rule"]
+    assert hand["goal_hit_on_map"] == 1.0 and hand["goal_hit_off_map"] == pytest.approx(res["goal_hit_off_map_chance"])
+    assert summarize([], [])["pairs"] == 0
+
+
+def test_the_command_scores_a_checkpoint_of_either_kind(tmp_path):
+    from typer.testing import CliRunner
+
+    from dipp.cli import app
+    from dipp.config import RegressorConfig
+    from dipp.data import build_dataset
+    from dipp.model.regressor import PotentialRegressor
+    from tests.data.conftest import TINY, write_scenes
+
+    build_dataset(write_scenes(tmp_path / "scenes"), tmp_path / "ds", 24, seed=3, cfg=TINY, progress=False)
+    torch.manual_seed(0)
+    PotentialRegressor(RegressorConfig(input_size=16, widths=(8, 16), norm_num_groups=4)).save_pretrained(
+        tmp_path / "reg")
+    out = tmp_path / "q.json"
+    res = CliRunner().invoke(app, ["model", "quality", "--checkpoint", str(tmp_path / "reg"), "--data",
+                                   str(tmp_path / "ds"), "--pairs", "5", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "hand rule" in res.output and "chance" in res.output
+    q = json.loads(out.read_text())
+    assert q["pairs"] >= 1 and q["setting"]["kind"] == "regression" and q["setting"]["sampler"] is None
+    assert 0 <= q["goal_hit_chance"] <= 1 and q["references"]["hand_rule"]["pairs"] == q["pairs"]

@@ -1,0 +1,100 @@
+"""The regression twin: same inputs and outputs as Topo-Diff, one forward pass, its own checkpoints."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from dipp.categories import NUM_MAP_CHANNELS
+from dipp.config import RegressorConfig, StageConfig
+from dipp.model import CheckpointError, SyntheticPairs, TopoDiff
+from dipp.model.checkpoint import read_config
+from dipp.model.inference import load_model, model_kind, predict_fields
+from dipp.model.regressor import PotentialRegressor
+from dipp.train import PairCollator, regression_loss, train_command
+
+from .conftest import TINY
+
+SMALL = RegressorConfig(input_size=16, widths=(8, 16, 16), norm_num_groups=4)
+
+
+def test_fields_are_in_unit_range_and_depend_on_map_and_goal():
+    torch.manual_seed(0)
+    model = PotentialRegressor(SMALL).eval()
+    m = torch.rand(2, NUM_MAP_CHANNELS, 16, 16)
+    with torch.no_grad():
+        u = model(m, torch.tensor([0, 0]))
+        other_goal = model(m, torch.tensor([4, 4]))
+        null = model(m, None)
+    assert u.shape == (2, 2, 16, 16) and float(u.min()) >= 0 and float(u.max()) <= 1
+    assert not torch.allclose(u, other_goal) and not torch.allclose(u, null)
+    # any map size goes through the same resize as Topo-Diff's
+    topo, nav = predict_fields(model, np.random.rand(NUM_MAP_CHANNELS, 40, 40).astype(np.float32), 2, out_size=40)
+    assert topo.shape == (40, 40) and isinstance(nav, np.ndarray)
+    with pytest.raises(ValueError, match="divisible"):
+        RegressorConfig(input_size=18, widths=(8, 16, 16), norm_num_groups=4)
+
+
+def test_checkpoints_say_their_kind_and_load_through_one_door(tmp_path):
+    torch.manual_seed(0)
+    model = PotentialRegressor(SMALL)
+    model.save_pretrained(tmp_path / "reg")
+    assert read_config(tmp_path / "reg")["kind"] == "regression"
+    loaded = load_model(tmp_path / "reg")
+    assert isinstance(loaded, PotentialRegressor) and model_kind(loaded) == "regression"
+    m = torch.rand(NUM_MAP_CHANNELS, 16, 16)
+    a, b = predict_fields(model, m, 1), predict_fields(loaded, m, 1, sampler="ddim", steps=3, seed=9)
+    assert torch.equal(a[0], b[0]) and torch.equal(a[1], b[1])  # deterministic: sampler settings ignored
+    TopoDiff(TINY).save_pretrained(tmp_path / "diff")
+    assert isinstance(load_model(tmp_path / "diff"), TopoDiff)
+    with pytest.raises(CheckpointError, match="regression"):
+        TopoDiff.from_pretrained(tmp_path / "reg")
+    with pytest.raises(CheckpointError, match="diffusion"):
+        PotentialRegressor.from_pretrained(tmp_path / "diff")
+
+
+def test_regression_loss_masks_stage1_nav_and_trains():
+    torch.manual_seed(0)
+    model = PotentialRegressor(SMALL)
+    d = SyntheticPairs(8, 16, 0)
+    batch = PairCollator(16, NUM_MAP_CHANNELS)([d[i] for i in range(8)])
+    stage1 = StageConfig(1, 1.0, 0.0, 1.0, True)
+    out = regression_loss(model, batch, stage1, torch.Generator().manual_seed(0), model.null_goal)
+    assert out.goal.tolist() == [6] * 8 and torch.all(out.target[:, 1] == 0)
+    assert out.loss.item() == pytest.approx(out.l_topo.item())
+    stage2 = StageConfig(1, 0.5, 0.5, 0.0, False)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for i in range(60):
+        out = regression_loss(model, batch, stage2, torch.Generator().manual_seed(i), model.null_goal)
+        opt.zero_grad()
+        out.loss.backward()
+        opt.step()
+        losses.append(out.loss.item())
+    assert losses[-1] < losses[0] / 3, (losses[0], losses[-1])
+
+
+def test_dipp_train_trains_the_twin_with_the_curriculum_and_resumes(tmp_path):
+    from dipp.train import apply_overrides, preset_configs
+
+    model_cfg, _, _ = preset_configs("regress-cpu")
+    assert isinstance(model_cfg, RegressorConfig) and model_cfg.input_size == 48
+    small = [f"model.{f.name}={v}" for f, v in ((dataclasses.fields(SMALL)[0], 16),)] + [
+        "model.widths=[8, 16, 16]", "model.norm_num_groups=4"]
+    assert apply_overrides({"model": model_cfg}, small)["model"] == SMALL
+    run = tmp_path / "run"
+    r = train_command("synthetic:8", str(run), preset="regress-cpu", batch_size=4, max_steps=2, progress=False,
+                      settings=small)
+    assert not r.completed and read_config(r.checkpoint)["kind"] == "regression"
+    with pytest.raises(FileExistsError):
+        train_command("synthetic:8", str(run), preset="regress-cpu", batch_size=4, max_steps=1, progress=False,
+                      settings=small)
+    r2 = train_command("synthetic:8", str(run), preset="regress-cpu", batch_size=4, max_steps=1, progress=False,
+                       settings=small, resume=True)
+    assert r2.step == 3 and isinstance(load_model(run), PotentialRegressor)
+    with pytest.raises(CheckpointError, match="regression"):  # a diffusion run cannot resume from it
+        train_command("synthetic:8", str(run), preset="cpu-paper", batch_size=4, max_steps=1, progress=False,
+                      resume=True)
