@@ -13,6 +13,8 @@ from typing import Annotated
 
 import typer
 
+from dipp.validation import one_line, refuse_existing
+
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="DIPP: diffusion-based potential planner for ObjectNav.")
 scenes_app = typer.Typer(no_args_is_help=True, help="Generate, inspect and draw scenes.")
@@ -24,14 +26,15 @@ app.add_typer(dataset_app, name="dataset")
 
 
 def main() -> None:
-    """Entry point: run the app, turning user-input errors into one clear line."""
+    """Entry point: run the app, turning user-input errors into one clear line
+    (``error: FILE: FIELD: what is wrong`` for a bad input file, see dipp.validation)."""
     try:
         app()
     except (ValueError, OSError, KeyError) as e:
         if os.environ.get("DIPP_DEBUG"):
             raise
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
-        typer.secho(f"error: {msg}", err=True, fg="red")
+        typer.secho(f"error: {one_line(str(msg))}", err=True, fg="red")
         sys.exit(2)
 
 
@@ -57,11 +60,13 @@ def scenes_show(
                         typer.Option(help="episode file: draw an episode's start and success zone")] = None,
     episode_id: Annotated[str | None, typer.Option(help="which episode (default: the first in this scene)")] = None,
     nodes: Annotated[bool, typer.Option("--nodes", help="draw the ground-truth topological nodes and edges")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace --out if it exists")] = False,
 ) -> None:
     """Draw a scene from above: rooms, walls, doors, objects by category."""
     from dipp.sim.scene import load_scene
     from dipp.viz.scene_plot import plot_scene
 
+    refuse_existing(out, overwrite)
     sc = load_scene(scene)
     kwargs: dict = {}
     if episodes is not None:
@@ -120,10 +125,12 @@ def episodes_generate(
     out: Annotated[Path, typer.Option(help="episode file to write (.json.gz)")],
     per_scene: Annotated[int, typer.Option(min=1, help="episodes per scene")] = 10,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace --out if it exists")] = False,
 ) -> None:
     """Draw ObjectNav episodes (goal present and reachable, 1-30 m geodesic, start outside the zone)."""
     from dipp.sim.episodes import generate_episode_file
 
+    refuse_existing(out, overwrite)
     n = generate_episode_file(scenes, out, per_scene, seed)
     typer.echo(f"wrote {n} episodes to {out}")
 
@@ -177,10 +184,12 @@ def dataset_show(
     n: Annotated[int, typer.Option(min=1, help="pairs to show")] = 6,
     split: Annotated[str, typer.Option(help="train or val")] = "train",
     seed: Annotated[int, typer.Option(help="which pairs")] = 0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace --out if it exists")] = False,
 ) -> None:
     """A grid of pairs: partial map, U_topo with the nodes, U_nav for the goal."""
     from dipp.viz.dataset_plot import show_dataset
 
+    refuse_existing(out, overwrite)
     typer.echo(f"wrote {show_dataset(folder, out, n=n, split=split, seed=seed)}")
 
 
@@ -220,11 +229,14 @@ def report(
     out: Annotated[Path | None, typer.Option(help="markdown file to write")] = None,
     figures: Annotated[Path | None, typer.Option(help="folder for the figures (default: --out's folder)")] = None,
     seed: Annotated[int, typer.Option(help="bootstrap seed for CIs recomputed from episodes.jsonl")] = 0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace --out if it exists")] = False,
 ) -> None:
     """Markdown tables like the paper's Tables I-III, our numbers beside the paper's, and the claims checked."""
     from dipp.eval.report import build_report
     from dipp.fileio import atomic_write_text
 
+    if out is not None:
+        refuse_existing(out, overwrite)
     figure_dir = figures if figures is not None else (out.parent if out is not None else None)
     text = build_report(dirs, sampling=sampling, figure_dir=figure_dir,
                         report_dir=out.parent if out is not None else None, seed=seed)
@@ -257,8 +269,12 @@ def eval_command(
                                                                "folder")] = None,
     max_steps: Annotated[int | None, typer.Option(min=1, help="episode step limit (default: the task's 500)")] = None,
     seed: Annotated[int, typer.Option(help="seed of every episode (with its id) and of the bootstrap")] = 0,
+    skip_invalid: Annotated[bool, typer.Option(
+        "--skip-invalid", help="leave out episodes that cannot run (bad start or goal, broken scene), counted in "
+                               "the summary; without it they are refused before any episode runs")] = False,
 ) -> None:
-    """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs."""
+    """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs.
+    One run writes into a folder at a time (a second is refused)."""
     from dipp.eval.runner import evaluate
 
     if num_nodes is not None and node_counts_from is not None:
@@ -266,7 +282,8 @@ def eval_command(
     given = {"sampler": sampler, "steps": steps, "guidance": guidance, "alpha": alpha, "num_nodes": num_nodes,
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
-                 workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category)
+                 workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
+                 skip_invalid=skip_invalid)
 
     def fmt(key: str) -> str:
         ci = s["ci"].get(key)
@@ -274,7 +291,8 @@ def eval_command(
 
     typer.echo(f"{agent}: SR {fmt('sr')}  SPL {fmt('spl')}  DTS {fmt('dts')}  Node Recall {fmt('node_recall')}")
     state = "complete" if s["complete"] else f"{s['n']} of {s['total']} episodes done"
-    typer.echo(f"{s['n']} episodes, {s['n_errors']} with errors ({state}); results in {out}")
+    skipped = f", {s['n_invalid']} left out as invalid" if s.get("n_invalid") else ""
+    typer.echo(f"{s['n']} episodes, {s['n_errors']} with errors{skipped} ({state}); results in {out}")
 
 
 # ------------------------------------------------------------------------------------ main jobs

@@ -94,7 +94,8 @@ def plan(out: Path, preset: str = "cpu", per_category: int | None = None, worker
     ]
     report = ["dipp", "report", *[str(ev / n) for n in (
         "dipp-hier", *[f"dipp-fusion-a{a}" for a in FUSION_ALPHAS], "dipp-fusion-a0.5-stage2-only", "fbe",
-        "oracle-potential", "random-nodes", "frontier-nodes")], "--out", str(out / "REPORT.md")]
+        "oracle-potential", "random-nodes", "frontier-nodes")], "--out", str(out / "REPORT.md"),
+        "--overwrite"]  # the report is remade from the results whenever the pipeline reaches it
     if bench.is_file():
         report += ["--sampling", str(out / "sampling.json")]
     steps.append(("report", report))

@@ -47,6 +47,7 @@ import numpy as np
 from dipp.eval.metrics import bootstrap_ci, dts, node_recall, spl
 from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
+from dipp.validation import InputError, folder_lock
 
 FORMAT = "dipp-eval/1"
 CONFIG_NAME = "config.json"
@@ -352,6 +353,15 @@ def check_episode_window(window: dict | None, episodes: str) -> None:
                          "(GridConfig)")
 
 
+def invalid_episodes_error(source: str, problems: list) -> InputError:
+    """One line for episodes that cannot run: the first one's field and reason, then every id."""
+    first = problems[0]
+    ids = ", ".join(q.episode_id for q in problems[:20]) + (f" and {len(problems) - 20} more" if len(problems) > 20
+                                                             else "")
+    return InputError(source, first.field, f"{first.problem} ({first.episode_id}); {len(problems)} episode(s) "
+                      f"cannot run: {ids}; fix the file or pass --skip-invalid to leave them out")
+
+
 def _check_out_dir(out: Path, config: dict[str, Any]) -> None:
     """An empty or new folder, or one holding this same evaluation (then it resumes)."""
     if out.exists() and not out.is_dir():
@@ -473,7 +483,8 @@ def _results(job: _Job, pending: list, workers: int, parent: _Worker) -> Generat
 
 def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: str | Path | None = None,
              options: dict[str, Any] | None = None, workers: int = 1, limit: int | None = None, seed: int = 0,
-             progress: bool = True, max_steps: int | None = None, per_category: int | None = None) -> dict[str, Any]:
+             progress: bool = True, max_steps: int | None = None, per_category: int | None = None,
+             skip_invalid: bool = False) -> dict[str, Any]:
     """Run ``agent`` (a name of dipp.agents.AGENT_NAMES) on the episodes of ``episodes`` (the first
     ``limit``), writing config.json, episodes.jsonl and summary.json under ``out`` (see the module
     docstring); returns the summary. ``options`` go to make_agent, except ``node_counts_from`` (an
@@ -481,11 +492,16 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     ``max_steps`` overrides the task's step limit (500). ``per_category`` keeps the first K episodes
     of each goal category (a balanced subset of a balanced file; ``limit`` then counts within it).
     Without ``checkpoint`` the DIPP and oracle agents use the shipped cpu checkpoint. Resumes a folder
-    holding the same evaluation; refuses one holding another."""
+    holding the same evaluation; refuses one holding another, or one another process is writing.
+
+    Episodes that cannot run as their file says (scene missing or broken, start outside the house or
+    not navigable, goal absent or unreachable) are refused before any episode runs, listed by id;
+    with ``skip_invalid`` they are left out and listed in the summary (``invalid``), so a scored
+    failure is always the agent's."""
     from dipp import __version__
     from dipp.agents.registry import AGENT_NAMES, AgentError, make_agent
     from dipp.config import TaskConfig
-    from dipp.sim.episodes import episode_map_window, load_episodes
+    from dipp.sim.episodes import check_episodes, read_episode_file
 
     t_start = time.perf_counter()
     if agent not in AGENT_NAMES:
@@ -505,7 +521,7 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     out = Path(out)
 
     # the episode file
-    all_eps = load_episodes(episodes_path, check_navigable=False)
+    all_eps, window = read_episode_file(episodes_path)
     ids = [e.episode_id for e in all_eps]
     if len(set(ids)) != len(ids):
         dup = next(i for i in ids if ids.count(i) > 1)
@@ -515,14 +531,18 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     from dipp.sim.benchmark import first_per_category
 
     planned = all_eps if per_category is None else first_per_category(all_eps, per_category)
+    if not planned:
+        raise ValueError(f"{episodes_path}: no episodes")
+    check_episode_window(window, str(episodes_path))
+    index_of = {e.episode_id: i for i, e in enumerate(all_eps)}
+    problems = check_episodes(planned, indices=[index_of[e.episode_id] for e in planned])
+    if problems and not skip_invalid:
+        raise invalid_episodes_error(str(episodes_path), problems)
+    invalid = [{"id": q.episode_id, "field": q.field, "problem": q.problem} for q in problems]
+    planned = [e for e in planned if e.episode_id not in {q.episode_id for q in problems}]
     selected = planned if limit is None else planned[:limit]
     if not selected:
-        raise ValueError(f"{episodes_path}: no episodes")
-    missing = sorted({e.scene_path for e in selected if not Path(e.scene_path or "").is_file()})
-    if missing:
-        raise ValueError(f"{episodes_path}: scene file {missing[0]} not found ({len(missing)} missing)")
-    window = episode_map_window(episodes_path)
-    check_episode_window(window, str(episodes_path))
+        raise ValueError(f"{episodes_path}: no episodes left to run ({len(problems)} cannot run)")
 
     # the checkpoint: resolved, and its map checked before anything runs
     settings: dict[str, Any] = {"agent": agent, "checkpoint": None}
@@ -577,49 +597,53 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     config = {"format": FORMAT, "agent": agent, "settings": settings, "episodes": str(episodes_path),
               "episodes_sha256": file_sha256(episodes_path), "num_episodes": len(all_eps),
               "dipp_version": __version__}
-    _check_out_dir(out, config)
-    out.mkdir(parents=True, exist_ok=True)
-    if not (out / CONFIG_NAME).is_file():
-        atomic_write_text(out / CONFIG_NAME, json.dumps(config, indent=2, allow_nan=False) + "\n")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a folder")
+    with folder_lock(out, "dipp eval"):  # one writer per result folder, held for the run
+        _check_out_dir(out, config)
+        out.mkdir(parents=True, exist_ok=True)
+        if not (out / CONFIG_NAME).is_file():
+            atomic_write_text(out / CONFIG_NAME, json.dumps(config, indent=2, allow_nan=False) + "\n")
 
-    # what is done already
-    jsonl = out / EPISODES_NAME
-    known = set(ids)
-    done: dict[str, dict[str, Any]] = {}
-    for rec in load_records(jsonl, repair=True):
-        if rec["id"] in known:
-            done.setdefault(rec["id"], rec)
-    order = {eid: i for i, eid in enumerate(ids)}
-    planned_ids = {e.episode_id for e in planned}  # the summary covers the planned subset only
-    pending = _grouped([e for e in selected if e.episode_id not in done])
+        # what is done already
+        jsonl = out / EPISODES_NAME
+        known = set(ids)
+        done: dict[str, dict[str, Any]] = {}
+        for rec in load_records(jsonl, repair=True):
+            if rec["id"] in known:
+                done.setdefault(rec["id"], rec)
+        order = {eid: i for i, eid in enumerate(ids)}
+        planned_ids = {e.episode_id for e in planned}  # the summary covers the planned subset only
+        pending = _grouped([e for e in selected if e.episode_id not in done])
 
-    def write_summary() -> dict[str, Any]:
-        recs = sorted((r for r in done.values() if r["id"] in planned_ids), key=lambda r: order[r["id"]])
-        summary = summarize(recs, total=len(planned), seed=seed, agent=agent, settings=settings)
-        summary["wall_seconds"] = round(time.perf_counter() - t_start, 3)
-        atomic_write_text(out / SUMMARY_NAME, json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        def write_summary() -> dict[str, Any]:
+            recs = sorted((r for r in done.values() if r["id"] in planned_ids), key=lambda r: order[r["id"]])
+            summary = summarize(recs, total=len(planned), seed=seed, agent=agent, settings=settings)
+            summary["wall_seconds"] = round(time.perf_counter() - t_start, 3)
+            summary["n_invalid"], summary["invalid"] = len(invalid), invalid
+            atomic_write_text(out / SUMMARY_NAME, json.dumps(summary, indent=2, allow_nan=False) + "\n")
+            return summary
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(selected), initial=len(selected) - len(pending), unit="ep", desc=f"eval {agent}",
+                   disable=not progress, dynamic_ncols=True)
+        results = _results(job, pending, workers, parent)
+        try:
+            with open(jsonl, "a") as sink:
+                for k, rec in enumerate(results, 1):
+                    rec["settings"] = settings
+                    sink.write(_dump(rec) + "\n")  # one write per line, flushed: a line is whole or cut last
+                    sink.flush()
+                    done[rec["id"]] = rec
+                    cols = _columns(list(done.values()))
+                    bar.set_postfix(ordered_dict={"SR": f"{np.mean(cols['sr']):.3f}", "SPL": f"{np.mean(cols['spl']):.3f}",
+                                                  "errors": sum(r.get("error") is not None for r in done.values())})
+                    bar.update(1)
+                    if k % SUMMARY_EVERY == 0:
+                        write_summary()
+        finally:
+            results.close()  # stops the pool, also when the run is interrupted
+            bar.close()
+            summary = write_summary()  # what is on disk, also after an interruption
         return summary
-
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(selected), initial=len(selected) - len(pending), unit="ep", desc=f"eval {agent}",
-               disable=not progress, dynamic_ncols=True)
-    results = _results(job, pending, workers, parent)
-    try:
-        with open(jsonl, "a") as sink:
-            for k, rec in enumerate(results, 1):
-                rec["settings"] = settings
-                sink.write(_dump(rec) + "\n")  # one write per line, flushed: a line is whole or cut last
-                sink.flush()
-                done[rec["id"]] = rec
-                cols = _columns(list(done.values()))
-                bar.set_postfix(ordered_dict={"SR": f"{np.mean(cols['sr']):.3f}", "SPL": f"{np.mean(cols['spl']):.3f}",
-                                              "errors": sum(r.get("error") is not None for r in done.values())})
-                bar.update(1)
-                if k % SUMMARY_EVERY == 0:
-                    write_summary()
-    finally:
-        results.close()  # stops the pool, also when the run is interrupted
-        bar.close()
-        summary = write_summary()  # what is on disk, also after an interruption
-    return summary

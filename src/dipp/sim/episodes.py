@@ -20,6 +20,7 @@ import os
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,13 +28,30 @@ from dipp.categories import GOAL_CATEGORIES
 from dipp.fileio import atomic_write_bytes
 from dipp.seeding import derive_seed
 from dipp.sim.grid import GridSpec, largest_component
+from dipp.sim.scene import MAX_COORD_M
 from dipp.sim.world import World
+from dipp.validation import Fields, InputError, one_line, read_json, show
 
 FORMAT = "dipp-episodes/1"
 
 
-class EpisodeError(ValueError):
-    pass
+class EpisodeError(InputError):
+    """A bad episode file or episode; ``EpisodeError(message)`` (one argument) is a setting error
+    that is not about one field of a file."""
+
+    def __init__(self, source: str, field: str | None = None, problem: str | None = None):
+        if field is None or problem is None:
+            ValueError.__init__(self, one_line(source))
+            self.source, self.field, self.problem = "", "", one_line(source)
+        else:
+            super().__init__(source, field, problem)
+
+
+# Bounds on what a reader takes on (the val-v1 file is 216 episodes, 30 kB compressed)
+MAX_FILE_BYTES = 256 * 2**20
+MAX_EPISODES = 1_000_000
+MAX_GEODESIC_M = 1000.0  # metres; a house spans at most dipp.sim.scene.MAX_EXTENT_M
+ROTATION_TOLERANCE = 1e-3  # |q| may differ from 1 by this much; x and y (tilt) may be this far from 0
 
 
 @dataclass(frozen=True)
@@ -58,21 +76,42 @@ class Episode:
         }
 
     @staticmethod
-    def from_dict(d: dict, scene_path: str | None = None, where: str = "episode") -> Episode:
-        try:
-            q = d["start_rotation"]
-            yaw = 2 * math.atan2(float(q[2]), float(q[3]))
-            pos = d["start_position"]
-            cat = d["object_category"]
-            if cat not in GOAL_CATEGORIES:
-                raise EpisodeError(f"{where}: object_category {cat!r} is not a goal category")
-            return Episode(str(d["episode_id"]), str(d["scene_id"]), (float(pos[0]), float(pos[1])),
-                           math.atan2(math.sin(yaw), math.cos(yaw)), cat,
-                           float(d["info"]["geodesic_distance"]), scene_path)
-        except (KeyError, IndexError, TypeError, ValueError) as e:
-            if isinstance(e, EpisodeError):
-                raise
-            raise EpisodeError(f"{where}: malformed episode ({type(e).__name__}: {e})") from None
+    def from_dict(d: Any, scene_path: str | None = None, where: str = "episode", source: str = "<episodes>") -> Episode:
+        """Parse and check one episode record; EpisodeError names ``source`` and the field."""
+        return _EpisodeFields(source).episode(d, where, scene_path)
+
+
+class _EpisodeFields(Fields):
+    error = EpisodeError
+
+    def episode(self, d: Any, where: str, scene_path: str | None) -> Episode:
+        self.obj(d, where)
+        eid = self.string(d, "episode_id", where, max_len=1000)
+        scene_id = self.string(d, "scene_id", where, max_len=1000)
+        pos = self.check_array(self.get(d, "start_position", where), f"{where}.start_position", 2, 3)
+        x, y, *z = (self.check_number(v, f"{where}.start_position[{k}]", lo=-MAX_COORD_M, hi=MAX_COORD_M, unit=" m")
+                    for k, v in enumerate(pos))
+        q = self.vec(d, "start_rotation", 4, where, lo=-1.01, hi=1.01)
+        norm = math.sqrt(sum(v * v for v in q))
+        if abs(norm - 1.0) > ROTATION_TOLERANCE:
+            self.fail(f"{where}.start_rotation", f"not a unit quaternion (|q| = {norm:.6g})")
+        if max(abs(q[0]), abs(q[1])) > ROTATION_TOLERANCE:
+            self.fail(f"{where}.start_rotation", "must turn about z only ([0, 0, sin(yaw/2), cos(yaw/2)])")
+        cat = self.get(d, "object_category", where)
+        if not isinstance(cat, str) or cat not in GOAL_CATEGORIES:
+            self.fail(f"{where}.object_category", f"{show(cat)} is not a goal category; expected one of "
+                      f"{', '.join(GOAL_CATEGORIES)}")
+        info = self.obj(self.get(d, "info", where), f"{where}.info")
+        dist = self.number(info, "geodesic_distance", f"{where}.info", positive=True, hi=MAX_GEODESIC_M, unit=" m")
+        yaw = 2 * math.atan2(q[2], q[3])
+        return Episode(eid, scene_id, (x, y), math.atan2(math.sin(yaw), math.cos(yaw)), cat, dist, scene_path)
+
+    def map_window(self, m: Any) -> dict | None:
+        if m is None:
+            return None
+        self.obj(m, "map")
+        return {"size_cells": self.integer(m, "size_cells", "map", lo=8, hi=100_000),
+                "resolution": self.number(m, "resolution", "map", positive=True, hi=1.0, unit=" m")}
 
 
 def save_episodes(path: str | Path, episodes: Iterable[Episode], scene_dataset: str | Path,
@@ -88,47 +127,100 @@ def save_episodes(path: str | Path, episodes: Iterable[Episode], scene_dataset: 
     atomic_write_bytes(path, gzip.compress(json.dumps(doc).encode(), mtime=0))
 
 
-def load_episodes(path: str | Path, check_navigable: bool = True) -> list[Episode]:
-    """Read an episode file; with ``check_navigable`` every start is checked against its scene."""
+def read_episode_file(path: str | Path) -> tuple[list[Episode], dict | None]:
+    """Read and check an episode file: (its episodes, its map window or None). Every problem is an
+    EpisodeError naming the file and the field."""
     path = Path(path)
+    src = str(path)
     try:
-        raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
-        doc = json.loads(raw)
-    except FileNotFoundError:
-        raise EpisodeError(f"{path}: no such file") from None
-    except (OSError, json.JSONDecodeError) as e:
-        raise EpisodeError(f"{path}: not a gzipped JSON episode file ({e})") from None
-    if not isinstance(doc, dict) or "episodes" not in doc:
-        raise EpisodeError(f"{path}: missing 'episodes'")
-    root = (path.parent / doc.get("scene_dataset", ".")).resolve()
-    out = [Episode.from_dict(d, str(root / str(d.get("scene_id", ""))), f"{path}: episodes[{i}]")
-           for i, d in enumerate(doc["episodes"])]
+        doc = read_json(path, max_bytes=MAX_FILE_BYTES, max_containers=4 * MAX_EPISODES + 100, gzip_allowed=True,
+                        what="episode file")
+    except InputError as e:
+        raise EpisodeError(e.source, e.field, e.problem) from None
+    p = _EpisodeFields(src)
+    p.obj(doc, "<root>")
+    if "format" in doc:  # Habitat's own files carry no format
+        p.format(doc, FORMAT, "dipp-episodes")
+    scene_dataset = p.string(doc, "scene_dataset", default=".", max_len=4096)
+    window = p.map_window(doc.get("map"))
+    items = p.array(doc, "episodes", max_len=MAX_EPISODES)
+    root = (path.parent / scene_dataset).resolve()
+    out = []
+    for i, d in enumerate(items):
+        scene_id = p.string(p.obj(d, f"episodes[{i}]"), "scene_id", f"episodes[{i}]", max_len=1000)
+        out.append(p.episode(d, f"episodes[{i}]", str(root / scene_id)))
+    return out, window
+
+
+def load_episodes(path: str | Path, check_navigable: bool = True) -> list[Episode]:
+    """Read an episode file; with ``check_navigable`` every episode is checked against its scene
+    (see check_episodes) and the first that cannot run is refused."""
+    path = Path(path)
+    out, _ = read_episode_file(path)
     if check_navigable:
-        _check_starts(path, out)
+        problems = check_episodes(out)
+        if problems:
+            raise EpisodeError(str(path), problems[0].field, problems[0].problem)
     return out
 
 
 def episode_map_window(path: str | Path) -> dict | None:
     """The agent map an episode file's starts were chosen for ({"size_cells", "resolution"}), or None
     for a file that does not record it."""
-    path = Path(path)
-    raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
-    m = json.loads(raw).get("map")
-    return None if m is None else {"size_cells": int(m["size_cells"]), "resolution": float(m["resolution"])}
+    return read_episode_file(path)[1]
 
 
-def _check_starts(path: Path, episodes: list[Episode]) -> None:
+@dataclass(frozen=True)
+class EpisodeProblem:
+    """Why an episode cannot be run: its index in the list checked, its id, the field and what is wrong."""
+
+    index: int
+    episode_id: str
+    field: str
+    problem: str
+
+
+def check_episodes(episodes: list[Episode], config=None, indices: list[int] | None = None) -> list[EpisodeProblem]:
+    """Episodes that cannot be run as their file says, each with the reason: the scene file is
+    missing or does not load, the start is outside the house, not navigable (in a wall or an
+    object) or cut off from every instance of the goal, or the scene holds no instance of the goal.
+    ``indices`` are the episodes' positions in their file (for the field names); default 0, 1, ...
+    Each scene is loaded once."""
     from dipp.sim.world import load_world
 
-    worlds: dict[str, World] = {}
-    for i, ep in enumerate(episodes):
-        assert ep.scene_path is not None
-        if ep.scene_path not in worlds:
-            if not os.path.exists(ep.scene_path):
-                raise EpisodeError(f"{path}: episodes[{i}].scene_id: scene file {ep.scene_path} not found")
-            worlds[ep.scene_path] = load_world(ep.scene_path)
-        if not worlds[ep.scene_path].is_navigable(*ep.start_position):
-            raise EpisodeError(f"{path}: episodes[{i}].start_position {list(ep.start_position)} is not navigable")
+    worlds: dict[str, Any] = {}
+    problems = []
+    for k, ep in enumerate(episodes):
+        i = k if indices is None else indices[k]
+        where = f"episodes[{i}]"
+
+        def bad(field: str, problem: str, ep=ep, i=i) -> None:
+            problems.append(EpisodeProblem(i, ep.episode_id, field, problem))
+
+        path = ep.scene_path or ""
+        if path not in worlds:
+            try:
+                worlds[path] = load_world(path, config) if os.path.isfile(path) else f"scene file {path} not found"
+            except (InputError, ValueError, OSError) as e:
+                worlds[path] = f"scene {path} does not load ({e})"
+        world = worlds[path]
+        if isinstance(world, str):
+            bad(f"{where}.scene_id", world)
+            continue
+        x, y = ep.start_position
+        if world.scene is not None and world.scene.room_of((x, y)) is None:
+            bad(f"{where}.start_position", f"[{x:g}, {y:g}] lies outside the house")
+        elif not world.is_navigable(x, y):
+            bad(f"{where}.start_position", f"[{x:g}, {y:g}] is not navigable (in a wall or an object, or too "
+                "close to one for the agent)")
+        elif ep.object_category not in world.categories_present():
+            bad(f"{where}.object_category", f"scene {ep.scene_id} holds no {ep.object_category}")
+        else:
+            r, c = world.grids.spec.world_to_cell((x, y))
+            if not math.isfinite(float(world.distance_to_goal(ep.object_category)[r, c])):
+                bad(f"{where}.object_category", f"no {ep.object_category} of scene {ep.scene_id} can be reached "
+                    f"from the start [{x:g}, {y:g}]")
+    return problems
 
 
 def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_distance: float = 1.0,

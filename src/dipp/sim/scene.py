@@ -15,25 +15,42 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import unary_union
 
 from dipp.categories import CATEGORIES, OBSTACLE_KINDS, ROOM_TYPES
 from dipp.fileio import atomic_write_text
+from dipp.validation import Fields, InputError, read_json
 
 FORMAT = "dipp-scene/1"
 DEFAULT_WALL_HEIGHT = 2.5
 DEFAULT_WALL_THICKNESS = 0.1
 DOOR_TOLERANCE = 0.05  # a door centre may sit this far from the common border (metres)
 OVERLAP_TOLERANCE = 1e-3  # m² of box overlap below which two objects do not overlap
+# Physical limits (docs/scene-format.md): a house spans at most MAX_EXTENT_M along x and y (the
+# agent's map covers 24 m; Gibson's largest houses are well under 100 m), so its grids stay a few
+# million cells; coordinates stay within MAX_COORD_M of the origin.
+MAX_EXTENT_M = 100.0
+MAX_COORD_M = 10_000.0
+MAX_WALL_HEIGHT = 10.0
+MAX_WALL_THICKNESS = 1.0
+MAX_YAW = 1000.0  # radians; any angle is some turn, but a larger value is a unit mistake
+# Bounds on what a reader takes on: a valid 450,000-object house is about 50 MB.
+MAX_FILE_BYTES = 256 * 2**20
+MAX_ROOMS = 10_000
+MAX_DOORS = 10_000
+MAX_POLYGON_POINTS = 10_000
+MAX_OBJECTS = 1_000_000
+MAX_CONTAINERS = 4 * MAX_OBJECTS + 4 * MAX_ROOMS + 2 * MAX_DOORS + 10_000
 
 
-class SceneError(ValueError):
+class SceneError(InputError):
     """A scene that is not valid ``dipp-scene/1``; the message names the source and the field."""
 
     def __init__(self, source: str, field_path: str, problem: str):
-        self.source, self.field_path, self.problem = source, field_path, problem
-        super().__init__(f"{source}: {field_path}: {problem}")
+        super().__init__(source, field_path, problem)
+        self.field_path = self.field
 
 
 @dataclass(frozen=True)
@@ -197,27 +214,28 @@ def load_scene(path: str | os.PathLike) -> Scene:
     """Load and validate a ``dipp-scene/1`` file; raises SceneError naming the file and field."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise SceneError(str(path), "<file>", "no such file") from None
-    except json.JSONDecodeError as e:
-        raise SceneError(str(path), "<file>", f"not JSON ({e.msg} at line {e.lineno})") from None
+        data = read_json(path, max_bytes=MAX_FILE_BYTES, max_containers=MAX_CONTAINERS, what="scene file")
+    except InputError as e:
+        raise SceneError(e.source, e.field, e.problem) from None
     return scene_from_dict(data, source=str(path))
 
 
 def scene_from_dict(data: Any, source: str = "<scene>") -> Scene:
     """Parse and validate a scene dict."""
     p = _Parser(source)
-    if not isinstance(data, dict):
-        p.fail("<root>", "must be a JSON object")
-    if data.get("format") != FORMAT:
-        p.fail("format", f"must be {FORMAT!r}, got {data.get('format')!r}")
-    name = p.string(data, "name")
-    wall_height = p.number(data, "wall_height", DEFAULT_WALL_HEIGHT, positive=True)
-    wall_thickness = p.number(data, "wall_thickness", DEFAULT_WALL_THICKNESS, positive=True)
-    rooms = tuple(p.room(r, f"rooms[{i}]") for i, r in enumerate(p.array(data, "rooms", min_len=1)))
-    doors = tuple(p.door(d, f"doors[{i}]") for i, d in enumerate(p.array(data, "doors", default=[])))
-    objects = tuple(p.obj(o, f"objects[{i}]") for i, o in enumerate(p.array(data, "objects", default=[])))
+    p.obj(data, "<root>")
+    p.format(data, FORMAT, "dipp-scene")
+    name = p.string(data, "name", max_len=1000)
+    wall_height = p.number(data, "wall_height", default=DEFAULT_WALL_HEIGHT, positive=True, hi=MAX_WALL_HEIGHT,
+                           unit=" m")
+    wall_thickness = p.number(data, "wall_thickness", default=DEFAULT_WALL_THICKNESS, positive=True,
+                              hi=MAX_WALL_THICKNESS, unit=" m")
+    rooms = tuple(p.room(r, f"rooms[{i}]")
+                  for i, r in enumerate(p.array(data, "rooms", min_len=1, max_len=MAX_ROOMS)))
+    p.extent(rooms)
+    doors = tuple(p.door(d, f"doors[{i}]")
+                  for i, d in enumerate(p.array(data, "doors", default=[], max_len=MAX_DOORS)))
+    objects = p.objects(p.array(data, "objects", default=[], max_len=MAX_OBJECTS), wall_height)
     known = {"format", "name", "wall_height", "wall_thickness", "rooms", "doors", "objects"}
     extras = {k: v for k, v in data.items() if k not in known}
     scene = Scene(name, rooms, doors, objects, wall_height, wall_thickness, extras)
@@ -226,27 +244,30 @@ def scene_from_dict(data: Any, source: str = "<scene>") -> Scene:
 
 
 def validate_scene(scene: Scene, source: str = "<scene>") -> None:
-    """Check the geometric rules of the format; raises SceneError on the first violation."""
-    ids = [r.id for r in scene.rooms]
+    """Check the geometric rules of the format; raises SceneError on the first violation.
+
+    Pair tests (room against room, object against object, object against the walls) go through a
+    spatial index (shapely's STRtree), so a scene of hundreds of thousands of objects is checked in
+    seconds; the first violation reported is the one a pairwise loop in file order would meet first."""
+    first_index: dict[str, int] = {}
+    shapes = [r.shape for r in scene.rooms]
     for i, r in enumerate(scene.rooms):
-        if ids.index(r.id) != i:
+        if first_index.setdefault(r.id, i) != i:
             raise SceneError(source, f"rooms[{i}].id", f"duplicate room id {r.id!r}")
-        shape = r.shape
-        if not shape.is_valid or shape.area <= 0:
+        if not shapes[i].is_valid or shapes[i].area <= 0:
             raise SceneError(source, f"rooms[{i}].polygon", "self-intersecting or degenerate polygon")
-    for i, a in enumerate(scene.rooms):
-        for j in range(i + 1, len(scene.rooms)):
-            b = scene.rooms[j]
-            if a.shape.intersection(b.shape).area > OVERLAP_TOLERANCE:
-                raise SceneError(source, f"rooms[{j}].polygon", f"overlaps room {a.id!r}")
+    pairs = _overlapping_pairs(np.asarray(shapes, dtype=object))
+    if len(pairs):
+        i, j = pairs[0]
+        raise SceneError(source, f"rooms[{j}].polygon", f"overlaps room {scene.rooms[i].id!r}")
     for i, d in enumerate(scene.doors):
         f = f"doors[{i}]"
         for k, rid in enumerate(d.rooms):
-            if rid not in ids:
+            if rid not in first_index:
                 raise SceneError(source, f"{f}.rooms[{k}]", f"unknown room {rid!r}")
         if d.rooms[0] == d.rooms[1]:
             raise SceneError(source, f"{f}.rooms", "a door joins two different rooms")
-        border = common_border(scene.room(d.rooms[0]), scene.room(d.rooms[1]))
+        border = common_border(scene.rooms[first_index[d.rooms[0]]], scene.rooms[first_index[d.rooms[1]]])
         if border is None:
             raise SceneError(source, f"{f}.rooms", f"rooms {d.rooms[0]!r} and {d.rooms[1]!r} share no wall")
         if border.distance(Point(d.center)) > DOOR_TOLERANCE:
@@ -255,28 +276,75 @@ def validate_scene(scene: Scene, source: str = "<scene>") -> None:
             raise SceneError(source, f"{f}.width",
                              f"{d.width:.2f} m does not fit on a {border.length:.2f} m wall")
     _check_connected(scene, source)
-    floor = scene.footprint
-    half_wall = scene.wall_thickness / 2
-    wall_band = unary_union(scene.walls()).buffer(half_wall, cap_style="flat") if scene.walls() else None
-    feet = [o.footprint for o in scene.objects]
-    for i, o in enumerate(scene.objects):
+    if scene.objects:
+        _check_objects(scene, source)
+
+
+def _overlapping_pairs(geoms: np.ndarray, tolerance: float = OVERLAP_TOLERANCE) -> np.ndarray:
+    """(i, j) pairs, i < j, whose intersection area exceeds ``tolerance``, sorted by (i, j)."""
+    if len(geoms) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    tree = shapely.STRtree(geoms)
+    a, b = tree.query(geoms, predicate="intersects")
+    keep = a < b
+    a, b = a[keep], b[keep]
+    if len(a) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    area = shapely.area(shapely.intersection(geoms[a], geoms[b]))
+    hit = area > tolerance
+    out = np.stack([a[hit], b[hit]], axis=1)
+    return out[np.lexsort((out[:, 1], out[:, 0]))] if len(out) else out
+
+
+def object_footprints(objects: tuple[SceneObject, ...]) -> np.ndarray:
+    """Footprint polygons of all objects at once (an array of shapely Polygons)."""
+    centre = np.array([o.center for o in objects], dtype=float).reshape(-1, 2)
+    size = np.array([o.size[:2] for o in objects], dtype=float).reshape(-1, 2) / 2
+    yaw = np.array([o.yaw for o in objects], dtype=float)
+    local = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)[None] * size[:, None, :]
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    x = local[..., 0] * c - local[..., 1] * s + centre[:, None, 0]
+    y = local[..., 0] * s + local[..., 1] * c + centre[:, None, 1]
+    return shapely.polygons(np.stack([x, y], axis=-1))
+
+
+def _check_objects(scene: Scene, source: str) -> None:
+    n = len(scene.objects)
+    feet = object_footprints(scene.objects)
+    floor = scene.footprint.buffer(1e-6)
+    shapely.prepare(floor)
+    outside = ~shapely.covers(floor, feet)
+    walls = scene.walls()
+    against_wall = np.zeros(n, dtype=bool)
+    if walls:
+        band = unary_union(walls).buffer(scene.wall_thickness / 2, cap_style="flat")
+        parts = np.asarray(getattr(band, "geoms", [band]), dtype=object)
+        tree = shapely.STRtree(feet)
+        near = np.unique(tree.query(parts, predicate="intersects")[1])
+        if len(near):
+            area = shapely.area(shapely.intersection(feet[near], band))
+            against_wall[near[area > OVERLAP_TOLERANCE]] = True
+    top = np.array([o.elevation + o.size[2] for o in scene.objects])
+    too_tall = top > scene.wall_height
+    bad = np.flatnonzero(outside | against_wall | too_tall)
+    if len(bad):
+        i = int(bad[0])
         f = f"objects[{i}]"
-        fp = feet[i]
-        if not floor.buffer(1e-6).covers(fp):
+        if outside[i]:
             raise SceneError(source, f"{f}.center", "object lies (partly) outside the house")
-        if wall_band is not None and fp.intersection(wall_band).area > OVERLAP_TOLERANCE:
+        if against_wall[i]:
             raise SceneError(source, f"{f}.center", "object overlaps a wall")
-        if o.elevation + o.size[2] > scene.wall_height:
-            raise SceneError(source, f"{f}.size", "object is taller than the walls")
-    for i, o in enumerate(scene.objects):
-        for j in range(i + 1, len(scene.objects)):
-            q = scene.objects[j]
-            if feet[i].intersection(feet[j]).area <= OVERLAP_TOLERANCE:
-                continue
-            stacked = abs(q.elevation - o.top) < 0.02 or abs(o.elevation - q.top) < 0.02
-            if not stacked:
-                raise SceneError(source, f"objects[{j}]",
-                                 f"overlaps objects[{i}] ({o.category}) without standing on it")
+        raise SceneError(source, f"{f}.size", "object is taller than the walls")
+    pairs = _overlapping_pairs(feet)
+    if len(pairs):
+        elev = np.array([o.elevation for o in scene.objects])
+        a, b = pairs[:, 0], pairs[:, 1]
+        stacked = (np.abs(elev[b] - top[a]) < 0.02) | (np.abs(elev[a] - top[b]) < 0.02)
+        wrong = np.flatnonzero(~stacked)
+        if len(wrong):
+            i, j = (int(v) for v in pairs[wrong[0]])
+            raise SceneError(source, f"objects[{j}]",
+                             f"overlaps objects[{i}] ({scene.objects[i].category}) without standing on it")
 
 
 def _check_connected(scene: Scene, source: str) -> None:
@@ -294,82 +362,51 @@ def _check_connected(scene: Scene, source: str) -> None:
         raise SceneError(source, "doors", f"room(s) {cut_off} cannot be reached through doors")
 
 
-class _Parser:
-    def __init__(self, source: str):
-        self.source = source
-
-    def fail(self, field_path: str, problem: str):
-        raise SceneError(self.source, field_path, problem)
-
-    def get(self, d: dict, key: str, where: str, default: Any = ...):
-        if not isinstance(d, dict):
-            self.fail(where or "<root>", "must be a JSON object")
-        if key not in d:
-            if default is ...:
-                self.fail(_join(where, key), "missing")
-            return default
-        return d[key]
-
-    def string(self, d: dict, key: str, where: str = "") -> str:
-        v = self.get(d, key, where)
-        if not isinstance(v, str) or not v:
-            self.fail(_join(where, key), "must be a non-empty string")
-        return v
-
-    def number(self, d: dict, key: str, default: Any = ..., where: str = "", positive: bool = False) -> float:
-        v = self.get(d, key, where, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            self.fail(_join(where, key), "must be a finite number")
-        if positive and v <= 0:
-            self.fail(_join(where, key), "must be positive")
-        return float(v)
-
-    def array(self, d: dict, key: str, default: Any = ..., min_len: int = 0, where: str = "") -> list:
-        v = self.get(d, key, where, default)
-        if not isinstance(v, list) or len(v) < min_len:
-            self.fail(_join(where, key), f"must be a list of at least {min_len} item(s)")
-        return v
-
-    def vec(self, d: dict, key: str, n: int, where: str) -> tuple[float, ...]:
-        v = self.get(d, key, where)
-        ok = isinstance(v, list) and len(v) == n and all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
-        if not ok:
-            self.fail(_join(where, key), f"must be a list of {n} numbers")
-        return tuple(float(x) for x in v)
+class _Parser(Fields):
+    error = SceneError
 
     def room(self, r: Any, where: str) -> Room:
-        rid = self.string(r, "id", where)
-        rtype = self.string(r, "type", where)
-        if rtype not in ROOM_TYPES:
-            self.fail(f"{where}.type", f"unknown room type {rtype!r}; expected one of {', '.join(ROOM_TYPES)}")
-        pts = self.array(r, "polygon", min_len=3, where=where)
-        poly = tuple(self.vec({"p": p}, "p", 2, f"{where}.polygon[{k}]") for k, p in enumerate(pts))
+        self.obj(r, where)
+        rid = self.string(r, "id", where, max_len=1000)
+        rtype = self.string(r, "type", where, choices=ROOM_TYPES, kind="room type")
+        pts = self.array(r, "polygon", where, min_len=3, max_len=MAX_POLYGON_POINTS)
+        poly = tuple(self.check_vec(pt, f"{where}.polygon[{k}]", 2, lo=-MAX_COORD_M, hi=MAX_COORD_M, unit=" m")
+                     for k, pt in enumerate(pts))
         return Room(rid, rtype, poly)  # type: ignore[arg-type]
 
+    def extent(self, rooms: tuple[Room, ...]) -> None:
+        """The house within MAX_EXTENT_M: the first room that makes it wider is named."""
+        lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+        for i, r in enumerate(rooms):
+            pts = np.asarray(r.polygon, dtype=float)
+            lo, hi = np.minimum(lo, pts.min(axis=0)), np.maximum(hi, pts.max(axis=0))
+            span = hi - lo
+            if span.max() > MAX_EXTENT_M:
+                axis = "xy"[int(np.argmax(span))]
+                self.fail(f"rooms[{i}].polygon", f"makes the house {span.max():.6g} m across along {axis}, more "
+                          f"than the {MAX_EXTENT_M:g} m a house may span")
+
     def door(self, d: Any, where: str) -> Door:
-        rooms = self.array(d, "rooms", where=where)
+        self.obj(d, where)
+        rooms = self.array(d, "rooms", where)
         if len(rooms) != 2 or not all(isinstance(x, str) for x in rooms):
             self.fail(f"{where}.rooms", "must be a list of two room ids")
-        center = self.vec(d, "center", 2, where)
-        width = self.number(d, "width", where=where, positive=True)
+        center = self.vec(d, "center", 2, where, lo=-MAX_COORD_M, hi=MAX_COORD_M, unit=" m")
+        width = self.number(d, "width", where, positive=True, hi=MAX_EXTENT_M, unit=" m")
         return Door((rooms[0], rooms[1]), center, width)  # type: ignore[arg-type]
 
-    def obj(self, o: Any, where: str) -> SceneObject:
-        cat = self.string(o, "category", where)
-        if cat not in CATEGORIES and cat not in OBSTACLE_KINDS:
-            self.fail(f"{where}.category",
-                      f"unknown category {cat!r}; expected one of {', '.join(CATEGORIES + OBSTACLE_KINDS)}")
-        center = self.vec(o, "center", 2, where)
-        size = self.vec(o, "size", 3, where)
+    def objects(self, items: list, wall_height: float) -> tuple[SceneObject, ...]:
+        return tuple(self.obj_(o, f"objects[{i}]", wall_height) for i, o in enumerate(items))
+
+    def obj_(self, o: Any, where: str, wall_height: float) -> SceneObject:
+        self.obj(o, where)
+        cat = self.string(o, "category", where, choices=CATEGORIES + OBSTACLE_KINDS, kind="category")
+        center = self.vec(o, "center", 2, where, lo=-MAX_COORD_M, hi=MAX_COORD_M, unit=" m")
+        size = self.vec(o, "size", 3, where, hi=MAX_EXTENT_M, unit=" m")
         if min(size) <= 0:
             self.fail(f"{where}.size", "every size must be positive")
-        yaw = self.number(o, "yaw", 0.0, where)
-        elevation = self.number(o, "elevation", 0.0, where)
-        if elevation < 0:
-            self.fail(f"{where}.elevation", "must be >= 0")
+        yaw = self.number(o, "yaw", where, default=0.0, lo=-MAX_YAW, hi=MAX_YAW, unit=" rad")
+        elevation = self.number(o, "elevation", where, default=0.0, lo=0.0, hi=wall_height, unit=" m")
         return SceneObject(cat, center, size, yaw, elevation)  # type: ignore[arg-type]
 
 
-def _join(where: str, key: str) -> str:
-    return f"{where}.{key}" if where else key
