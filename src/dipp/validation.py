@@ -38,7 +38,11 @@ class InputError(ValueError):
     """A bad input file: ``source`` (the file), ``field`` (its path inside, e.g. ``rooms[2].polygon``
     or ``<file>`` for the file as a whole) and what is wrong, rendered on one line."""
 
-    def __init__(self, source: str, field: str, problem: str):
+    def __init__(self, source: str, field: str | None = None, problem: str | None = None):
+        if field is None or problem is None:  # a message already written out (no one field to name)
+            self.source, self.field, self.problem = "", "", one_line(source)
+            super().__init__(self.problem)
+            return
         self.source, self.field, self.problem = str(source), str(field), one_line(problem)
         super().__init__(f"{self.source}: {self.field}: {self.problem}")
 
@@ -299,6 +303,70 @@ class Fields:
             self.fail("format", f"unknown format version {show(v)}; this dipp reads {expected!r}")
         self.fail("format", f"must be {expected!r}, got {show(v)}")
         return v  # unreachable
+
+
+MAX_CONFIG_INT = 100_000  # no count or size of a stored config is larger (channels, steps, tokens)
+MAX_CONFIG_ITEMS = 64  # entries of a tuple field
+
+
+def check_config_fields(p: Fields, d: Any, cls: type, where: str) -> Any:
+    """Check a stored config section against its dataclass, generically: every key a field of
+    ``cls``, every value of the field's annotated type (int, float, bool, str, tuples of those,
+    ``X | None``), numbers finite and bounded, counts >= 1 (>= 0 where the default is 0), numbers
+    >= 0 where the default is; then the dataclass's own checks. Returns the built config."""
+    import dataclasses
+    import typing
+
+    from dipp.config import from_dict
+
+    p.obj(d, where)
+    hints = typing.get_type_hints(cls)
+    defaults = cls()
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key, value in d.items():
+        if key not in names:
+            p.fail(join(where, key), f"unknown field of {cls.__name__}")
+        _check_typed(p, value, hints[key], getattr(defaults, key), join(where, key))
+    try:
+        return from_dict(cls, d)
+    except (TypeError, ValueError) as e:
+        p.fail(where, str(e))
+
+
+def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:
+    import types
+    import typing
+
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if v is None and type(None) in args:
+            return
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) == 1:
+            _check_typed(p, v, rest[0], default, where)
+        return
+    if tp is bool:
+        if not isinstance(v, bool):
+            p.fail(where, f"must be true or false, got {show(v)}")
+    elif tp is int:
+        lo = 1 if isinstance(default, int) and default >= 1 else (0 if isinstance(default, int) and default >= 0
+                                                                   else -MAX_CONFIG_INT)
+        p.check_integer(v, where, lo, MAX_CONFIG_INT)
+    elif tp is float:
+        p.check_number(v, where, lo=0.0 if isinstance(default, (int, float)) and default >= 0 else None)
+    elif tp is str:
+        p.check_string(v, where, max_len=1000)
+    elif origin is tuple:
+        items = p.check_array(v, where, 0, MAX_CONFIG_ITEMS)
+        if len(args) == 2 and args[1] is Ellipsis:
+            item_types = [args[0]] * len(items)
+        else:
+            if len(items) != len(args):
+                p.fail(where, f"must be a list of {len(args)} items, got {len(items)}")
+            item_types = list(args)
+        example = default[0] if isinstance(default, tuple) and default else None
+        for k, (x, t) in enumerate(zip(items, item_types)):
+            _check_typed(p, x, t, example, f"{where}[{k}]")
 
 
 def depth_of(v: Any, limit: int) -> int:

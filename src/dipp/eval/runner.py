@@ -555,12 +555,14 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     if checkpoint is not None:
         if agent not in _CHECKPOINT_AGENTS:
             raise AgentError(f"{agent} takes no checkpoint (only {', '.join(_CHECKPOINT_AGENTS)} do)")
-        from dipp.model.checkpoint import read_config, resolve_checkpoint
+        from dipp.model.checkpoint import check_weights, read_config, resolve_checkpoint
 
         if not Path(checkpoint).exists():
             raise AgentError(f"{agent}: checkpoint {checkpoint} does not exist")
         ckpt_dir = resolve_checkpoint(Path(checkpoint)).resolve()
-        raw = read_config(ckpt_dir)
+        # the DIPP agents load the weights: checked (hash, names, shapes, trained config) before any work
+        raw = (check_weights(ckpt_dir, options.get("weights", "auto")) if agent in _DIPP_AGENTS
+               else read_config(ckpt_dir))
         check_map_config(raw["model"], f"checkpoint {ckpt_dir}", window, str(episodes_path))
         settings["checkpoint"] = str(ckpt_dir)
         if agent in _DIPP_AGENTS:

@@ -25,10 +25,12 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import SafetensorError
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
+from dipp.config import to_dict
 from dipp.fileio import file_sha256
+from dipp.validation import Fields, InputError, check_config_fields, read_json, show
 
 FORMAT = "dipp-checkpoint/1"
 CONFIG_NAME = "config.json"
@@ -39,7 +41,11 @@ TRAIN_STATE = "train_state.pt"
 _PERIODIC = re.compile(r"^stage(\d)-step(\d+)$")
 
 
-class CheckpointError(ValueError):
+CONFIG_MAX_BYTES = 16 * 2**20
+WEIGHTS_CONFIG_KEY = "dipp_model"  # safetensors metadata: the model config the weights were trained with
+
+
+class CheckpointError(InputError):
     """A checkpoint that cannot be used: missing, corrupt, or made for another config."""
 
 
@@ -72,39 +78,117 @@ def atomic_directory(final: Path) -> Iterator[Path]:
         raise
 
 
-def save_weights(state_dict: Mapping[str, torch.Tensor], path: Path) -> None:
-    save_file({k: v.detach().cpu().contiguous() for k, v in state_dict.items()}, str(path),
-              metadata={"format": "pt"})
+def save_weights(state_dict: Mapping[str, torch.Tensor], path: Path, model_config: Mapping[str, Any] | None = None
+                 ) -> None:
+    """Write weights as safetensors; ``model_config`` is stored in the file's metadata, so a config
+    edited after training (another input_size, say) is told apart from the weights' own."""
+    meta = {"format": "pt"}
+    if model_config is not None:
+        meta[WEIGHTS_CONFIG_KEY] = json.dumps(dict(model_config), sort_keys=True)
+    save_file({k: v.detach().cpu().contiguous() for k, v in state_dict.items()}, str(path), metadata=meta)
+
+
+class _ConfigFields(Fields):
+    error = CheckpointError
 
 
 def read_config(directory: Path) -> dict[str, Any]:
-    """The checkpoint's config.json, checked for format."""
+    """The checkpoint's config.json, validated (see validate_config)."""
     directory = Path(directory)
     path = directory / CONFIG_NAME
     if not path.is_file():
         raise CheckpointError(f"{directory} is not a checkpoint: no {CONFIG_NAME}")
     try:
-        cfg = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise CheckpointError(f"corrupt checkpoint config {path}: {e}") from None
-    if not isinstance(cfg, dict) or cfg.get("format") != FORMAT:
-        found = cfg.get("format") if isinstance(cfg, dict) else type(cfg).__name__
-        raise CheckpointError(f"{path}: format {found!r}, expected {FORMAT!r}")
-    for key in ("model", "diffusion"):
-        if not isinstance(cfg.get(key), dict):
-            raise CheckpointError(f"{path}: missing the {key!r} config")
+        cfg = read_json(path, max_bytes=CONFIG_MAX_BYTES, max_containers=100_000, what="checkpoint config")
+    except InputError as e:
+        raise CheckpointError(e.source, e.field, f"corrupt checkpoint config: {e.problem}") from None
+    validate_config(cfg, str(path))
     return cfg
 
 
+def validate_config(cfg: Any, source: str) -> None:
+    """Refuse a checkpoint config that is not ``dipp-checkpoint/1`` or whose ``model`` and
+    ``diffusion`` sections are not valid ModelConfig / DiffusionConfig values (every field of the
+    dataclasses, whatever they hold, checked by type and range), or whose file hashes are malformed."""
+    from dipp.config import DiffusionConfig, ModelConfig
+
+    p = _ConfigFields(source)
+    p.obj(cfg, "<root>")
+    p.format(cfg, FORMAT, "dipp-checkpoint")
+    check_config_fields(p, p.get(cfg, "model"), ModelConfig, "model")
+    check_config_fields(p, p.get(cfg, "diffusion"), DiffusionConfig, "diffusion")
+    for key in ("stage", "step", "epoch"):
+        if key in cfg:
+            p.integer(cfg, key, lo=0)
+    files = p.obj(p.get(cfg, "files", default={}), "files")
+    for name, digest in files.items():
+        if not isinstance(digest, str) or not _SHA256.fullmatch(digest):
+            p.fail(f"files.{name}", f"must be a sha256 in hex, got {show(digest)}")
+
+
+_SHA256 = re.compile(r"[0-9a-f]{64}")
+
+
 def verify_file(directory: Path, name: str, cfg: Mapping[str, Any]) -> Path:
-    """Path of ``name`` in the checkpoint after checking it exists and matches its recorded sha256."""
+    """Path of ``name`` in the checkpoint after checking it exists and matches its recorded sha256
+    (a file without a recorded sha256 is refused: damage to it could not be seen)."""
     path = Path(directory) / name
     if not path.is_file():
         raise CheckpointError(f"checkpoint {directory} has no {name}")
-    expected = cfg.get("files", {}).get(name)
-    if expected is not None and file_sha256(path) != expected:
+    files = cfg.get("files")
+    expected = files.get(name) if isinstance(files, dict) else None
+    if expected is None:
+        raise CheckpointError(str(Path(directory) / CONFIG_NAME), f"files.{name}",
+                              f"missing: without its sha256 a corrupt {name} would go unnoticed")
+    if file_sha256(path) != expected:
         raise CheckpointError(f"corrupt checkpoint file {path}: sha256 differs from the one in {CONFIG_NAME}")
     return path
+
+
+def check_weights(directory: Path, weights: str = "auto") -> dict[str, Any]:
+    """Everything about a checkpoint that can be checked without building the model: its config
+    (read_config), the weights file's sha256, its tensor names and shapes against the model the
+    config describes (built on the meta device, so a huge config allocates nothing), and the model
+    config recorded in the weights against config.json. Returns the config."""
+    from dipp.config import DiffusionConfig, ModelConfig, from_dict
+    from dipp.model.topodiff import TopoDiff
+
+    directory = Path(directory)
+    raw = read_config(directory)
+    if weights == "auto":
+        weights = "ema" if (directory / EMA_WEIGHTS).is_file() else "model"
+    if weights not in ("ema", "model"):
+        raise CheckpointError(f"weights must be 'ema', 'model' or 'auto', not {weights!r}")
+    name = EMA_WEIGHTS if weights == "ema" else MODEL_WEIGHTS
+    path = verify_file(directory, name, raw)
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            shapes = {k: tuple(f.get_slice(k).get_shape()) for k in f.keys()}
+            meta = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"corrupt checkpoint file {path}: {e}") from None
+    source = str(directory / CONFIG_NAME)
+    recorded = meta.get(WEIGHTS_CONFIG_KEY)
+    if recorded is not None:
+        try:
+            trained = json.loads(recorded)
+        except ValueError:
+            raise CheckpointError(f"corrupt checkpoint file {path}: unreadable {WEIGHTS_CONFIG_KEY} metadata") from None
+        found = to_dict(from_dict(ModelConfig, raw["model"]))
+        trained = to_dict(from_dict(ModelConfig, trained)) if isinstance(trained, dict) else {}
+        diffs = [k for k in found if _plain(found[k]) != _plain(trained.get(k, found[k]))]
+        if diffs:
+            k = diffs[0]
+            raise CheckpointError(source, f"model.{k}", f"{found[k]!r} here, but the weights in {name} were trained "
+                                  f"with {trained[k]!r}" + (f" ({len(diffs) - 1} more field(s) differ)"
+                                                            if len(diffs) > 1 else ""))
+    with torch.device("meta"):
+        model = TopoDiff(from_dict(ModelConfig, raw["model"]), from_dict(DiffusionConfig, raw["diffusion"]))
+    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    problems = shape_problems(expected, shapes)
+    if problems:
+        raise CheckpointError(source, "model", f"does not match the weights in {name}: {problems}")
+    return raw
 
 
 def load_weights(directory: Path, name: str, cfg: Mapping[str, Any]) -> dict[str, torch.Tensor]:
@@ -118,19 +202,26 @@ def load_weights(directory: Path, name: str, cfg: Mapping[str, Any]) -> dict[str
 def check_state_dict(expected: Mapping[str, torch.Tensor], loaded: Mapping[str, torch.Tensor],
                      source: str) -> None:
     """Raise CheckpointError naming missing / unexpected keys and shape mismatches."""
+    problems = shape_problems({k: tuple(v.shape) for k, v in expected.items()},
+                              {k: tuple(v.shape) for k, v in loaded.items()})
+    if problems:
+        raise CheckpointError(f"{source} does not match the model: " + problems)
+
+
+def shape_problems(expected: Mapping[str, tuple], loaded: Mapping[str, tuple]) -> str:
+    """'' when the tensor names and shapes agree, else what differs (missing, unexpected, shapes)."""
     missing = sorted(set(expected) - set(loaded))
     unexpected = sorted(set(loaded) - set(expected))
-    shapes = [f"{k}: file {tuple(loaded[k].shape)} vs model {tuple(expected[k].shape)}"
-              for k in expected if k in loaded and loaded[k].shape != expected[k].shape]
-    if missing or unexpected or shapes:
-        parts = []
-        if missing:
-            parts.append(f"{len(missing)} missing key(s), e.g. {missing[:3]}")
-        if unexpected:
-            parts.append(f"{len(unexpected)} unexpected key(s), e.g. {unexpected[:3]}")
-        if shapes:
-            parts.append(f"{len(shapes)} shape mismatch(es), e.g. {'; '.join(shapes[:3])}")
-        raise CheckpointError(f"{source} does not match the model: " + "; ".join(parts))
+    shapes = [f"{k}: file {loaded[k]} vs model {expected[k]}"
+              for k in expected if k in loaded and loaded[k] != expected[k]]
+    parts = []
+    if missing:
+        parts.append(f"{len(missing)} missing key(s), e.g. {missing[:3]}")
+    if unexpected:
+        parts.append(f"{len(unexpected)} unexpected key(s), e.g. {unexpected[:3]}")
+    if shapes:
+        parts.append(f"{len(shapes)} shape mismatch(es), e.g. {'; '.join(shapes[:3])}")
+    return "; ".join(parts)
 
 
 def config_differences(found: Mapping[str, Any], expected: Mapping[str, Any], prefix: str = "") -> list[str]:
@@ -155,9 +246,9 @@ def write_checkpoint(directory: Path, *, config: dict[str, Any], model_state: Ma
     """Write a complete checkpoint directory atomically; ``config`` gets format and file hashes."""
     directory = Path(directory)
     with atomic_directory(directory) as tmp:
-        save_weights(model_state, tmp / MODEL_WEIGHTS)
+        save_weights(model_state, tmp / MODEL_WEIGHTS, config.get("model"))
         if ema_state is not None:
-            save_weights(ema_state, tmp / EMA_WEIGHTS)
+            save_weights(ema_state, tmp / EMA_WEIGHTS, config.get("model"))
         if train_state is not None:
             torch.save(train_state, tmp / TRAIN_STATE)
         files = {p.name: file_sha256(p) for p in sorted(tmp.iterdir())}

@@ -30,21 +30,13 @@ from dipp.seeding import derive_seed
 from dipp.sim.grid import GridSpec, largest_component
 from dipp.sim.scene import MAX_COORD_M
 from dipp.sim.world import World
-from dipp.validation import Fields, InputError, one_line, read_json, show
+from dipp.validation import Fields, InputError, read_json, show
 
 FORMAT = "dipp-episodes/1"
 
 
 class EpisodeError(InputError):
-    """A bad episode file or episode; ``EpisodeError(message)`` (one argument) is a setting error
-    that is not about one field of a file."""
-
-    def __init__(self, source: str, field: str | None = None, problem: str | None = None):
-        if field is None or problem is None:
-            ValueError.__init__(self, one_line(source))
-            self.source, self.field, self.problem = "", "", one_line(source)
-        else:
-            super().__init__(source, field, problem)
+    """A bad episode file or episode (the message names the file and the field)."""
 
 
 # Bounds on what a reader takes on (the val-v1 file is 216 episodes, 30 kB compressed)
