@@ -388,15 +388,18 @@ LOCK_NAME = ".dipp.lock"
 
 
 @contextlib.contextmanager
-def folder_lock(folder: str | os.PathLike, command: str) -> Iterator[Path]:
+def folder_lock(folder: str | os.PathLike, command: str, error: type[InputError] = InputError) -> Iterator[Path]:
     """Hold an advisory lock on ``folder`` (created if needed) for the ``with`` block: one writer
-    per result or dataset folder. A second writer gets a LockError naming the holder's pid. The
-    kernel drops the lock when the holder exits, also when it is killed, so a resume is never
-    blocked by a stale lock."""
+    per result or dataset folder. A second writer gets a LockError naming the holder's pid; a
+    folder that cannot be made raises ``error``. The kernel drops the lock when the holder exits,
+    also when it is killed, so a resume is never blocked by a stale lock."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_NAME
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as e:
+        raise error(str(folder), "<folder>", f"output folder is not writable ({e.strerror or e})") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

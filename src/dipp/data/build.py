@@ -49,13 +49,14 @@ from dipp.data.shards import (
     ShardError,
     map_encoding_for,
     read_manifest,
-    read_shard_meta,
+    read_shard,
     shard_arrays,
     write_shard,
 )
 from dipp.data.trajectories import run_trajectory, snapshot_schedule, trajectory_kind
 from dipp.fileio import atomic_write_text
 from dipp.seeding import derive_seed
+from dipp.validation import folder_lock
 
 SPLITS = ("train", "val")
 SCENE_SUFFIXES = (".json", ".ply", ".glb", ".gltf")
@@ -290,21 +291,45 @@ def _entry(file: str, meta: dict, written: dict) -> dict:
             "skipped": meta["skipped"], **written}
 
 
-def _existing_entry(out: Path, plan: ShardPlan, fingerprint: str) -> dict | None:
-    """The manifest entry of a shard already on disk, or None when it must be (re)built."""
+def _existing_entry(out: Path, plan: ShardPlan, fingerprint: str, recorded: dict[str, dict] | None = None
+                    ) -> dict | None:
+    """The manifest entry of a shard already on disk, or None when it must be (re)built: a shard is
+    reused only when it reads back whole (every member's CRC-32, shapes consistent) and, where the
+    folder's previous manifest lists it (``recorded``: file -> entry), its size and sha256 are the
+    ones listed there. A damaged shard is built again, never passed on with its damage hashed in."""
     path = out / plan.file
     if not path.exists():
         return None
     try:
-        meta = read_shard_meta(path)
+        data = path.read_bytes()
+        meta = read_shard(path).meta
     except ShardError as e:
         print(f"warning: {e}; building it again", file=sys.stderr)
         return None
     if meta.get("fingerprint") != fingerprint:
         raise DatasetError(f"{path}: a shard of another build (other scenes, samples, seed or config); use a "
                            "new output folder")
-    data = path.read_bytes()
-    return _entry(plan.file, meta, {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()})
+    sha = hashlib.sha256(data).hexdigest()
+    listed = (recorded or {}).get(plan.file)
+    if listed is not None and (listed.get("sha256") != sha or listed.get("bytes") != len(data)):
+        print(f"warning: {path}: differs from the manifest's sha256 (changed on disk); building it again",
+              file=sys.stderr)
+        return None
+    return _entry(plan.file, meta, {"bytes": len(data), "sha256": sha})
+
+
+def _recorded_entries(out: Path, fingerprint: str) -> dict[str, dict]:
+    """The shard entries the folder's manifest lists for this build (none when it has no valid one)."""
+    if not (out / MANIFEST).exists():
+        return {}
+    try:
+        old = read_manifest(out)
+    except DatasetError as e:
+        print(f"warning: {e}; its shards are checked by reading them", file=sys.stderr)
+        return {}
+    if old.get("fingerprint") != fingerprint:
+        return {}
+    return {e["file"]: e for split in old["splits"].values() for e in split.get("shards", [])}
 
 
 # ------------------------------------------------------------------------------------------ build
@@ -341,9 +366,18 @@ def build_dataset(scenes_dir: str | Path, out_dir: str | Path, samples: int, wor
         raise DatasetError(f"workers must be a positive integer, got {workers!r}")
     plan = plan_build(scenes_dir, samples, seed, cfg)
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"{out}: exists and is not a folder")
+    with folder_lock(out, "dipp dataset build", DatasetError):  # one writer per dataset folder, held for the build
+        return _build_locked(plan, scenes_dir, out, cfg, part, parts, workers, progress, after_shard, t_start)
+
+
+def _build_locked(plan: BuildPlan, scenes_dir, out: Path, cfg: DataConfig, part: int, parts: int, workers: int,
+                  progress: bool, after_shard, t_start: float) -> BuildResult:
     _check_folder(out, plan)
+    recorded = _recorded_entries(out, plan.fingerprint)
     mine = [sh for k, sh in enumerate(plan.shards) if k % parts == part]
-    done = {sh.file: e for sh in mine if (e := _existing_entry(out, sh, plan.fingerprint)) is not None}
+    done = {sh.file: e for sh in mine if (e := _existing_entry(out, sh, plan.fingerprint, recorded)) is not None}
     pending = [sh for sh in mine if sh.file not in done]
     need = estimate_bytes(sum(sh.planned_pairs for sh in pending),
                           sum(len(sh.trajectories) for sh in pending) * cfg.snapshots_per_trajectory, cfg.pair_size)
@@ -381,7 +415,7 @@ def build_dataset(scenes_dir: str | Path, out_dir: str | Path, samples: int, wor
         bar.close()
         # Whatever happened, the manifest tells what is on disk (shards made by any machine).
         everything = {sh.file: e for sh in plan.shards
-                      if (e := done.get(sh.file) or _existing_entry(out, sh, plan.fingerprint)) is not None}
+                      if (e := done.get(sh.file) or _existing_entry(out, sh, plan.fingerprint, recorded)) is not None}
         manifest = _write_manifest(out, plan, everything)
     return BuildResult(out, manifest, built, len(mine) - len(pending), pairs_built, time.perf_counter() - t_start,
                        cpu, timing)

@@ -38,11 +38,13 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import re
 import zipfile
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +52,7 @@ from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS
 from dipp.data.pairs import SnapshotPairs
 from dipp.data.trajectories import KINDS
 from dipp.fileio import atomic_write_bytes
+from dipp.validation import Fields, InputError, parse_json_bytes, read_json, show
 
 MANIFEST_FORMAT = "dipp-pairs/1"
 SHARD_FORMAT = "dipp-pair-shard/1"
@@ -57,7 +60,7 @@ MANIFEST = "manifest.json"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member timestamps: equal content, equal bytes
 
 
-class DatasetError(ValueError):
+class DatasetError(InputError):
     """A dataset folder, build setting or manifest that cannot be used; the message names it."""
 
 
@@ -203,7 +206,7 @@ _READ_ERRORS = (zipfile.BadZipFile, zlib.error, ValueError, KeyError, EOFError, 
 def _meta(raw: np.ndarray) -> dict:
     if raw.dtype != np.uint8 or raw.ndim != 1:
         raise ValueError(f"meta is {raw.dtype} {raw.shape}, expected UTF-8 bytes")
-    return json.loads(raw.tobytes().decode())
+    return parse_json_bytes(raw.tobytes(), "meta", max_containers=100_000)
 
 
 def read_shard_meta(path: str | Path) -> dict:
@@ -283,18 +286,67 @@ def _check_shard(s: Shard) -> None:
 
 
 # ------------------------------------------------------------------------------------ manifest
+MANIFEST_MAX_BYTES = 256 * 2**20
+MAX_SHARDS = 1_000_000
+
+
+class _ManifestFields(Fields):
+    error = DatasetError
+
+
 def read_manifest(root: str | Path) -> dict:
-    """The manifest of a dataset folder; DatasetError when it is missing or not a dipp-pairs file."""
+    """The manifest of a dataset folder, validated (validate_manifest); DatasetError when it is
+    missing, unreadable or not a valid dipp-pairs file, naming the file and the field."""
     path = Path(root) / MANIFEST
-    try:
-        doc = json.loads(path.read_text())
-    except FileNotFoundError:
+    if not path.exists():
         raise DatasetError(f"{path}: no manifest (not a dataset folder, or its build has not finished: "
-                           "run the build again to resume it)") from None
-    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DatasetError(f"{path}: unreadable manifest ({e})") from None
-    if not isinstance(doc, dict) or doc.get("format") != MANIFEST_FORMAT:
-        raise DatasetError(f"{path}: not a {MANIFEST_FORMAT} manifest")
-    if not isinstance(doc.get("splits"), dict):
-        raise DatasetError(f"{path}: manifest has no 'splits'")
+                           "run the build again to resume it)")
+    try:
+        doc = read_json(path, max_bytes=MANIFEST_MAX_BYTES, max_containers=40 * MAX_SHARDS, what="dataset manifest")
+    except InputError as e:
+        raise DatasetError(e.source, e.field, f"unreadable manifest: {e.problem}") from None
+    validate_manifest(doc, str(path))
     return doc
+
+
+def validate_manifest(doc: Any, source: str) -> None:
+    """Every field a reader of the dataset uses: format, the pair layout, and each split's shard
+    entries (a file inside the split's folder, counts, size and sha256)."""
+    p = _ManifestFields(source)
+    p.obj(doc, "<root>")
+    p.format(doc, MANIFEST_FORMAT, "dipp-pairs")
+    if doc.get("fingerprint") is not None:
+        p.string(doc, "fingerprint", max_len=200)
+    if "complete" in doc:
+        p.boolean(doc, "complete")
+    for key in ("samples", "seed", "count", "bytes"):
+        if key in doc:
+            p.integer(doc, key, lo=0, hi=MAX_COUNT)
+    pair = p.obj(p.get(doc, "pair"), "pair")
+    p.integer(pair, "size", "pair", lo=1, hi=4096)
+    p.number(pair, "cell_size", "pair", positive=True, hi=10.0, unit=" m")
+    for key in ("channels", "goals"):
+        for k, v in enumerate(p.array(pair, key, "pair", max_len=1000)):
+            p.check_string(v, f"pair.{key}[{k}]", max_len=200)
+    splits = p.obj(p.get(doc, "splits"), "splits")
+    for name, split in splits.items():
+        where = f"splits.{name}"
+        if name not in ("train", "val"):
+            p.fail(where, "unknown split; expected train or val")
+        p.obj(split, where)
+        for k, e in enumerate(p.array(split, "shards", where, default=[], max_len=MAX_SHARDS)):
+            w = f"{where}.shards[{k}]"
+            p.obj(e, w)
+            f = p.string(e, "file", w, max_len=1000)
+            parts = Path(f).parts
+            if Path(f).is_absolute() or ".." in parts or len(parts) != 2 or parts[0] != name or not f.endswith(".npz"):
+                p.fail(f"{w}.file", f"must be {name}/<name>.npz inside the dataset folder, got {show(f)}")
+            for key in ("pairs", "snapshots", "trajectories", "bytes"):
+                p.integer(e, key, w, lo=0, hi=MAX_COUNT)
+            digest = p.string(e, "sha256", w, max_len=64)
+            if not _SHA256.fullmatch(digest):
+                p.fail(f"{w}.sha256", f"must be a sha256 in hex, got {show(digest)}")
+
+
+MAX_COUNT = 10**12
+_SHA256 = re.compile(r"[0-9a-f]{64}")

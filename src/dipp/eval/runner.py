@@ -639,8 +639,9 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
                     sink.flush()
                     done[rec["id"]] = rec
                     cols = _columns(list(done.values()))
-                    bar.set_postfix(ordered_dict={"SR": f"{np.mean(cols['sr']):.3f}", "SPL": f"{np.mean(cols['spl']):.3f}",
-                                                  "errors": sum(r.get("error") is not None for r in done.values())})
+                    bar.set_postfix(ordered_dict={
+                        "SR": f"{np.mean(cols['sr']):.3f}", "SPL": f"{np.mean(cols['spl']):.3f}",
+                        "errors": sum(r.get("error") is not None for r in done.values())})
                     bar.update(1)
                     if k % SUMMARY_EVERY == 0:
                         write_summary()
