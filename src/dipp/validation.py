@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import gc
 import gzip
 import io
 import json
@@ -123,11 +124,25 @@ def parse_json_bytes(data: bytes, src: str, *, max_containers: int, max_depth: i
     if containers > max_containers:
         raise InputError(src, "<file>", f"{containers} JSON objects and arrays, more than the {max_containers} allowed")
     try:
-        return json.loads(text, parse_int=_bounded_int)
+        with no_gc():
+            return json.loads(text, parse_int=_bounded_int)
     except json.JSONDecodeError as e:
         raise InputError(src, "<file>", f"not JSON ({e.msg} at line {e.lineno} column {e.colno})") from None
     except (ValueError, RecursionError) as e:  # _bounded_int, or a C-level limit
         raise InputError(src, "<file>", f"not usable JSON ({e})") from None
+
+
+@contextlib.contextmanager
+def no_gc() -> Iterator[None]:
+    """The cyclic garbage collector off while millions of acyclic containers are made (it would
+    otherwise rescan them over and over: twice the time for a 50 MB document)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _bounded_int(s: str) -> int:
@@ -165,33 +180,26 @@ def _first_surrogate(doc: Any) -> str | None:
     return None
 
 
-_CHUNK = 1 << 23
+_SPECIAL = np.zeros(256, dtype=bool)
+_SPECIAL[[34, 91, 93, 123, 125]] = True  # " [ ] { }
 
 
 def json_shape(data: bytes) -> tuple[int, int]:
     """(maximum nesting depth, number of objects and arrays) of JSON text, counted without parsing
-    (brackets inside strings are skipped), in chunks so that a large file costs little memory."""
+    (brackets inside strings are skipped), so that nesting is bounded before a recursive parser sees it."""
     # An escaped backslash or quote is not a string delimiter: blank them out first (left to right,
     # as a JSON reader pairs them).
     if b"\\" in data:
         data = data.replace(b"\\\\", b"__").replace(b'\\"', b"__")
-    depth = best = containers = 0
-    in_string = False
-    for start in range(0, len(data), _CHUNK):
-        a = np.frombuffer(data, dtype=np.uint8, count=min(_CHUNK, len(data) - start), offset=start)
-        quote = a == 34
-        inside = (np.cumsum(quote, dtype=np.int64) + in_string) % 2 == 1
-        inside |= quote
-        opens = ((a == 91) | (a == 123)) & ~inside
-        closes = ((a == 93) | (a == 125)) & ~inside
-        step = opens.astype(np.int32) - closes.astype(np.int32)
-        if step.any():
-            level = np.cumsum(step, dtype=np.int64) + depth
-            best = max(best, int(level.max()))
-            depth = int(level[-1])
-        containers += int(np.count_nonzero(opens))
-        in_string = (int(np.count_nonzero(quote)) + in_string) % 2 == 1
-    return best, containers
+    a = np.frombuffer(data, dtype=np.uint8)
+    tokens = a[_SPECIAL[a]]  # only quotes and brackets, in order
+    quote = tokens == 34
+    outside = (np.cumsum(quote, dtype=np.int64) % 2 == 0) & ~quote
+    t = tokens[outside]
+    opens = (t == 91) | (t == 123)
+    step = opens.astype(np.int8).astype(np.int64) - ((t == 93) | (t == 125))
+    depth = int(np.cumsum(step).max()) if len(step) else 0
+    return max(depth, 0), int(np.count_nonzero(opens))
 
 
 # ------------------------------------------------------------------------------- field checks

@@ -7,6 +7,7 @@ bad file with the file and the field that is wrong.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import os
@@ -21,7 +22,7 @@ from shapely.ops import unary_union
 
 from dipp.categories import CATEGORIES, OBSTACLE_KINDS, ROOM_TYPES
 from dipp.fileio import atomic_write_text
-from dipp.validation import Fields, InputError, read_json
+from dipp.validation import Fields, InputError, no_gc, read_json
 
 FORMAT = "dipp-scene/1"
 DEFAULT_WALL_HEIGHT = 2.5
@@ -296,8 +297,8 @@ def _overlapping_pairs(geoms: np.ndarray, tolerance: float = OVERLAP_TOLERANCE) 
     return out[np.lexsort((out[:, 1], out[:, 0]))] if len(out) else out
 
 
-def object_footprints(objects: tuple[SceneObject, ...]) -> np.ndarray:
-    """Footprint polygons of all objects at once (an array of shapely Polygons)."""
+def object_corners(objects: tuple[SceneObject, ...]) -> np.ndarray:
+    """Footprint corners of all objects at once, (N, 4, 2) world metres (as SceneObject.corners)."""
     centre = np.array([o.center for o in objects], dtype=float).reshape(-1, 2)
     size = np.array([o.size[:2] for o in objects], dtype=float).reshape(-1, 2) / 2
     yaw = np.array([o.yaw for o in objects], dtype=float)
@@ -305,7 +306,12 @@ def object_footprints(objects: tuple[SceneObject, ...]) -> np.ndarray:
     c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
     x = local[..., 0] * c - local[..., 1] * s + centre[:, None, 0]
     y = local[..., 0] * s + local[..., 1] * c + centre[:, None, 1]
-    return shapely.polygons(np.stack([x, y], axis=-1))
+    return np.stack([x, y], axis=-1)
+
+
+def object_footprints(objects: tuple[SceneObject, ...]) -> np.ndarray:
+    """Footprint polygons of all objects at once (an array of shapely Polygons)."""
+    return shapely.polygons(object_corners(objects))
 
 
 def _check_objects(scene: Scene, source: str) -> None:
@@ -396,7 +402,12 @@ class _Parser(Fields):
         return Door((rooms[0], rooms[1]), center, width)  # type: ignore[arg-type]
 
     def objects(self, items: list, wall_height: float) -> tuple[SceneObject, ...]:
-        return tuple(self.obj_(o, f"objects[{i}]", wall_height) for i, o in enumerate(items))
+        with no_gc():
+            fast = _objects_fast(items, wall_height)
+            if fast is not None:
+                return fast
+            # something is wrong somewhere: the field-by-field pass names the first bad field
+            return tuple(self.obj_(o, f"objects[{i}]", wall_height) for i, o in enumerate(items))
 
     def obj_(self, o: Any, where: str, wall_height: float) -> SceneObject:
         self.obj(o, where)
@@ -410,3 +421,41 @@ class _Parser(Fields):
         return SceneObject(cat, center, size, yaw, elevation)  # type: ignore[arg-type]
 
 
+_NUMBER_TYPES = {int, float}
+_OBJECT_KINDS = frozenset(CATEGORIES + OBSTACLE_KINDS)
+
+
+def _objects_fast(items: list, wall_height: float) -> tuple[SceneObject, ...] | None:
+    """The objects checked in bulk (the same rules as _Parser.obj_, array at a time), or None when
+    any of them breaks one, so the field-by-field pass can name it. A 450,000-object house parses
+    in a few seconds this way."""
+    if not items:
+        return ()
+    try:
+        if set(map(type, items)) != {dict}:
+            return None
+        cats = [o["category"] for o in items]
+        centers = [o["center"] for o in items]
+        sizes = [o["size"] for o in items]
+        yaws = [o.get("yaw", 0.0) for o in items]
+        elevations = [o.get("elevation", 0.0) for o in items]
+        if set(map(type, cats)) != {str} or not set(cats) <= _OBJECT_KINDS:
+            return None
+        for vecs, n in ((centers, 2), (sizes, 3)):
+            if set(map(type, vecs)) != {list} or set(map(len, vecs)) != {n}:
+                return None
+            if not set(map(type, itertools.chain.from_iterable(vecs))) <= _NUMBER_TYPES:
+                return None
+        if not (set(map(type, yaws)) | set(map(type, elevations))) <= _NUMBER_TYPES:
+            return None
+        c, sz = np.array(centers, dtype=float), np.array(sizes, dtype=float)
+        yaw, elev = np.array(yaws, dtype=float), np.array(elevations, dtype=float)
+    except (KeyError, TypeError, OverflowError, ValueError):
+        return None
+    ok = (np.isfinite(c).all() and np.isfinite(sz).all() and np.isfinite(yaw).all() and np.isfinite(elev).all()
+          and np.abs(c).max() <= MAX_COORD_M and sz.min() > 0 and sz.max() <= MAX_EXTENT_M
+          and np.abs(yaw).max() <= MAX_YAW and elev.min() >= 0 and elev.max() <= wall_height)
+    if not ok:
+        return None
+    return tuple(SceneObject(k, (x, y), (w, d, h), a, e) for k, (x, y), (w, d, h), a, e in
+                 zip(cats, c.tolist(), sz.tolist(), yaw.tolist(), elev.tolist()))

@@ -12,16 +12,17 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
 from dipp.categories import CATEGORIES  # noqa: E402
-from dipp.sim.scene import Scene, door_gap  # noqa: E402
+from dipp.sim.scene import Scene, door_gap, object_corners  # noqa: E402
 from dipp.viz.palette import OBSTACLE_COLOR, ROOM_COLORS, WALL_COLOR, category_color  # noqa: E402
 
 
-def draw_scene(ax, scene: Scene, label_rooms: bool = True) -> None:
-    """Draw rooms, walls, doors and objects on a matplotlib axis in world metres."""
+def draw_scene(ax, scene: Scene, label_rooms: bool = True, objects: bool = True) -> None:
+    """Draw rooms, walls, doors and (with ``objects``) objects on a matplotlib axis in world metres."""
     for room in scene.rooms:
         ax.add_patch(MplPolygon(room.polygon, closed=True, fc=ROOM_COLORS[room.type], ec="none", zorder=0))
         if label_rooms:
@@ -34,9 +35,25 @@ def draw_scene(ax, scene: Scene, label_rooms: bool = True) -> None:
     for door in scene.doors:
         xs, ys = door_gap(scene, door).xy
         ax.plot(xs, ys, color=(0.75, 0.55, 0.3), lw=1.0, ls=":", zorder=3)
-    for obj in sorted(scene.objects, key=lambda o: o.elevation):
-        ax.add_patch(MplPolygon(obj.corners(), closed=True, fc=category_color(obj.category), ec="k", lw=0.3,
-                                zorder=4 + (obj.elevation > 0)))
+    if objects:
+        draw_objects(ax, scene)
+
+
+def draw_objects(ax, scene: Scene) -> None:
+    """Object footprints, lowest first: one collection per layer (standing, stacked on another), so
+    a house of 450,000 objects draws in seconds where one patch per object would take minutes."""
+    objs = sorted(scene.objects, key=lambda o: o.elevation)
+    if not objs:
+        return
+    corners = object_corners(tuple(objs))
+    colors = {c: category_color(c) for c in {o.category for o in objs}}
+    lifted = np.array([o.elevation > 0 for o in objs])
+    for layer in (False, True):
+        pick = np.flatnonzero(lifted == layer)
+        if len(pick):
+            ax.add_collection(PolyCollection(corners[pick], closed=True, edgecolors="k", linewidths=0.3,
+                                             facecolors=[colors[objs[i].category] for i in pick],
+                                             zorder=4 + layer), autolim=False)
 
 
 def plot_scene(scene: Scene, out: str | Path, *, episode=None, zone: np.ndarray | None = None, zone_spec=None,
@@ -49,7 +66,7 @@ def plot_scene(scene: Scene, out: str | Path, *, episode=None, zone: np.ndarray 
     xmin, ymin, xmax, ymax = scene.bounds()
     w, h = xmax - xmin, ymax - ymin
     fig, ax = plt.subplots(figsize=(min(12, 2 + w * 0.5), min(12, 1.5 + h * 0.5)), dpi=120)
-    draw_scene(ax, scene)
+    draw_scene(ax, scene, objects=False)  # objects last: the layout pass below need not draw them
     if zone is not None and zone_spec is not None:
         x0, y0 = zone_spec.origin
         r = zone_spec.resolution
@@ -82,6 +99,7 @@ def plot_scene(scene: Scene, out: str | Path, *, episode=None, zone: np.ndarray 
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"{scene.name}: {len(scene.rooms)} rooms, {scene.area():.0f} m²", fontsize=9)
     fig.tight_layout()
+    draw_objects(ax, scene)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
