@@ -105,7 +105,8 @@ class PairDataset(Dataset):
     def _check_layout(self, folder: Path, manifest: dict) -> None:
         pair = manifest.get("pair", {})
         if pair.get("channels") != list(MAP_CHANNELS) or pair.get("goals") != list(GOAL_CATEGORIES):
-            raise DatasetError(f"{folder / MANIFEST}: map channels or goal list differ from dipp.categories")
+            raise DatasetError(str(folder / MANIFEST), "pair.channels", "map channels or goal list differ from "
+                               "dipp.categories")
         size = int(pair.get("size", 0))
         if self.size is not None and size != self.size:
             raise DatasetError(f"{folder}: pairs of {size} cells, the other folders have {self.size}")
@@ -208,9 +209,9 @@ def _check_file(path: Path, entry: dict) -> None:
     try:
         n = path.stat().st_size
     except FileNotFoundError:
-        raise ShardError(f"{path}: shard file is missing (listed in the manifest)") from None
+        raise ShardError(str(path), "<file>", "shard file is missing (listed in the manifest)") from None
     if "bytes" in entry and n != int(entry["bytes"]):
-        raise ShardError(f"{path}: corrupt shard: {n} bytes, the manifest says {entry['bytes']} "
+        raise ShardError(str(path), "<file>", f"corrupt shard: {n} bytes, the manifest says {entry['bytes']} "
                          "(truncated or replaced)")
 
 

@@ -230,19 +230,20 @@ def read_shard(path: str | Path, sha256: str | None = None, size: int | None = N
     try:
         data = path.read_bytes()
     except FileNotFoundError:
-        raise ShardError(f"{path}: shard file is missing") from None
+        raise ShardError(str(path), "<file>", "shard file is missing") from None
     except OSError as e:
-        raise ShardError(f"{path}: cannot read shard ({e})") from None
+        raise ShardError(str(path), "<file>", f"cannot read shard ({e})") from None
     if size is not None and len(data) != size:
-        raise ShardError(f"{path}: corrupt shard: {len(data)} bytes, the manifest says {size} (truncated or replaced)")
+        raise ShardError(str(path), "<file>", f"corrupt shard: {len(data)} bytes, the manifest says {size} "
+                         "(truncated or replaced)")
     if sha256 is not None and hashlib.sha256(data).hexdigest() != sha256:
-        raise ShardError(f"{path}: corrupt shard: its sha256 differs from the manifest's")
+        raise ShardError(str(path), "<file>", "corrupt shard: its sha256 differs from the manifest's")
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             meta = _meta(z["meta"])
             arrays = {name: z[name] for name in _MEMBERS}  # full reads: zipfile checks each CRC-32
     except _READ_ERRORS as e:
-        raise ShardError(f"{path}: corrupt shard ({type(e).__name__}: {e})") from None
+        raise ShardError(str(path), "<file>", f"corrupt shard ({type(e).__name__}: {e})") from None
     shard = Shard(path, meta, arrays)
     _check_shard(shard)
     return shard

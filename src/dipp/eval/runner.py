@@ -326,18 +326,19 @@ def check_map_config(model_cfg: dict[str, Any], source: str, window: dict | None
     grid = GridConfig()
     extent = model_cfg.get("map_extent_m")
     if extent is None or not math.isclose(float(extent), grid.map_size_m, rel_tol=1e-3):
-        raise ValueError(f"{source}: the model was made for maps spanning map_extent_m={extent} m, the agent's map "
-                         f"spans {grid.map_size_m:g} m (GridConfig: {grid.map_size_cells} cells x {grid.resolution} m)")
+        raise InputError(source, "model.map_extent_m", f"the model was made for maps spanning map_extent_m={extent} "
+                         f"m, the agent's map spans {grid.map_size_m:g} m (GridConfig: {grid.map_size_cells} cells x "
+                         f"{grid.resolution} m)")
     channels = model_cfg.get("map_channels")
     if channels != NUM_MAP_CHANNELS:
-        raise ValueError(f"{source}: the model takes map_channels={channels}, the agent's map has "
-                         f"{NUM_MAP_CHANNELS} channels (dipp.categories.NUM_MAP_CHANNELS)")
+        raise InputError(source, "model.map_channels", f"the model takes map_channels={channels}, the agent's map "
+                         f"has {NUM_MAP_CHANNELS} channels (dipp.categories.NUM_MAP_CHANNELS)")
     if window is not None:
         window_m = window["size_cells"] * window["resolution"]
         if not math.isclose(float(extent), window_m, rel_tol=1e-3):
-            raise ValueError(f"{source}: the model was made for maps spanning map_extent_m={extent} m, the episodes "
-                             f"of {episodes} were chosen for a {window['size_cells']} x {window['resolution']} m map "
-                             f"window ({window_m:g} m)")
+            raise InputError(source, "model.map_extent_m", f"the model was made for maps spanning map_extent_m="
+                             f"{extent} m, the episodes of {episodes} were chosen for a {window['size_cells']} x "
+                             f"{window['resolution']} m map window ({window_m:g} m)")
 
 
 def check_episode_window(window: dict | None, episodes: str) -> None:
@@ -348,9 +349,9 @@ def check_episode_window(window: dict | None, episodes: str) -> None:
     grid = GridConfig()
     if window is not None and (window["size_cells"] != grid.map_size_cells
                                or not math.isclose(window["resolution"], grid.resolution, rel_tol=1e-6)):
-        raise ValueError(f"{episodes}: episodes chosen for a {window['size_cells']} cells x {window['resolution']} m "
-                         f"map window, the agent's map is {grid.map_size_cells} cells x {grid.resolution} m "
-                         "(GridConfig)")
+        raise InputError(episodes, "map", f"episodes chosen for a {window['size_cells']} cells x "
+                         f"{window['resolution']} m map window, the agent's map is {grid.map_size_cells} cells x "
+                         f"{grid.resolution} m (GridConfig)")
 
 
 def invalid_episodes_error(source: str, problems: list) -> InputError:
@@ -523,16 +524,18 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     # the episode file
     all_eps, window = read_episode_file(episodes_path)
     ids = [e.episode_id for e in all_eps]
-    if len(set(ids)) != len(ids):
-        dup = next(i for i in ids if ids.count(i) > 1)
-        raise ValueError(f"{episodes_path}: episode id {dup!r} appears more than once")
+    seen: dict[str, int] = {}
+    for i, eid in enumerate(ids):
+        if seen.setdefault(eid, i) != i:
+            raise InputError(str(episodes_path), f"episodes[{i}].episode_id",
+                             f"{eid!r} appears more than once (first as episodes[{seen[eid]}])")
     if per_category is not None and per_category < 1:
         raise ValueError(f"per_category must be >= 1, got {per_category}")
     from dipp.sim.benchmark import first_per_category
 
     planned = all_eps if per_category is None else first_per_category(all_eps, per_category)
     if not planned:
-        raise ValueError(f"{episodes_path}: no episodes")
+        raise InputError(str(episodes_path), "episodes", "no episodes")
     check_episode_window(window, str(episodes_path))
     index_of = {e.episode_id: i for i, e in enumerate(all_eps)}
     problems = check_episodes(planned, indices=[index_of[e.episode_id] for e in planned])
@@ -563,7 +566,7 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
         # the DIPP agents load the weights: checked (hash, names, shapes, trained config) before any work
         raw = (check_weights(ckpt_dir, options.get("weights", "auto")) if agent in _DIPP_AGENTS
                else read_config(ckpt_dir))
-        check_map_config(raw["model"], f"checkpoint {ckpt_dir}", window, str(episodes_path))
+        check_map_config(raw["model"], str(ckpt_dir / "config.json"), window, str(episodes_path))
         settings["checkpoint"] = str(ckpt_dir)
         if agent in _DIPP_AGENTS:
             settings["model"] = {k: raw.get(k) for k in MODEL_KEYS}

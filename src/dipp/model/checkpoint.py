@@ -134,14 +134,15 @@ def verify_file(directory: Path, name: str, cfg: Mapping[str, Any]) -> Path:
     (a file without a recorded sha256 is refused: damage to it could not be seen)."""
     path = Path(directory) / name
     if not path.is_file():
-        raise CheckpointError(f"checkpoint {directory} has no {name}")
+        raise CheckpointError(str(path), "<file>", f"missing: checkpoint {directory} has no {name}")
     files = cfg.get("files")
     expected = files.get(name) if isinstance(files, dict) else None
     if expected is None:
         raise CheckpointError(str(Path(directory) / CONFIG_NAME), f"files.{name}",
                               f"missing: without its sha256 a corrupt {name} would go unnoticed")
     if file_sha256(path) != expected:
-        raise CheckpointError(f"corrupt checkpoint file {path}: sha256 differs from the one in {CONFIG_NAME}")
+        raise CheckpointError(str(path), "<file>", f"corrupt checkpoint file {name}: its sha256 differs from "
+                              f"files.{name} in {CONFIG_NAME} (damaged or replaced)")
     return path
 
 
@@ -166,7 +167,7 @@ def check_weights(directory: Path, weights: str = "auto") -> dict[str, Any]:
             shapes = {k: tuple(f.get_slice(k).get_shape()) for k in f.keys()}
             meta = f.metadata() or {}
     except (SafetensorError, OSError, ValueError) as e:
-        raise CheckpointError(f"corrupt checkpoint file {path}: {e}") from None
+        raise CheckpointError(str(path), "<file>", f"corrupt checkpoint file {name}: {e}") from None
     source = str(directory / CONFIG_NAME)
     recorded = meta.get(WEIGHTS_CONFIG_KEY)
     if recorded is not None:
@@ -182,8 +183,21 @@ def check_weights(directory: Path, weights: str = "auto") -> dict[str, Any]:
             raise CheckpointError(source, f"model.{k}", f"{found[k]!r} here, but the weights in {name} were trained "
                                   f"with {trained[k]!r}" + (f" ({len(diffs) - 1} more field(s) differ)"
                                                             if len(diffs) > 1 else ""))
-    with torch.device("meta"):
-        model = TopoDiff(from_dict(ModelConfig, raw["model"]), from_dict(DiffusionConfig, raw["diffusion"]))
+    diffusion = from_dict(DiffusionConfig, raw["diffusion"])
+    try:
+        with torch.device("meta"):
+            model = TopoDiff(from_dict(ModelConfig, raw["model"]), diffusion)
+    except Exception as e:  # noqa: BLE001 - diffusers raises several types for a layout it cannot build
+        raise CheckpointError(source, "model", f"describes no model that can be built ({type(e).__name__}: "
+                              f"{e})") from None
+    from dipp.model.sampling import SAMPLERS, make_scheduler
+
+    for sampler in SAMPLERS:  # every sampler must accept the schedule
+        try:
+            make_scheduler(sampler, diffusion)
+        except Exception as e:  # noqa: BLE001 - as above, for the schedulers
+            raise CheckpointError(source, "diffusion", f"the {sampler} sampler refuses this schedule "
+                                  f"({type(e).__name__}: {e})") from None
     expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     problems = shape_problems(expected, shapes)
     if problems:
