@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 MAX_DEPTH = 64  # JSON nesting: the formats need at most 6 levels
-MAX_NUMBER_CHARS = 64  # digits of one integer literal (a float that overflows becomes inf and is refused)
+MAX_NUMBER_CHARS = 64  # digits of an integer literal read as an int; a longer one is read as a float
 MAX_ABS_NUMBER = 1e15  # no field of any format means a number beyond this
 _GZIP_MAGIC = b"\x1f\x8b"
 _SHOW = 60  # characters of a bad value quoted in a message
@@ -145,10 +145,10 @@ def no_gc() -> Iterator[None]:
             gc.enable()
 
 
-def _bounded_int(s: str) -> int:
-    if len(s) > MAX_NUMBER_CHARS:
-        raise ValueError(f"an integer of {len(s)} digits")
-    return int(s)
+def _bounded_int(s: str) -> int | float:
+    """An integer literal; an overlong one becomes a float (inf), which the field checks refuse,
+    naming the field (int() of thousands of digits is slow, and refused past 4300)."""
+    return int(s) if len(s) <= MAX_NUMBER_CHARS else float(s)
 
 
 def _not_utf8(data: bytes, src: str, e: UnicodeDecodeError) -> InputError:
@@ -338,7 +338,18 @@ def check_config_fields(p: Fields, d: Any, cls: type, where: str) -> Any:
     try:
         return from_dict(cls, d)
     except (TypeError, ValueError) as e:
-        p.fail(where, str(e))
+        p.fail(field_in_message(str(e), d, where), str(e))
+
+
+def field_in_message(message: str, d: dict, where: str) -> str:
+    """The field of section ``d`` a library's error message is about: the first field name it
+    mentions, else the first field whose text value it quotes; ``where`` itself when neither."""
+    import re
+
+    hits = [(m.start(), k) for k in d for m in [re.search(rf"\b{re.escape(str(k))}\b", message)] if m]
+    if not hits:
+        hits = [(message.find(v), k) for k, v in d.items() if isinstance(v, str) and v and v in message]
+    return join(where, min(hits)[1]) if hits else where
 
 
 def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:

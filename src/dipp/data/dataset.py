@@ -176,9 +176,11 @@ class PairDataset(Dataset):
             path, entry = self._files[j]
             shard = read_shard(path, sha256=entry.get("sha256"), size=entry.get("bytes"))
             if shard.num_pairs != int(entry["pairs"]):
-                raise ShardError(f"{path}: corrupt shard: {shard.num_pairs} pairs, the manifest says {entry['pairs']}")
+                raise ShardError(str(path), "<file>", f"corrupt shard: {shard.num_pairs} pairs, the manifest says "
+                                 f"{entry['pairs']}")
             if int(shard.meta["size"]) != self.size:
-                raise ShardError(f"{path}: pairs of {shard.meta['size']} cells, the manifest says {self.size}")
+                raise ShardError(str(path), "<file>", f"pairs of {shard.meta['size']} cells, the manifest says "
+                                 f"{self.size}")
             self._cache[j] = shard
             while len(self._cache) > self.cache_shards:
                 self._cache.popitem(last=False)

@@ -30,7 +30,7 @@ from safetensors.torch import load_file, save_file
 
 from dipp.config import to_dict
 from dipp.fileio import file_sha256
-from dipp.validation import Fields, InputError, check_config_fields, read_json, show
+from dipp.validation import Fields, InputError, check_config_fields, field_in_message, read_json, show
 
 FORMAT = "dipp-checkpoint/1"
 CONFIG_NAME = "config.json"
@@ -188,16 +188,19 @@ def check_weights(directory: Path, weights: str = "auto") -> dict[str, Any]:
         with torch.device("meta"):
             model = TopoDiff(from_dict(ModelConfig, raw["model"]), diffusion)
     except Exception as e:  # noqa: BLE001 - diffusers raises several types for a layout it cannot build
-        raise CheckpointError(source, "model", f"describes no model that can be built ({type(e).__name__}: "
-                              f"{e})") from None
+        raise CheckpointError(source, field_in_message(str(e), raw["model"], "model"), f"describes no model that "
+                              f"can be built ({type(e).__name__}: {e})") from None
     from dipp.model.sampling import SAMPLERS, make_scheduler
 
-    for sampler in SAMPLERS:  # every sampler must accept the schedule
+    for sampler in SAMPLERS:  # every sampler takes one step on a 2 x 2 field with this schedule
         try:
-            make_scheduler(sampler, diffusion)
+            scheduler = make_scheduler(sampler, diffusion)
+            scheduler.set_timesteps(2)
+            x = torch.zeros(1, 1, 2, 2)
+            scheduler.step(torch.zeros_like(x), scheduler.timesteps[0], x)
         except Exception as e:  # noqa: BLE001 - as above, for the schedulers
-            raise CheckpointError(source, "diffusion", f"the {sampler} sampler refuses this schedule "
-                                  f"({type(e).__name__}: {e})") from None
+            raise CheckpointError(source, field_in_message(str(e), raw["diffusion"], "diffusion"),
+                                  f"the {sampler} sampler refuses this schedule ({type(e).__name__}: {e})") from None
     expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     problems = shape_problems(expected, shapes)
     if problems:
