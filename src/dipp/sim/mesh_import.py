@@ -27,7 +27,6 @@ by its specification, so GLBs are rotated by +90 degrees about x (glTF (x, y, z)
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -50,6 +49,7 @@ from dipp.categories import (
 from dipp.config import GridConfig, SensorConfig, TaskConfig
 from dipp.sim.grid import GridSpec, SceneGrids
 from dipp.sim.mesh import KIND_CEILING, KIND_FLOOR, KIND_OBJECT, KIND_WALL, SceneMesh, face_normals
+from dipp.validation import InputError, read_json
 
 SIDECAR_FORMAT = "dipp-mesh-objects/1"
 STEP_HEIGHT = 0.1  # metres of geometry above the floor that the agent rolls over (thresholds, rugs)
@@ -112,9 +112,9 @@ def read_sidecar(path: str | os.PathLike) -> dict[int, str]:
         raise MeshImportError(path, "missing object sidecar (a JSON file mapping object ids to categories, "
                                     f"{{\"format\": \"{SIDECAR_FORMAT}\", \"objects\": {{\"<id>\": \"<category>\"}}}})")
     try:
-        data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise MeshImportError(path, f"sidecar is not JSON ({e})") from None
+        data = read_json(path, max_bytes=64 * 2**20, max_containers=1000, what="object sidecar")
+    except InputError as e:
+        raise MeshImportError(path, f"sidecar is not JSON ({e.field}: {e.problem})") from None
     if not isinstance(data, dict) or data.get("format") != SIDECAR_FORMAT:
         got = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise MeshImportError(path, f"format must be {SIDECAR_FORMAT!r}, got {got!r}")
