@@ -32,7 +32,7 @@ import time
 import warnings
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -87,11 +87,10 @@ class Base:
     (the shipped weights re-saved with their config recorded) and a small dataset."""
 
     def __init__(self, root: Path):
-        from dipp.config import DataConfig
-        from dipp.data.build import build_dataset
         from dipp.model.checkpoint import EMA_WEIGHTS, SHIPPED_CHECKPOINT, load_weights, read_config, write_checkpoint
         from dipp.sim.episodes import generate_episodes, save_episodes
         from dipp.sim.world import load_world
+        from tests.data.conftest import chair_room_dataset
 
         self.root = root
         self.scenes = root / "scenes"
@@ -115,13 +114,7 @@ class Base:
         self.checkpoint = root / "ckpt"
         write_checkpoint(self.checkpoint, config=config, model_state=ema, ema_state=ema)
         self.checkpoint_doc = json.loads((self.checkpoint / "config.json").read_text())
-        cfg = replace(DataConfig(), snapshots_per_trajectory=2, snapshot_steps=(4, 20), trajectories_per_shard=1,
-                      val_fraction=0.0)
-        ds_scenes = root / "ds-scenes"
-        ds_scenes.mkdir()
-        shutil.copy(self.scenes / "chair-room.json", ds_scenes)
-        self.dataset = root / "dataset"
-        build_dataset(ds_scenes, self.dataset, 4, cfg=cfg, progress=False)
+        self.dataset = chair_room_dataset(root / "ds")[1].out_dir
         self.manifest_doc = json.loads((self.dataset / "manifest.json").read_text())
 
     def wall_point(self) -> list[float]:

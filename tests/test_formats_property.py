@@ -4,13 +4,11 @@ one InputError line that names the file, never another exception, never a hang."
 
 from __future__ import annotations
 
-import copy
 import gzip
 import itertools
 import json
 import shutil
 import signal
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dipp.validation import InputError
+from tests.bad_inputs import DELETE, mutated
 from tests.conftest import EXAMPLE_SCENE
 
 JSON_SCALARS = (st.none() | st.booleans() | st.integers(min_value=-(10**30), max_value=10**30)
@@ -26,7 +25,6 @@ JSON_SCALARS = (st.none() | st.booleans() | st.integers(min_value=-(10**30), max
                 | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=12))
 JSON_VALUES = st.recursive(JSON_SCALARS, lambda c: st.lists(c, max_size=4)
                            | st.dictionaries(st.text(max_size=6), c, max_size=4), max_leaves=8)
-DELETE = "<delete>"
 SETTINGS = settings(deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 _COUNT = itertools.count()
@@ -41,18 +39,6 @@ def paths(doc: Any, prefix: tuple = (), items: int = 2) -> list[tuple]:
     elif isinstance(doc, list):
         for i, v in enumerate(doc[:items]):
             out += paths(v, prefix + (i,), items)
-    return out
-
-
-def mutate(doc: Any, path: tuple, value: Any) -> Any:
-    out = copy.deepcopy(doc)
-    node = out
-    for key in path[:-1]:
-        node = node[key]
-    if value == DELETE and isinstance(node, dict):
-        del node[path[-1]]
-    else:
-        node[path[-1]] = value
     return out
 
 
@@ -97,7 +83,7 @@ def test_scene_fields(tmp_path, change):
 
     path, value = change
     f = tmp_path / f"s{next(_COUNT)}.json"
-    f.write_text(_dump(mutate(SCENE, path, value)))
+    f.write_text(_dump(mutated(SCENE, path, value)))
     loads_or_one_line(lambda: load_scene(f), f)
 
 
@@ -137,7 +123,7 @@ def test_episode_fields(episode_doc, change):
     root, doc = episode_doc
     path, value = change
     f = root / f"e{next(_COUNT)}.json.gz"
-    f.write_bytes(gzip.compress(_dump(mutate(doc, path, value)).encode()))
+    f.write_bytes(gzip.compress(_dump(mutated(doc, path, value)).encode()))
 
     def load() -> None:
         eps, window = read_episode_file(f)
@@ -173,7 +159,7 @@ def test_checkpoint_config_fields(checkpoint, tmp_path, data):
     d.mkdir()
     (d / "ema.safetensors").symlink_to(checkpoint / "ema.safetensors")
     f = d / "config.json"
-    f.write_text(_dump(mutate(doc, path, value)))
+    f.write_text(_dump(mutated(doc, path, value)))
 
     def load() -> None:
         try:
@@ -188,20 +174,9 @@ def test_checkpoint_config_fields(checkpoint, tmp_path, data):
 # --------------------------------------------------------------------------------------- datasets
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory) -> Path:
-    from dipp.config import DataConfig
-    from dipp.data.build import build_dataset
+    from tests.data.conftest import chair_room_dataset
 
-    root = tmp_path_factory.mktemp("ds")
-    scenes = root / "scenes"
-    scenes.mkdir()
-    (scenes / "room.json").write_text(json.dumps({
-        "format": "dipp-scene/1", "name": "room", "rooms": [
-            {"id": "r", "type": "living_room", "polygon": [[0, 0], [4, 0], [4, 3], [0, 3]]}],
-        "objects": [{"category": "chair", "center": [3.0, 1.5], "size": [0.5, 0.5, 0.9]}]}))
-    cfg = replace(DataConfig(), snapshots_per_trajectory=2, snapshot_steps=(4, 20), trajectories_per_shard=1,
-                  val_fraction=0.0)
-    build_dataset(scenes, root / "data", 4, cfg=cfg, progress=False)
-    return root / "data"
+    return chair_room_dataset(tmp_path_factory.mktemp("ds"))[1].out_dir
 
 
 @settings(SETTINGS, max_examples=80)
@@ -213,7 +188,7 @@ def test_manifest_fields(dataset, data):
     path, value = data.draw(mutations(doc, items=2))
     f = dataset / "manifest.json"
     original = f.read_text()
-    f.write_text(_dump(mutate(doc, path, value)))
+    f.write_text(_dump(mutated(doc, path, value)))
 
     def load() -> None:
         ds = PairDataset(dataset, augment=False)

@@ -277,22 +277,12 @@ def test_a_valid_checkpoint_passes_and_records_its_config(checkpoint):
 
 # ------------------------------------------------------------------------------------ datasets
 def test_a_shard_changed_on_disk_is_rebuilt_not_hashed_in(tmp_path, capsys):
-    from dataclasses import replace
-
-    from dipp.config import DataConfig
     from dipp.data.build import build_dataset
     from dipp.data.shards import read_manifest
+    from tests.data.conftest import ONE_ROOM, chair_room_dataset
 
-    scenes = tmp_path / "scenes"
-    scenes.mkdir()
-    (scenes / "room.json").write_text(json.dumps({
-        "format": "dipp-scene/1", "name": "room", "rooms": [
-            {"id": "r", "type": "living_room", "polygon": [[0, 0], [4, 0], [4, 3], [0, 3]]}],
-        "objects": [{"category": "chair", "center": [3.0, 1.5], "size": [0.5, 0.5, 0.9]}]}))
-    cfg = replace(DataConfig(), snapshots_per_trajectory=2, snapshot_steps=(4, 20), trajectories_per_shard=1,
-                  val_fraction=0.0)
-    out = tmp_path / "ds"
-    first = build_dataset(scenes, out, 4, cfg=cfg, progress=False)
+    scenes, first = chair_room_dataset(tmp_path)
+    out, cfg = first.out_dir, ONE_ROOM
     entry = first.manifest["splits"]["train"]["shards"][0]
     shard = out / entry["file"]
     good = shard.read_bytes()

@@ -14,6 +14,7 @@ QUICK_RUNS: list[tuple[str, list[str]]] = [
     ("bench_sensor.py", ["--frames", "300"]),
     ("bench_sim.py", []),
     ("bench_procgen.py", ["--count", "20"]),
+    ("bench_big_scene.py", ["--objects", "20000"]),
     ("bench_mapping.py", ["--houses", "1"]),
     ("bench_potentials.py", []),
     ("bench_planning.py", ["--repeat", "10"]),

@@ -50,3 +50,15 @@ def built(tmp_path_factory, scenes_dir):
     """One complete build (40 pairs), shared by the read-only tests."""
     out = tmp_path_factory.mktemp("pairs")
     return build_dataset(scenes_dir, out, 40, seed=3, cfg=TINY, progress=False)
+
+
+# 2 snapshots of one goal per trajectory, no val split: 4 pairs are 2 one-trajectory shards
+ONE_ROOM = replace(TINY, val_fraction=0.0)
+
+
+def chair_room_dataset(root: Path, samples: int = 4):
+    """A dataset of the chair-only room under ``root`` (scenes/, data/): (scenes folder, BuildResult)."""
+    scenes = root / "scenes"
+    scenes.mkdir(parents=True, exist_ok=True)
+    save_scene(scene_from_dict(chair_room(), "chair-room"), scenes / "chair-room.json")
+    return scenes, build_dataset(scenes, root / "data", samples, cfg=ONE_ROOM, progress=False)
