@@ -364,3 +364,18 @@ def test_weights_without_a_recorded_config_are_checked_by_their_shapes(tmp_path)
     with pytest.raises(CheckpointError, match=r"config.json: model: does not match the weights in ema.safetensors: "
                                               r"\d+ shape mismatch"):
         check_weights(bad)
+
+
+def test_a_mesh_house_beyond_the_stated_extent_is_refused(tmp_path):
+    from dipp.sim.world import load_world
+    from tests.sim.test_mesh_import import write_ply, write_sidecar
+
+    ply = tmp_path / "room.ply"
+    write_ply(ply)
+    write_sidecar(tmp_path / "room.objects.json", {"12": "chair", "40": "potted_plant"})
+    lines = ply.read_text().split("\n")
+    first = lines.index("end_header") + 1
+    lines[first] = "-500.0 0.0 0.0"  # one floor corner half a kilometre away
+    ply.write_text("\n".join(lines))
+    with pytest.raises(SceneError, match=r"room.ply: vertices: the mesh spans 504.05 m, more than the 100 m"):
+        load_world(ply)

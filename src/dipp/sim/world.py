@@ -17,7 +17,7 @@ from dipp.config import SimConfig
 from dipp.sim.geodesic import geodesic_distance, instances_success_zone
 from dipp.sim.grid import SceneGrids, scene_grids
 from dipp.sim.mesh import SceneMesh, scene_mesh
-from dipp.sim.scene import Scene, SceneError, load_scene
+from dipp.sim.scene import MAX_EXTENT_M, Scene, SceneError, load_scene
 
 
 @dataclass(eq=False)
@@ -80,6 +80,12 @@ def load_world(path: str | Path, config: SimConfig | None = None) -> World:
         from dipp.sim.mesh_import import load_mesh_scene, mesh_grids
 
         imported = load_mesh_scene(path)
+        lo, hi = (np.asarray(b, dtype=float) for b in imported.mesh.bounds())
+        if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise SceneError(str(path), "vertices", "not all finite")
+        if (hi - lo)[:2].max() > MAX_EXTENT_M:  # the same limit as a dipp scene's (its grids stay small)
+            raise SceneError(str(path), "vertices", f"the mesh spans {(hi - lo)[:2].max():.6g} m, more than the "
+                             f"{MAX_EXTENT_M:g} m a house may span")
         grids = mesh_grids(imported.mesh, imported.instance_categories, config.grid, config.task, config.sensor)
         return World(path.stem, imported.mesh, grids, tuple(imported.instance_categories), None, config)
     raise SceneError(str(path), "<file>", f"unknown scene file type {suffix!r} (expected .json, .ply or .glb)")
