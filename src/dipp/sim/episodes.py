@@ -177,12 +177,14 @@ def check_episodes(episodes: list[Episode], config=None, indices: list[int] | No
     missing or does not load, the start is outside the house, not navigable (in a wall or an
     object) or cut off from every instance of the goal, or the scene holds no instance of the goal.
     ``indices`` are the episodes' positions in their file (for the field names); default 0, 1, ...
-    Each scene is loaded once."""
+    Each scene is loaded once, one at a time. The problems come in file order."""
     from dipp.sim.world import load_world
 
-    worlds: dict[str, Any] = {}
     problems = []
-    for k, ep in enumerate(episodes):
+    order = sorted(range(len(episodes)), key=lambda k: (episodes[k].scene_path or "", k))
+    current: tuple[str, Any] | None = None  # one world in memory at a time
+    for k in order:
+        ep = episodes[k]
         i = k if indices is None else indices[k]
         where = f"episodes[{i}]"
 
@@ -190,12 +192,13 @@ def check_episodes(episodes: list[Episode], config=None, indices: list[int] | No
             problems.append(EpisodeProblem(i, ep.episode_id, field, problem))
 
         path = ep.scene_path or ""
-        if path not in worlds:
+        if current is None or current[0] != path:
+            current = None
             try:
-                worlds[path] = load_world(path, config) if os.path.isfile(path) else f"scene file {path} not found"
+                current = (path, load_world(path, config) if os.path.isfile(path) else f"scene file {path} not found")
             except (InputError, ValueError, OSError) as e:
-                worlds[path] = f"scene {path} does not load ({e})"
-        world = worlds[path]
+                current = (path, f"scene {path} does not load ({e})")
+        world = current[1]
         if isinstance(world, str):
             bad(f"{where}.scene_id", world)
             continue
@@ -212,7 +215,7 @@ def check_episodes(episodes: list[Episode], config=None, indices: list[int] | No
             if not math.isfinite(float(world.distance_to_goal(ep.object_category)[r, c])):
                 bad(f"{where}.object_category", f"no {ep.object_category} of scene {ep.scene_id} can be reached "
                     f"from the start [{x:g}, {y:g}]")
-    return problems
+    return sorted(problems, key=lambda q: q.index)
 
 
 def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_distance: float = 1.0,
