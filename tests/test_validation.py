@@ -301,10 +301,30 @@ def test_a_shard_changed_on_disk_is_rebuilt_not_hashed_in(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------- two writers
-def _start(argv: list[str]) -> subprocess.Popen:
+_HELD = """
+import sys, time
+from pathlib import Path
+import {module} as m
+go, real = Path(sys.argv[1]), m.{func}
+def held(*args, **kwargs):  # the first unit of work waits until the test says go
+    t = time.time()
+    while not go.exists() and time.time() - t < 120:
+        time.sleep(0.05)
+    return real(*args, **kwargs)
+m.{func} = held
+from dipp.cli import main
+sys.argv = ["dipp", *sys.argv[2:]]
+main()
+"""
+
+
+def _start(argv: list[str], hold: tuple[str, str] | None = None, go: Path | None = None) -> subprocess.Popen:
+    """``dipp ARGV`` in a new process; with ``hold`` (module, function) that function waits for ``go``."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, "-m", "dipp.cli", *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+    cmd = ["-m", "dipp.cli", *argv] if hold is None else ["-c", _HELD.format(module=hold[0], func=hold[1]),
+                                                           str(go), *argv]
+    return subprocess.Popen([sys.executable, *cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env)
 
 
 def _wait_for_lock(folder: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
@@ -319,42 +339,45 @@ def _wait_for_lock(folder: Path, proc: subprocess.Popen, timeout: float = 120) -
     raise AssertionError("the first writer never took the lock")
 
 
+def _one_runs(argv: list[str], out: Path, hold: tuple[str, str], command: str, go: Path) -> None:
+    """The first writer takes the folder and is held at its first unit of work; a second writer with
+    the same arguments is refused in one line naming the first's pid; then the first finishes."""
+    first = _start(argv, hold, go)
+    try:
+        _wait_for_lock(out, first)
+        second = _start(argv)
+        _, err = second.communicate(timeout=120)
+        assert second.returncode == 2, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"error: {out}: {LOCK_NAME}: in use by another writer "
+                                                       f"(pid {first.pid} {command} since "), err
+        go.touch()
+        _, err = first.communicate(timeout=600)
+        assert first.returncode == 0, err
+    finally:
+        first.kill()
+
+
 def test_two_concurrent_evals_into_one_folder_exactly_one_runs(tmp_path):
     path = _flat_episodes(tmp_path, [(4.0, 2.0), (2.0, 3.7)])
     out = tmp_path / "out"
-    argv = ["eval", "--agent", "fbe", "--episodes", str(path), "--out", str(out), "--max-steps", "60"]
-    first = _start(argv)
-    try:
-        _wait_for_lock(out, first)
-        second = _start(argv)
-        _, err = second.communicate(timeout=120)
-        assert second.returncode == 2
-        assert err.strip() == (f"error: {out}: {LOCK_NAME}: in use by another writer (pid {first.pid} dipp eval "
-                               + err.split(f"pid {first.pid} dipp eval ", 1)[1].strip())
-        assert first.wait(timeout=300) == 0
-    finally:
-        first.kill()
+    argv = ["eval", "--agent", "fbe", "--episodes", str(path), "--out", str(out), "--max-steps", "30"]
+    _one_runs(argv, out, ("dipp.eval.runner", "run_episode"), "dipp eval", tmp_path / "go")
     lines = (out / "episodes.jsonl").read_text().splitlines()
-    assert sorted(json.loads(line)["id"] for line in lines) == ["e0", "e1"]
+    assert sorted(json.loads(line)["id"] for line in lines) == ["e0", "e1"]  # each once: one writer ran
 
 
 def test_two_concurrent_dataset_builds_into_one_folder_exactly_one_runs(tmp_path):
-    from tests.data.conftest import write_scenes
+    from tests.data.conftest import chair_room
 
-    scenes = write_scenes(tmp_path / "scenes")
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    (scenes / "chair-room.json").write_text(json.dumps(chair_room()))
     out = tmp_path / "ds"
-    argv = ["dataset", "build", "--scenes", str(scenes), "--out", str(out), "--samples", "12"]
-    first = _start(argv)
-    try:
-        _wait_for_lock(out, first)
-        second = _start(argv)
-        _, err = second.communicate(timeout=120)
-        assert second.returncode == 2 and f"{LOCK_NAME}: in use by another writer (pid {first.pid} " \
-                                           "dipp dataset build" in err and len(err.strip().splitlines()) == 1
-        assert first.wait(timeout=600) == 0
-    finally:
-        first.kill()
-    assert json.loads((out / "manifest.json").read_text())["complete"]
+    argv = ["dataset", "build", "--scenes", str(scenes), "--out", str(out), "--samples", "4"]
+    _one_runs(argv, out, ("dipp.data.build", "build_shard"), "dipp dataset build", tmp_path / "go")
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] and manifest["count"] == 4
 
 
 def test_weights_without_a_recorded_config_are_checked_by_their_shapes(tmp_path):

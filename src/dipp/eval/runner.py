@@ -16,7 +16,10 @@ Why it is built this way:
   mixes two experiments.
 - Faults are results: an exception inside the agent for one episode is recorded as a failure
   (success false, SPL 0, DTS where the agent stood) with the error, and the run goes on, so an SR
-  never silently leaves out the hard episodes.
+  never silently leaves out the hard episodes. Bad input is not: episodes that cannot run as their
+  file says (docs/input-checks.md) are refused before any episode runs, or left out and listed
+  with ``skip_invalid``, so a scored failure is the agent's.
+- One writer: the folder is locked for the run; a second ``dipp eval`` into it is refused.
 - Reproducible: each episode is seeded by the run's seed and its episode id (the environment, the
   agent's own draws, the global generators), with a freshly made agent per episode, so
   ``workers=W`` gives the same per-episode results as ``workers=1``.
