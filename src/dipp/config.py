@@ -139,8 +139,8 @@ class ModelConfig:
     map_concat: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("input_size", "norm_num_groups", "attention_heads"):  # divisors below
-            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+        for name in ("input_size", "norm_num_groups", "attention_heads"):  # divisors below and in the UNet
+            if not getattr(self, name) >= 1:
                 raise ValueError(f"ModelConfig: {name} must be a positive integer, got {getattr(self, name)!r}")
         if len(self.cross_attention_levels) != len(self.block_out_channels):
             raise ValueError("ModelConfig: cross_attention_levels needs one entry per block_out_channels level")
