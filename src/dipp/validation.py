@@ -12,6 +12,7 @@ that one line instead of a RecursionError, an OverflowError, a huge allocation o
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import fcntl
 import gc
@@ -20,7 +21,10 @@ import io
 import json
 import math
 import os
+import re
 import time
+import types
+import typing
 import zlib
 from collections.abc import Iterator
 from pathlib import Path
@@ -322,10 +326,7 @@ def check_config_fields(p: Fields, d: Any, cls: type, where: str) -> Any:
     ``cls``, every value of the field's annotated type (int, float, bool, str, tuples of those,
     ``X | None``), numbers finite and bounded, counts >= 1 (>= 0 where the default is 0), numbers
     >= 0 where the default is; then the dataclass's own checks. Returns the built config."""
-    import dataclasses
-    import typing
-
-    from dipp.config import from_dict
+    from dipp.config import from_dict  # here: the config module need not load for plain reading
 
     p.obj(d, where)
     hints = typing.get_type_hints(cls)
@@ -344,8 +345,6 @@ def check_config_fields(p: Fields, d: Any, cls: type, where: str) -> Any:
 def field_in_message(message: str, d: dict, where: str) -> str:
     """The field of section ``d`` a library's error message is about: the first field name it
     mentions, else the first field whose text value it quotes; ``where`` itself when neither."""
-    import re
-
     hits = [(m.start(), k) for k in d for m in [re.search(rf"\b{re.escape(str(k))}\b", message)] if m]
     if not hits:
         hits = [(message.find(v), k) for k, v in d.items() if isinstance(v, str) and v and v in message]
@@ -353,9 +352,6 @@ def field_in_message(message: str, d: dict, where: str) -> str:
 
 
 def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:
-    import types
-    import typing
-
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
         if v is None and type(None) in args:
@@ -386,20 +382,6 @@ def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:
         example = default[0] if isinstance(default, tuple) and default else None
         for k, (x, t) in enumerate(zip(items, item_types)):
             _check_typed(p, x, t, example, f"{where}[{k}]")
-
-
-def depth_of(v: Any, limit: int) -> int:
-    """Nesting depth of a parsed JSON value, counting up to ``limit + 1`` (iterative)."""
-    best = 0
-    stack = [(v, 1)]
-    while stack:
-        x, d = stack.pop()
-        if isinstance(x, (dict, list)):
-            best = max(best, d)
-            if best > limit:
-                return best
-            stack.extend((y, d + 1) for y in (x.values() if isinstance(x, dict) else x))
-    return best
 
 
 # ------------------------------------------------------------------------------------- the lock
