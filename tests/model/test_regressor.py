@@ -98,3 +98,23 @@ def test_dipp_train_trains_the_twin_with_the_curriculum_and_resumes(tmp_path):
     with pytest.raises(CheckpointError, match="regression"):  # a diffusion run cannot resume from it
         train_command("synthetic:8", str(run), preset="cpu-paper", batch_size=4, max_steps=1, progress=False,
                       resume=True)
+
+
+def test_regression_checkpoints_are_validated_by_their_own_config(tmp_path):
+    import json
+
+    from dipp.model.checkpoint import check_weights
+
+    torch.manual_seed(0)
+    PotentialRegressor(SMALL).save_pretrained(tmp_path / "reg")
+    raw = check_weights(tmp_path / "reg")  # no noise schedule needed; shapes checked against the twin
+    assert raw["kind"] == "regression" and "diffusion" not in raw
+    path = tmp_path / "reg" / "config.json"
+    cfg = json.loads(path.read_text())
+    for edit, field in ((lambda c: c.update(kind="gan"), "kind"),
+                        (lambda c: c["model"].update(widths="wide"), "model.widths")):
+        bad = json.loads(json.dumps(cfg))
+        edit(bad)
+        path.write_text(json.dumps(bad))
+        with pytest.raises(CheckpointError, match=field):
+            check_weights(tmp_path / "reg")

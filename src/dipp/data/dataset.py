@@ -105,7 +105,8 @@ class PairDataset(Dataset):
     def _check_layout(self, folder: Path, manifest: dict) -> None:
         pair = manifest.get("pair", {})
         if pair.get("channels") != list(MAP_CHANNELS) or pair.get("goals") != list(GOAL_CATEGORIES):
-            raise DatasetError(f"{folder / MANIFEST}: map channels or goal list differ from dipp.categories")
+            raise DatasetError(str(folder / MANIFEST), "pair.channels", "map channels or goal list differ from "
+                               "dipp.categories")
         size = int(pair.get("size", 0))
         if self.size is not None and size != self.size:
             raise DatasetError(f"{folder}: pairs of {size} cells, the other folders have {self.size}")
@@ -175,9 +176,11 @@ class PairDataset(Dataset):
             path, entry = self._files[j]
             shard = read_shard(path, sha256=entry.get("sha256"), size=entry.get("bytes"))
             if shard.num_pairs != int(entry["pairs"]):
-                raise ShardError(f"{path}: corrupt shard: {shard.num_pairs} pairs, the manifest says {entry['pairs']}")
+                raise ShardError(str(path), "<file>", f"corrupt shard: {shard.num_pairs} pairs, the manifest says "
+                                 f"{entry['pairs']}")
             if int(shard.meta["size"]) != self.size:
-                raise ShardError(f"{path}: pairs of {shard.meta['size']} cells, the manifest says {self.size}")
+                raise ShardError(str(path), "<file>", f"pairs of {shard.meta['size']} cells, the manifest says "
+                                 f"{self.size}")
             self._cache[j] = shard
             while len(self._cache) > self.cache_shards:
                 self._cache.popitem(last=False)
@@ -208,9 +211,9 @@ def _check_file(path: Path, entry: dict) -> None:
     try:
         n = path.stat().st_size
     except FileNotFoundError:
-        raise ShardError(f"{path}: shard file is missing (listed in the manifest)") from None
+        raise ShardError(str(path), "<file>", "shard file is missing (listed in the manifest)") from None
     if "bytes" in entry and n != int(entry["bytes"]):
-        raise ShardError(f"{path}: corrupt shard: {n} bytes, the manifest says {entry['bytes']} "
+        raise ShardError(str(path), "<file>", f"corrupt shard: {n} bytes, the manifest says {entry['bytes']} "
                          "(truncated or replaced)")
 
 

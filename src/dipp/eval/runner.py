@@ -16,7 +16,10 @@ Why it is built this way:
   mixes two experiments.
 - Faults are results: an exception inside the agent for one episode is recorded as a failure
   (success false, SPL 0, DTS where the agent stood) with the error, and the run goes on, so an SR
-  never silently leaves out the hard episodes.
+  never silently leaves out the hard episodes. Bad input is not: episodes that cannot run as their
+  file says (docs/input-checks.md) are refused before any episode runs, or left out and listed
+  with ``skip_invalid``, so a scored failure is the agent's.
+- One writer: the folder is locked for the run; a second ``dipp eval`` into it is refused.
 - Reproducible: each episode is seeded by the run's seed and its episode id (the environment, the
   agent's own draws, the global generators), with a freshly made agent per episode, so
   ``workers=W`` gives the same per-episode results as ``workers=1``.
@@ -48,6 +51,7 @@ from dipp.agents.registry import MODEL_AGENTS
 from dipp.eval.metrics import bootstrap_ci, dts, node_recall, spl
 from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
+from dipp.validation import InputError, folder_lock
 
 FORMAT = "dipp-eval/1"
 CONFIG_NAME = "config.json"
@@ -326,18 +330,19 @@ def check_map_config(model_cfg: dict[str, Any], source: str, window: dict | None
     grid = GridConfig()
     extent = model_cfg.get("map_extent_m")
     if extent is None or not math.isclose(float(extent), grid.map_size_m, rel_tol=1e-3):
-        raise ValueError(f"{source}: the model was made for maps spanning map_extent_m={extent} m, the agent's map "
-                         f"spans {grid.map_size_m:g} m (GridConfig: {grid.map_size_cells} cells x {grid.resolution} m)")
+        raise InputError(source, "model.map_extent_m", f"the model was made for maps spanning map_extent_m={extent} "
+                         f"m, the agent's map spans {grid.map_size_m:g} m (GridConfig: {grid.map_size_cells} cells x "
+                         f"{grid.resolution} m)")
     channels = model_cfg.get("map_channels")
     if channels != NUM_MAP_CHANNELS:
-        raise ValueError(f"{source}: the model takes map_channels={channels}, the agent's map has "
-                         f"{NUM_MAP_CHANNELS} channels (dipp.categories.NUM_MAP_CHANNELS)")
+        raise InputError(source, "model.map_channels", f"the model takes map_channels={channels}, the agent's map "
+                         f"has {NUM_MAP_CHANNELS} channels (dipp.categories.NUM_MAP_CHANNELS)")
     if window is not None:
         window_m = window["size_cells"] * window["resolution"]
         if not math.isclose(float(extent), window_m, rel_tol=1e-3):
-            raise ValueError(f"{source}: the model was made for maps spanning map_extent_m={extent} m, the episodes "
-                             f"of {episodes} were chosen for a {window['size_cells']} x {window['resolution']} m map "
-                             f"window ({window_m:g} m)")
+            raise InputError(source, "model.map_extent_m", f"the model was made for maps spanning map_extent_m="
+                             f"{extent} m, the episodes of {episodes} were chosen for a {window['size_cells']} x "
+                             f"{window['resolution']} m map window ({window_m:g} m)")
 
 
 def check_episode_window(window: dict | None, episodes: str) -> None:
@@ -348,9 +353,18 @@ def check_episode_window(window: dict | None, episodes: str) -> None:
     grid = GridConfig()
     if window is not None and (window["size_cells"] != grid.map_size_cells
                                or not math.isclose(window["resolution"], grid.resolution, rel_tol=1e-6)):
-        raise ValueError(f"{episodes}: episodes chosen for a {window['size_cells']} cells x {window['resolution']} m "
-                         f"map window, the agent's map is {grid.map_size_cells} cells x {grid.resolution} m "
-                         "(GridConfig)")
+        raise InputError(episodes, "map", f"episodes chosen for a {window['size_cells']} cells x "
+                         f"{window['resolution']} m map window, the agent's map is {grid.map_size_cells} cells x "
+                         f"{grid.resolution} m (GridConfig)")
+
+
+def invalid_episodes_error(source: str, problems: list) -> InputError:
+    """One line for episodes that cannot run: the first one's field and reason, then every id."""
+    first = problems[0]
+    ids = ", ".join(q.episode_id for q in problems[:20]) + (f" and {len(problems) - 20} more" if len(problems) > 20
+                                                             else "")
+    return InputError(source, first.field, f"{first.problem} ({first.episode_id}); {len(problems)} episode(s) "
+                      f"cannot run: {ids}; fix the file or pass --skip-invalid to leave them out")
 
 
 def _check_out_dir(out: Path, config: dict[str, Any]) -> None:
@@ -474,7 +488,8 @@ def _results(job: _Job, pending: list, workers: int, parent: _Worker) -> Generat
 
 def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: str | Path | None = None,
              options: dict[str, Any] | None = None, workers: int = 1, limit: int | None = None, seed: int = 0,
-             progress: bool = True, max_steps: int | None = None, per_category: int | None = None) -> dict[str, Any]:
+             progress: bool = True, max_steps: int | None = None, per_category: int | None = None,
+             skip_invalid: bool = False) -> dict[str, Any]:
     """Run ``agent`` (a name of dipp.agents.AGENT_NAMES) on the episodes of ``episodes`` (the first
     ``limit``), writing config.json, episodes.jsonl and summary.json under ``out`` (see the module
     docstring); returns the summary. ``options`` go to make_agent, except ``node_counts_from`` (an
@@ -482,11 +497,16 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     ``max_steps`` overrides the task's step limit (500). ``per_category`` keeps the first K episodes
     of each goal category (a balanced subset of a balanced file; ``limit`` then counts within it).
     Without ``checkpoint`` the DIPP and oracle agents use the shipped cpu checkpoint. Resumes a folder
-    holding the same evaluation; refuses one holding another."""
+    holding the same evaluation; refuses one holding another, or one another process is writing.
+
+    Episodes that cannot run as their file says (scene missing or broken, start outside the house or
+    not navigable, goal absent or unreachable) are refused before any episode runs, listed by id;
+    with ``skip_invalid`` they are left out and listed in the summary (``invalid``), so a scored
+    failure is always the agent's."""
     from dipp import __version__
     from dipp.agents.registry import AGENT_NAMES, AgentError, make_agent
     from dipp.config import TaskConfig
-    from dipp.sim.episodes import episode_map_window, load_episodes
+    from dipp.sim.episodes import check_episodes, read_episode_file
 
     t_start = time.perf_counter()
     if agent not in AGENT_NAMES:
@@ -506,24 +526,30 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     out = Path(out)
 
     # the episode file
-    all_eps = load_episodes(episodes_path, check_navigable=False)
+    all_eps, window = read_episode_file(episodes_path)
     ids = [e.episode_id for e in all_eps]
-    if len(set(ids)) != len(ids):
-        dup = next(i for i in ids if ids.count(i) > 1)
-        raise ValueError(f"{episodes_path}: episode id {dup!r} appears more than once")
+    seen: dict[str, int] = {}
+    for i, eid in enumerate(ids):
+        if seen.setdefault(eid, i) != i:
+            raise InputError(str(episodes_path), f"episodes[{i}].episode_id",
+                             f"{eid!r} appears more than once (first as episodes[{seen[eid]}])")
     if per_category is not None and per_category < 1:
         raise ValueError(f"per_category must be >= 1, got {per_category}")
     from dipp.sim.benchmark import first_per_category
 
     planned = all_eps if per_category is None else first_per_category(all_eps, per_category)
+    if not planned:
+        raise InputError(str(episodes_path), "episodes", "no episodes")
+    check_episode_window(window, str(episodes_path))
+    index_of = {e.episode_id: i for i, e in enumerate(all_eps)}
+    problems = check_episodes(planned, indices=[index_of[e.episode_id] for e in planned])
+    if problems and not skip_invalid:
+        raise invalid_episodes_error(str(episodes_path), problems)
+    invalid = [{"id": q.episode_id, "field": q.field, "problem": q.problem} for q in problems]
+    planned = [e for e in planned if e.episode_id not in {q.episode_id for q in problems}]
     selected = planned if limit is None else planned[:limit]
     if not selected:
-        raise ValueError(f"{episodes_path}: no episodes")
-    missing = sorted({e.scene_path for e in selected if not Path(e.scene_path or "").is_file()})
-    if missing:
-        raise ValueError(f"{episodes_path}: scene file {missing[0]} not found ({len(missing)} missing)")
-    window = episode_map_window(episodes_path)
-    check_episode_window(window, str(episodes_path))
+        raise ValueError(f"{episodes_path}: no episodes left to run ({len(problems)} cannot run)")
 
     # the checkpoint: resolved, and its map checked before anything runs
     settings: dict[str, Any] = {"agent": agent, "checkpoint": None}
@@ -537,13 +563,15 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     if checkpoint is not None:
         if agent not in _CHECKPOINT_AGENTS:
             raise AgentError(f"{agent} takes no checkpoint (only {', '.join(_CHECKPOINT_AGENTS)} do)")
-        from dipp.model.checkpoint import read_config, resolve_checkpoint
+        from dipp.model.checkpoint import check_weights, read_config, resolve_checkpoint
 
         if not Path(checkpoint).exists():
             raise AgentError(f"{agent}: checkpoint {checkpoint} does not exist")
         ckpt_dir = resolve_checkpoint(Path(checkpoint)).resolve()
-        raw = read_config(ckpt_dir)
-        check_map_config(raw["model"], f"checkpoint {ckpt_dir}", window, str(episodes_path))
+        # the DIPP agents load the weights: checked (hash, names, shapes, trained config) before any work
+        raw = (check_weights(ckpt_dir, options.get("weights", "auto")) if agent in _DIPP_AGENTS
+               else read_config(ckpt_dir))
+        check_map_config(raw["model"], str(ckpt_dir / "config.json"), window, str(episodes_path))
         settings["checkpoint"] = str(ckpt_dir)
         if agent in _DIPP_AGENTS:
             settings["model"] = {k: raw.get(k) for k in MODEL_KEYS}
@@ -579,49 +607,54 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     config = {"format": FORMAT, "agent": agent, "settings": settings, "episodes": str(episodes_path),
               "episodes_sha256": file_sha256(episodes_path), "num_episodes": len(all_eps),
               "dipp_version": __version__}
-    _check_out_dir(out, config)
-    out.mkdir(parents=True, exist_ok=True)
-    if not (out / CONFIG_NAME).is_file():
-        atomic_write_text(out / CONFIG_NAME, json.dumps(config, indent=2, allow_nan=False) + "\n")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a folder")
+    with folder_lock(out, "dipp eval"):  # one writer per result folder, held for the run
+        _check_out_dir(out, config)
+        out.mkdir(parents=True, exist_ok=True)
+        if not (out / CONFIG_NAME).is_file():
+            atomic_write_text(out / CONFIG_NAME, json.dumps(config, indent=2, allow_nan=False) + "\n")
 
-    # what is done already
-    jsonl = out / EPISODES_NAME
-    known = set(ids)
-    done: dict[str, dict[str, Any]] = {}
-    for rec in load_records(jsonl, repair=True):
-        if rec["id"] in known:
-            done.setdefault(rec["id"], rec)
-    order = {eid: i for i, eid in enumerate(ids)}
-    planned_ids = {e.episode_id for e in planned}  # the summary covers the planned subset only
-    pending = _grouped([e for e in selected if e.episode_id not in done])
+        # what is done already
+        jsonl = out / EPISODES_NAME
+        known = set(ids)
+        done: dict[str, dict[str, Any]] = {}
+        for rec in load_records(jsonl, repair=True):
+            if rec["id"] in known:
+                done.setdefault(rec["id"], rec)
+        order = {eid: i for i, eid in enumerate(ids)}
+        planned_ids = {e.episode_id for e in planned}  # the summary covers the planned subset only
+        pending = _grouped([e for e in selected if e.episode_id not in done])
 
-    def write_summary() -> dict[str, Any]:
-        recs = sorted((r for r in done.values() if r["id"] in planned_ids), key=lambda r: order[r["id"]])
-        summary = summarize(recs, total=len(planned), seed=seed, agent=agent, settings=settings)
-        summary["wall_seconds"] = round(time.perf_counter() - t_start, 3)
-        atomic_write_text(out / SUMMARY_NAME, json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        def write_summary() -> dict[str, Any]:
+            recs = sorted((r for r in done.values() if r["id"] in planned_ids), key=lambda r: order[r["id"]])
+            summary = summarize(recs, total=len(planned), seed=seed, agent=agent, settings=settings)
+            summary["wall_seconds"] = round(time.perf_counter() - t_start, 3)
+            summary["n_invalid"], summary["invalid"] = len(invalid), invalid
+            atomic_write_text(out / SUMMARY_NAME, json.dumps(summary, indent=2, allow_nan=False) + "\n")
+            return summary
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(selected), initial=len(selected) - len(pending), unit="ep", desc=f"eval {agent}",
+                   disable=not progress, dynamic_ncols=True)
+        results = _results(job, pending, workers, parent)
+        try:
+            with open(jsonl, "a") as sink:
+                for k, rec in enumerate(results, 1):
+                    rec["settings"] = settings
+                    sink.write(_dump(rec) + "\n")  # one write per line, flushed: a line is whole or cut last
+                    sink.flush()
+                    done[rec["id"]] = rec
+                    cols = _columns(list(done.values()))
+                    bar.set_postfix(ordered_dict={
+                        "SR": f"{np.mean(cols['sr']):.3f}", "SPL": f"{np.mean(cols['spl']):.3f}",
+                        "errors": sum(r.get("error") is not None for r in done.values())})
+                    bar.update(1)
+                    if k % SUMMARY_EVERY == 0:
+                        write_summary()
+        finally:
+            results.close()  # stops the pool, also when the run is interrupted
+            bar.close()
+            summary = write_summary()  # what is on disk, also after an interruption
         return summary
-
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(selected), initial=len(selected) - len(pending), unit="ep", desc=f"eval {agent}",
-               disable=not progress, dynamic_ncols=True)
-    results = _results(job, pending, workers, parent)
-    try:
-        with open(jsonl, "a") as sink:
-            for k, rec in enumerate(results, 1):
-                rec["settings"] = settings
-                sink.write(_dump(rec) + "\n")  # one write per line, flushed: a line is whole or cut last
-                sink.flush()
-                done[rec["id"]] = rec
-                cols = _columns(list(done.values()))
-                bar.set_postfix(ordered_dict={"SR": f"{np.mean(cols['sr']):.3f}", "SPL": f"{np.mean(cols['spl']):.3f}",
-                                              "errors": sum(r.get("error") is not None for r in done.values())})
-                bar.update(1)
-                if k % SUMMARY_EVERY == 0:
-                    write_summary()
-    finally:
-        results.close()  # stops the pool, also when the run is interrupted
-        bar.close()
-        summary = write_summary()  # what is on disk, also after an interruption
-    return summary
