@@ -252,7 +252,8 @@ def _edited(src: Path, dst: Path, edit) -> Path:
                                                  "were trained with 32"),
     (lambda c: c["model"].update(block_out_channels=[32, 64, 128]), "model.block_out_channels: (32, 64, 128) here"),
     (lambda c: c["model"].update(context_hidden_dim=100_000), "model.context_hidden_dim: 100000 here"),
-    (lambda c: c["diffusion"].update(prediction_type="x"), "diffusion.prediction_type: DiffusionConfig.prediction_type must be one of"),
+    (lambda c: c["diffusion"].update(prediction_type="x"),
+     "diffusion.prediction_type: DiffusionConfig.prediction_type must be one of"),
     (lambda c: c.pop("files"), "files.ema.safetensors: missing"),
     (lambda c: c["model"].update(bogus=1), "model.bogus: unknown field of ModelConfig"),
 ])
