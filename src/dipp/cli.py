@@ -41,11 +41,14 @@ def scenes_generate(
     out: Annotated[Path, typer.Option(help="folder for the scene JSON files")],
     count: Annotated[int, typer.Option(min=1, help="number of houses")] = 10,
     seed: Annotated[int, typer.Option(help="seed; use different seeds for train and val")] = 0,
+    preset: Annotated[str, typer.Option(help="house distribution: gibson (matched to Gibson's per-floor areas) "
+                                             "or v1 (val-v1's)")] = "gibson",
 ) -> None:
     """Generate procedural houses as dipp-scene/1 JSON files (resumable: existing files are kept)."""
+    from dipp.config import ProcgenConfig
     from dipp.sim.procgen import generate_scenes
 
-    paths = generate_scenes(out, count, seed)
+    paths = generate_scenes(out, count, seed, ProcgenConfig.preset(preset))
     typer.echo(f"{len(paths)} scenes in {out}")
 
 
@@ -133,17 +136,18 @@ def episodes_benchmark(
     out: Annotated[Path, typer.Option(help="folder for scenes/, episodes.json.gz, demo.json.gz, benchmark.json")],
     houses: Annotated[int | None, typer.Option(min=1, help="held-out houses (default: BenchmarkConfig)")] = None,
     per_category: Annotated[int | None, typer.Option(min=1, help="episodes per goal category")] = None,
-    seed: Annotated[int | None, typer.Option(help="house and episode seed (default 1000; train uses 0)")] = None,
+    seed: Annotated[int | None, typer.Option(help="house and episode seed (v1 1000, v2 2000; train uses 0)")] = None,
+    version: Annotated[str, typer.Option(help="v1 or v2 (Gibson-sized houses, the detector model)")] = "v1",
 ) -> None:
     """Make the embedded val benchmark: held-out houses, episodes balanced over the six goals
-    (the defaults reproduce the shipped val-v1 byte for byte)."""
+    (the defaults of a version reproduce its shipped copy byte for byte)."""
     import dataclasses
 
     from dipp.config import BenchmarkConfig
     from dipp.sim.benchmark import make_benchmark
 
     changes = {k: v for k, v in (("houses", houses), ("per_category", per_category), ("seed", seed)) if v is not None}
-    cfg = BenchmarkConfig()
+    cfg = BenchmarkConfig.version(version)
     if changes:
         cfg = dataclasses.replace(cfg, name=f"{cfg.name}-custom", **changes)
     m = make_benchmark(out, cfg)
@@ -257,6 +261,8 @@ def eval_command(
                                                                "folder")] = None,
     max_steps: Annotated[int | None, typer.Option(min=1, help="episode step limit (default: the task's 500)")] = None,
     seed: Annotated[int, typer.Option(help="seed of every episode (with its id) and of the bootstrap")] = 0,
+    benchmark_noise: Annotated[bool, typer.Option(
+        help="apply the detector model and odometry noise the episode file records (val-v2 does)")] = True,
 ) -> None:
     """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs."""
     from dipp.eval.runner import evaluate
@@ -266,13 +272,17 @@ def eval_command(
     given = {"sampler": sampler, "steps": steps, "guidance": guidance, "alpha": alpha, "num_nodes": num_nodes,
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
-                 workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category)
+                 workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
+                 benchmark_noise=benchmark_noise)
 
     def fmt(key: str) -> str:
         ci = s["ci"].get(key)
         return "-" if s[key] is None else f"{s[key]:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
 
     typer.echo(f"{agent}: SR {fmt('sr')}  SPL {fmt('spl')}  DTS {fmt('dts')}  Node Recall {fmt('node_recall')}")
+    b = s["settings"]
+    typer.echo(f"perception: {b.get('perception') or 'ground truth'}, pose: "
+               f"{'odometry noise' if b.get('odometry_noise') else 'exact'}")
     state = "complete" if s["complete"] else f"{s['n']} of {s['total']} episodes done"
     typer.echo(f"{s['n']} episodes, {s['n_errors']} with errors ({state}); results in {out}")
 

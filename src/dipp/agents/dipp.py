@@ -48,6 +48,7 @@ from dipp.config import DiffusionConfig, GraphConfig, ModelConfig, PotentialsCon
 from dipp.graph.candidates import Traversability, extract_candidates
 from dipp.graph.topograph import TopoGraph
 from dipp.mapping.mapper import SemanticMap
+from dipp.mapping.window import MapWindow
 from dipp.planning.fmm_local import LocalPlan
 from dipp.planning.hierarchical import HierarchicalPlanner, goal_location, should_replan
 from dipp.planning.reactive import ReactivePlanner
@@ -162,24 +163,31 @@ class ModelPotentials:
     def config(self) -> ModelConfig:
         return self.model.config
 
-    def reset(self, episode: Episode, map_spec: GridSpec) -> None:
-        extent = map_spec.shape[0] * map_spec.resolution
+    def _check_extent(self, spec: GridSpec) -> None:
+        extent = spec.shape[0] * spec.resolution
         if not math.isclose(extent, self.config.map_extent_m, rel_tol=1e-3):
             raise ValueError(f"ModelPotentials: the model was made for maps spanning {self.config.map_extent_m} m, "
-                             f"this agent's map spans {extent:g} m (GridConfig.map_size_cells x resolution)")
+                             f"this agent's map window spans {extent:g} m")
+
+    def reset(self, episode: Episode, map_spec: GridSpec) -> None:
+        """``map_spec``: the placement of the window the model will be handed (dipp.mapping.window)."""
+        self._check_extent(map_spec)
         self._spec = field_spec(map_spec, self.config.input_size)
         self._episode_seed = derive_seed(self.seed, episode.episode_id)
         self.calls = 0
 
     def predict(self, smap: SemanticMap, goal: int) -> Potentials:
+        """``smap``: the model's window of the agent map; the fields lie on its grid."""
         from dipp.model.sampling import sample
 
         if self._spec is None:
             raise RuntimeError("ModelPotentials: call reset(episode, map_spec) first")
+        self._check_extent(smap.spec)
         seed = derive_seed(self._episode_seed, self.calls)
         self.calls += 1
         u_topo, u_nav = sample(self.model, smap.as_float(), int(goal), self.sampler, self.steps, self.guidance, seed)
-        return Potentials(np.asarray(u_topo, np.float32), np.asarray(u_nav, np.float32), self._spec, "model")
+        return Potentials(np.asarray(u_topo, np.float32), np.asarray(u_nav, np.float32),
+                          field_spec(smap.spec, self.config.input_size), "model")
 
     def settings(self) -> dict[str, Any]:
         return {"source": "model", "checkpoint": self.checkpoint, "sampler": self.sampler, "steps": self.steps,
@@ -237,24 +245,32 @@ class OraclePotentials:
         return self._nodes_world.copy()
 
     def reset(self, episode: Episode, map_spec: GridSpec) -> None:
-        import torch
-
-        from dipp.model.topodiff import resize_field
-
+        """``map_spec``: the placement of the agent's model window (dipp.mapping.window)."""
         scene = Path(episode.scene_id).stem
         if scene != self.world.name and Path(episode.scene_path or "").stem != self.world.name:
             raise ValueError(f"OraclePotentials holds the world {self.world.name!r}, episode {episode.episode_id} "
                              f"is in scene {episode.scene_id!r}")
-        u_topo, u_nav = self._scene_fields(episode.object_category)
+        self._category = episode.object_category
+        self._fields = self._pooled(map_spec)
+
+    def _pooled(self, map_spec: GridSpec) -> Potentials:
+        import torch
+
+        from dipp.model.topodiff import resize_field
+
+        u_topo, u_nav = self._scene_fields(self._category)
         both = np.stack([transfer(u_topo, self.world.grids.spec, map_spec, fill=0.0),
                          transfer(u_nav, self.world.grids.spec, map_spec, fill=0.0)]).astype(np.float32)
         size = self.model_cfg.input_size
         pooled = resize_field(torch.from_numpy(both)[None], size)[0].clamp(0, 1).numpy()
-        self._fields = Potentials(pooled[0].copy(), pooled[1].copy(), field_spec(map_spec, size), "oracle")
+        return Potentials(pooled[0].copy(), pooled[1].copy(), field_spec(map_spec, size), "oracle")
 
     def predict(self, smap: SemanticMap, goal: int) -> Potentials:
+        """The fields on the grid of ``smap`` (the agent's model window), pooled once per placement."""
         if self._fields is None:
             raise RuntimeError("OraclePotentials: call reset(episode, map_spec) first")
+        if smap is not None and not np.allclose(self._fields.spec.origin, smap.spec.origin, atol=1e-6):
+            self._fields = self._pooled(smap.spec)
         return self._fields
 
     def settings(self) -> dict[str, Any]:
@@ -294,7 +310,8 @@ class DippAgent(MapAgent):
     # ------------------------------------------------------------------------------------- episode
     def on_reset(self) -> None:
         assert self.episode is not None
-        self.potentials.reset(self.episode, self.spec)
+        self.window = MapWindow(self.spec)  # the 24 m the model reads (the whole map at 480 cells)
+        self.potentials.reset(self.episode, self.window.spec)
         self.graph = self._load_graph()
         self.replans = 0
         self.since_replan = 0
@@ -338,12 +355,17 @@ class DippAgent(MapAgent):
         radius = self.cfg.sim.task.agent_radius
         with self.stage("graph"):
             trav = Traversability.from_map(smap.data, self.spec, radius)
+            self.window.update(smap.data, pose[:2])
+            wmap = smap if self.window.whole else SemanticMap(self.window.crop(smap.data), self.window.spec,
+                                                              smap.trail)
         with self.stage("sampling"):
-            pots = self.potentials.predict(smap, self.goal_category)
+            pots = self.potentials.predict(wmap, self.goal_category)
         self.last_potentials = pots
         with self.stage("graph"):
-            cands = extract_candidates(pots.u_topo, pots.spec, trav, self.graph_cfg,
-                                       existing_xy=self.graph.positions)
+            u_topo, u_spec = pots.u_topo, pots.spec
+            if not self.window.whole:  # the window's field onto the map's work grid (0 outside the window)
+                u_topo, u_spec = self._on_map(u_topo, u_spec)
+            cands = extract_candidates(u_topo, u_spec, trav, self.graph_cfg, existing_xy=self.graph.positions)
             self.last_update = self.graph.update(cands, trav)
         with self.stage("planning"):
             allowed = self._allowed(smap, pots.spec)
@@ -390,11 +412,25 @@ class DippAgent(MapAgent):
                 return int(nid)
         return None
 
+    def _on_map(self, u: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, GridSpec]:
+        """A field on the model window's grid, resampled to the graph's work grid of the whole map
+        (the window's offset is a whole number of work cells), 0 outside the window."""
+        from dipp.graph.astar import coarse_spec
+        from dipp.graph.candidates import resample_field
+
+        f = self.graph_cfg.work_downsample
+        work = coarse_spec(self.spec, f)
+        out = np.zeros(work.shape, dtype=np.float32)
+        r, c = (o // f for o in self.window.offset)
+        part = resample_field(u, spec, coarse_spec(self.window.spec, f))
+        out[r:r + part.shape[0], c:c + part.shape[1]] = part[:work.shape[0] - r, :work.shape[1] - c]
+        return out, work
+
     def _allowed(self, smap: SemanticMap, spec: GridSpec) -> np.ndarray:
         """Field cells a goal estimate or waypoint may lie on (see the module docstring)."""
         allowed = np.ones(spec.shape, dtype=bool)
         if self.unexplored_only:
-            allowed &= cell_fraction(smap.explored, self.spec, spec) < self.explored_fraction
+            allowed &= cell_fraction(self.window.crop(smap.explored), self.window.spec, spec) < self.explored_fraction
         if self.given_up and self.give_up_radius_m > 0:
             xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
             for p in self.given_up:
@@ -440,6 +476,7 @@ class DippAgent(MapAgent):
             "edges": sorted([int(min(u, v)), int(max(u, v))] for u, v in self.graph.graph.edges),
             "num_edges": int(self.graph.num_edges),
             "given_up": len(self.given_up),
+            "window_moves": self.window.moves,
             "alpha": self.alpha if self.mode == "fusion" else None,
             "potentials": self.potentials.settings(),
             "graph_file": None if self.graph_path() is None else str(self.graph_path()),

@@ -44,6 +44,9 @@ from typing import Any
 
 import numpy as np
 
+from dataclasses import replace
+
+from dipp.config import PerceptionConfig, from_dict
 from dipp.eval.metrics import bootstrap_ci, dts, node_recall, spl
 from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
@@ -186,6 +189,9 @@ class _Job:
     options: dict[str, Any]  # passed to make_agent (node_counts resolved)
     seed: int
     max_steps: int
+    map_size_cells: int | None = None  # the episode file's agent map (None: GridConfig's)
+    perception: dict | None = None  # PerceptionConfig fields of the detector model, None: ground truth
+    odometry_noise: bool = False
 
 
 class _Worker:
@@ -261,10 +267,20 @@ def describe_error(e: BaseException) -> str:
     return f"{type(e).__name__}: {e}{where}"
 
 
+def agent_config(job: _Job):
+    """The agents' config for a job: defaults, with the episode file's agent map size."""
+    if job.map_size_cells is None:
+        return None
+    from dipp.agents.base import AgentConfig
+    from dipp.config import SimConfig
+
+    sim = SimConfig()
+    return AgentConfig(sim=replace(sim, grid=replace(sim.grid, map_size_cells=job.map_size_cells)))
+
+
 def run_episode(job: _Job, ep, worker: _Worker) -> dict[str, Any]:
     """One episode, always a record: an exception in the agent (or the episode's scene) makes it a
     failure with ``error`` filled, measured where the agent stood."""
-    from dataclasses import replace
 
     from dipp.agents.registry import make_agent
     from dipp.sim.env import ObjectNavEnv
@@ -277,9 +293,12 @@ def run_episode(job: _Job, ep, worker: _Worker) -> dict[str, Any]:
     try:
         world = worker.world(ep.scene_path)
         seed_episode(job.seed, ep.episode_id)
-        agent = make_agent(job.agent, world=world, checkpoint=worker.checkpoint(), **job.options)
-        cfg = replace(world.config, task=replace(world.config.task, max_steps=job.max_steps))
-        env = ObjectNavEnv(world, cfg, seed=job.seed)
+        agent = make_agent(job.agent, cfg=agent_config(job), world=world, checkpoint=worker.checkpoint(),
+                           **job.options)
+        cfg = replace(world.config, task=replace(world.config.task, max_steps=job.max_steps,
+                                                 odometry_noise=job.odometry_noise or world.config.task.odometry_noise))
+        perception = None if job.perception is None else from_dict(PerceptionConfig, job.perception)
+        env = ObjectNavEnv(world, cfg, seed=job.seed, perception=perception)
         obs, info = env.reset(options={"episode": ep})
         agent.reset(ep)
         while True:
@@ -331,25 +350,32 @@ def check_map_config(model_cfg: dict[str, Any], source: str, window: dict | None
     if channels != NUM_MAP_CHANNELS:
         raise ValueError(f"{source}: the model takes map_channels={channels}, the agent's map has "
                          f"{NUM_MAP_CHANNELS} channels (dipp.categories.NUM_MAP_CHANNELS)")
-    if window is not None:
+    if window is not None:  # a larger agent map hands the model a window of the model's extent
         window_m = window["size_cells"] * window["resolution"]
-        if not math.isclose(float(extent), window_m, rel_tol=1e-3):
+        if window_m < float(extent) * (1 - 1e-3):
             raise ValueError(f"{source}: the model was made for maps spanning map_extent_m={extent} m, the episodes "
                              f"of {episodes} were chosen for a {window['size_cells']} x {window['resolution']} m map "
-                             f"window ({window_m:g} m)")
+                             f"({window_m:g} m)")
 
 
 def check_episode_window(window: dict | None, episodes: str) -> None:
-    """Refuse an episode file whose starts were chosen for another agent map than GridConfig's (the
-    house might not fit the agent's map)."""
+    """Refuse an episode file whose starts were chosen for an agent map the agents cannot take: another
+    resolution than GridConfig's, or a size that cannot hold the model's window centred on the start
+    (dipp.mapping.window). The agents then use the file's map size."""
     from dipp.config import GridConfig
+    from dipp.mapping.window import check_map_size
 
     grid = GridConfig()
-    if window is not None and (window["size_cells"] != grid.map_size_cells
-                               or not math.isclose(window["resolution"], grid.resolution, rel_tol=1e-6)):
+    if window is None:
+        return
+    if not math.isclose(window["resolution"], grid.resolution, rel_tol=1e-6):
         raise ValueError(f"{episodes}: episodes chosen for a {window['size_cells']} cells x {window['resolution']} m "
                          f"map window, the agent's map is {grid.map_size_cells} cells x {grid.resolution} m "
                          "(GridConfig)")
+    try:
+        check_map_size(window["size_cells"], grid.map_size_cells)
+    except ValueError as e:
+        raise ValueError(f"{episodes}: {e}") from None
 
 
 def _check_out_dir(out: Path, config: dict[str, Any]) -> None:
@@ -473,19 +499,22 @@ def _results(job: _Job, pending: list, workers: int, parent: _Worker) -> Generat
 
 def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: str | Path | None = None,
              options: dict[str, Any] | None = None, workers: int = 1, limit: int | None = None, seed: int = 0,
-             progress: bool = True, max_steps: int | None = None, per_category: int | None = None) -> dict[str, Any]:
+             progress: bool = True, max_steps: int | None = None, per_category: int | None = None,
+             benchmark_noise: bool = True) -> dict[str, Any]:
     """Run ``agent`` (a name of dipp.agents.AGENT_NAMES) on the episodes of ``episodes`` (the first
     ``limit``), writing config.json, episodes.jsonl and summary.json under ``out`` (see the module
     docstring); returns the summary. ``options`` go to make_agent, except ``node_counts_from`` (an
     eval folder of a DIPP run: its per-episode node counts for random-nodes / frontier-nodes).
     ``max_steps`` overrides the task's step limit (500). ``per_category`` keeps the first K episodes
     of each goal category (a balanced subset of a balanced file; ``limit`` then counts within it).
-    Without ``checkpoint`` the DIPP and oracle agents use the shipped cpu checkpoint. Resumes a folder
-    holding the same evaluation; refuses one holding another."""
+    Without ``checkpoint`` the DIPP and oracle agents use the shipped cpu checkpoint. The agents' map
+    is the one the episode file records; the detector model and odometry noise it records (val-v2's
+    benchmark settings) are applied unless ``benchmark_noise`` is False, and the settings say which.
+    Resumes a folder holding the same evaluation; refuses one holding another."""
     from dipp import __version__
     from dipp.agents.registry import AGENT_NAMES, AgentError, make_agent
-    from dipp.config import TaskConfig
-    from dipp.sim.episodes import episode_map_window, load_episodes
+    from dipp.config import GridConfig, TaskConfig
+    from dipp.sim.episodes import episode_benchmark, episode_map_window, load_episodes
 
     t_start = time.perf_counter()
     if agent not in AGENT_NAMES:
@@ -562,12 +591,26 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
         settings["node_counts_sha256"] = counts_sha
     if agent in _SEEDED_AGENTS:
         agent_options["seed"] = seed
-    job = _Job(agent, None if ckpt_dir is None else str(ckpt_dir), agent_options, int(seed), max_steps)
+    bench = episode_benchmark(episodes_path)
+    perception = odometry = None
+    if bench is not None:  # recorded in the settings only for files that have benchmark settings (val-v1 has none)
+        perception = bench.get("perception") if benchmark_noise else None
+        odometry = bool(bench.get("odometry_noise")) and benchmark_noise
+        settings["perception"] = "detector" if perception else None
+        settings["odometry_noise"] = odometry
+        if perception:
+            settings["perception_config"] = perception
+    size = None if window is None or window["size_cells"] == GridConfig().map_size_cells else window["size_cells"]
+    if size is not None:
+        settings["map_size_cells"] = size
+    job = _Job(agent, None if ckpt_dir is None else str(ckpt_dir), agent_options, int(seed), max_steps, size,
+               perception, bool(odometry))
 
     # a probe agent: bad options fail here, before any episode, and it tells the effective settings
     parent = _Worker(job)
     probe_world = parent.world(selected[0].scene_path) if agent == "oracle-potential" else None
-    probe = make_agent(agent, world=probe_world, checkpoint=parent.checkpoint(), **agent_options)
+    probe = make_agent(agent, cfg=agent_config(job), world=probe_world, checkpoint=parent.checkpoint(),
+                       **agent_options)
     settings.update(options)
     settings.update(_agent_settings(probe))
     settings.update({"seed": int(seed), "max_steps": max_steps})

@@ -16,27 +16,46 @@ not depend on the order goals are visited.
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 from collections import Counter
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
-from dipp.categories import GOAL_CATEGORIES
-from dipp.config import BenchmarkConfig, SimConfig
+import numpy as np
+
+from dipp.categories import GOAL_CATEGORIES, category_index
+from dipp.config import BenchmarkConfig, PerceptionConfig, ProcgenConfig, SimConfig, to_dict
 from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
 from dipp.sim.episodes import Episode, EpisodeError, generate_episodes, save_episodes
+from dipp.sim.sensor import Sensor
 
 FORMAT = "dipp-benchmark/1"
 SHIPPED = Path(__file__).resolve().parent.parent / "assets" / "benchmarks" / BenchmarkConfig().name
 MAX_MISSES = 20  # consecutive failed draws after which a house is dropped for a goal
 
 
+def goal_in_view(world, sensor: Sensor, xy, category: str, turns: int = 12) -> bool:
+    """Whether an instance of ``category`` is in view within the depth range from ``xy``, at any of
+    ``turns`` headings evenly round (12: the agent's 30° turns; the 79° view overlaps between them)."""
+    goal = category_index(category)
+    for k in range(turns):
+        t, prim = sensor.cast(float(xy[0]), float(xy[1]), 2 * math.pi * k / turns)
+        if np.any((sensor._semantic_lut.take(prim) == goal) & (t < sensor.cfg.max_depth)):
+            return True
+    return False
+
+
 def balanced_episodes(worlds: dict, per_category: int, seed: int, map_size_cells: int,
-                      min_distance: float = 1.0, max_distance: float = 30.0) -> list[Episode]:
+                      min_distance: float = 1.0, max_distance: float = 30.0, hidden_goal: bool = False,
+                      sensor_cfg=None) -> list[Episode]:
     """``per_category`` episodes for every goal over ``worlds`` ({scene file name: World}), the
-    houses holding a goal taking turns; grouped by scene, in file-name order."""
+    houses holding a goal taking turns; grouped by scene, in file-name order. With ``hidden_goal``,
+    a start from which the goal is in view (``goal_in_view``) is drawn again."""
     names = sorted(worlds)
+    sensors: dict[str, Sensor] = {}
     next_index = Counter()
     out: list[Episode] = []
     for cat in GOAL_CATEGORIES:
@@ -49,9 +68,14 @@ def balanced_episodes(worlds: dict, per_category: int, seed: int, map_size_cells
                 raise EpisodeError(f"benchmark: only {made} of {per_category} '{cat}' episodes could be drawn "
                                    f"from {len(names)} houses; use more houses")
             host = hosts[turn % len(hosts)]
+            accept = None
+            if hidden_goal:
+                if host not in sensors:
+                    sensors[host] = Sensor(worlds[host].mesh, sensor_cfg or SimConfig().sensor)
+                accept = functools.partial(_hidden, worlds[host], sensors[host])
             eps = generate_episodes(worlds[host], host, 1, derive_seed(seed, host, cat, turn), min_distance,
                                     max_distance, map_size_cells, max_tries=200, categories=[cat],
-                                    first_index=next_index[host])
+                                    first_index=next_index[host], accept=accept)
             turn += 1
             if eps:
                 out.extend(eps)
@@ -62,6 +86,10 @@ def balanced_episodes(worlds: dict, per_category: int, seed: int, map_size_cells
                 misses[host] += 1
     order = {n: i for i, n in enumerate(names)}
     return sorted(out, key=lambda e: (order[e.scene_id], e.episode_id))
+
+
+def _hidden(world, sensor: Sensor, xy, category: str) -> bool:
+    return not goal_in_view(world, sensor, xy, category)
 
 
 def first_per_category(episodes: list[Episode], per_category: int = 1) -> list[Episode]:
@@ -87,17 +115,20 @@ def make_benchmark(out_dir: str | Path, cfg: BenchmarkConfig | None = None, sim:
 
     cfg = cfg or BenchmarkConfig()
     sim = sim or SimConfig()
+    sim = replace(sim, grid=replace(sim.grid, map_size_cells=cfg.map_size_cells))
     out = Path(out_dir)
-    scene_paths = generate_scenes(out / "scenes", cfg.houses, cfg.seed, progress=progress)
+    scene_paths = generate_scenes(out / "scenes", cfg.houses, cfg.seed, ProcgenConfig.preset(cfg.houses_preset),
+                                  progress=progress)
     worlds = {p.name: load_world(p, sim) for p in tqdm(scene_paths, desc="houses", unit="house", disable=not progress)}
     episodes = balanced_episodes(worlds, cfg.per_category, cfg.seed, sim.grid.map_size_cells, cfg.min_distance,
-                                 cfg.max_distance)
+                                 cfg.max_distance, cfg.hidden_goal, sim.sensor)
     window = {"size_cells": sim.grid.map_size_cells, "resolution": sim.grid.resolution}
-    save_episodes(out / "episodes.json.gz", episodes, out / "scenes", window)
+    settings = benchmark_settings(cfg)
+    save_episodes(out / "episodes.json.gz", episodes, out / "scenes", window, settings)
     demo = first_per_category(episodes, cfg.demo_episodes_per_category)
-    save_episodes(out / "demo.json.gz", demo, out / "scenes", window)
+    save_episodes(out / "demo.json.gz", demo, out / "scenes", window, settings)
     manifest = {
-        "format": FORMAT, "name": cfg.name, "config": asdict(cfg),
+        "format": FORMAT, "name": cfg.name, "config": manifest_config(cfg),
         "map_window": window, "houses": len(scene_paths),
         "episodes": len(episodes), "by_category": dict(Counter(e.object_category for e in episodes)),
         "episodes_per_house": dict(Counter(e.scene_id for e in episodes)),
@@ -106,6 +137,33 @@ def make_benchmark(out_dir: str | Path, cfg: BenchmarkConfig | None = None, sim:
     }
     atomic_write_text(out / "benchmark.json", json.dumps(manifest, indent=1) + "\n")
     return manifest
+
+
+def manifest_config(cfg: BenchmarkConfig) -> dict:
+    """The config as a manifest records it: the fields added with val-v2 are left out where they
+    hold val-v1's values, so val-v1's manifest reads as it did."""
+    out, v1 = asdict(cfg), asdict(BenchmarkConfig.v1())
+    for name in _V2_FIELDS:
+        if out[name] == v1[name]:
+            del out[name]
+    return out
+
+
+_V2_FIELDS = ("houses_preset", "map_size_cells", "perception", "odometry_noise", "hidden_goal")
+
+
+def benchmark_settings(cfg: BenchmarkConfig) -> dict | None:
+    """What the episode files record for ``dipp eval`` to apply: the detector model and odometry noise
+    (None for a benchmark with neither, as val-v1)."""
+    if not (cfg.perception or cfg.odometry_noise):
+        return None
+    return {"name": cfg.name, "perception": to_dict(PerceptionConfig.detector()) if cfg.perception else None,
+            "odometry_noise": bool(cfg.odometry_noise)}
+
+
+def shipped(version: str = "v1") -> Path:
+    """The shipped copy of benchmark ``version`` ("v1", "v2")."""
+    return SHIPPED.parent / BenchmarkConfig.version(version).name
 
 
 def verify_benchmark(directory: str | Path) -> dict:

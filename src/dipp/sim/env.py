@@ -18,9 +18,10 @@ import gymnasium as gym
 import numpy as np
 
 from dipp.categories import GOAL_CATEGORIES, goal_index
-from dipp.config import SimConfig
+from dipp.config import PerceptionConfig, SimConfig
 from dipp.seeding import stable_hash
 from dipp.sim.episodes import Episode
+from dipp.sim.perception import Detector
 from dipp.sim.sensor import Sensor
 from dipp.sim.world import World
 
@@ -36,9 +37,13 @@ def wrap_angle(a: float) -> float:
 class ObjectNavEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"]}
 
-    def __init__(self, world: World, cfg: SimConfig | None = None, seed: int = 0):
+    def __init__(self, world: World, cfg: SimConfig | None = None, seed: int = 0,
+                 perception: PerceptionConfig | None = None):
         self.world = world
         self.cfg = cfg or world.config
+        # a detector's errors on the semantic image (dipp.sim.perception); None or disabled: ground truth
+        self.perception = perception if perception is not None and perception.enabled else None
+        self.detector: Detector | None = None
         self.sensor = Sensor(world.mesh, self.cfg.sensor)
         s = self.cfg.sensor
         self.action_space = gym.spaces.Discrete(4)
@@ -69,6 +74,9 @@ class ObjectNavEnv(gym.Env):
         base = self._seed if seed is None else seed
         ss = np.random.SeedSequence([base, stable_hash(episode.episode_id)])
         self._odom_rng, self._seg_rng = (np.random.default_rng(s) for s in ss.spawn(2))
+        if self.perception is not None:  # a third stream (spawned after the two, so they do not change)
+            self.detector = Detector(self.world.instance_categories, self.perception,
+                                     np.random.default_rng(ss.spawn(1)[0]))
         self.pose = np.array([*episode.start_position, wrap_angle(episode.start_yaw)], dtype=np.float64)
         self.estimate = self.pose.copy()
         self.steps = 0
@@ -152,6 +160,8 @@ class ObjectNavEnv(gym.Env):
     def _observe(self) -> dict[str, Any]:
         seg_rng = self._seg_rng if self.cfg.sensor.seg_noise else None
         obs = self.sensor.render(float(self.pose[0]), float(self.pose[1]), float(self.pose[2]), rng=seg_rng)
+        if self.detector is not None:
+            obs["semantic"] = self.detector.apply(obs["semantic"], obs["instance"], obs["depth"])
         assert self.episode is not None
         obs["pose"] = self.estimate.copy()
         obs["objectgoal"] = goal_index(self.episode.object_category)

@@ -76,15 +76,19 @@ class Episode:
 
 
 def save_episodes(path: str | Path, episodes: Iterable[Episode], scene_dataset: str | Path,
-                  map_window: dict | None = None) -> None:
+                  map_window: dict | None = None, benchmark: dict | None = None) -> None:
     """Write episodes as JSON.gz; ``scene_dataset`` is stored relative to the file's folder.
     ``map_window`` ({"size_cells", "resolution"}) records the agent map the starts were chosen for
-    (the whole house fits in it), so an evaluation can refuse a model built for another map."""
+    (the whole house fits in it), so an evaluation can refuse a model built for another map.
+    ``benchmark`` (JSON-ready) records the benchmark's settings an evaluation applies (the detector
+    model, odometry noise; see ``episode_benchmark``)."""
     path = Path(path)
     rel = os.path.relpath(Path(scene_dataset).resolve(), path.parent.resolve())
     doc = {"format": FORMAT, "scene_dataset": rel, "episodes": [e.to_dict() for e in episodes]}
     if map_window is not None:
         doc["map"] = {"size_cells": int(map_window["size_cells"]), "resolution": float(map_window["resolution"])}
+    if benchmark is not None:
+        doc["benchmark"] = benchmark
     atomic_write_bytes(path, gzip.compress(json.dumps(doc).encode(), mtime=0))
 
 
@@ -117,6 +121,17 @@ def episode_map_window(path: str | Path) -> dict | None:
     return None if m is None else {"size_cells": int(m["size_cells"]), "resolution": float(m["resolution"])}
 
 
+def episode_benchmark(path: str | Path) -> dict | None:
+    """The benchmark settings an episode file records ({"name", "perception": a PerceptionConfig
+    dict or None, "odometry_noise"}), or None for a file without them."""
+    path = Path(path)
+    raw = gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
+    b = json.loads(raw).get("benchmark")
+    if b is not None and not isinstance(b, dict):
+        raise EpisodeError(f"{path}: 'benchmark' must be an object, got {type(b).__name__}")
+    return b
+
+
 def _check_starts(path: Path, episodes: list[Episode]) -> None:
     from dipp.sim.world import load_world
 
@@ -134,7 +149,7 @@ def _check_starts(path: Path, episodes: list[Episode]) -> None:
 def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_distance: float = 1.0,
                       max_distance: float = 30.0, map_size_cells: int | None = None,
                       max_tries: int = 2000, categories: Iterable[str] | None = None,
-                      first_index: int = 0) -> list[Episode]:
+                      first_index: int = 0, accept=None) -> list[Episode]:
     """Draw ``count`` episodes in one world: goal categories present and reachable (drawn evenly over
     the categories the house has), starts navigable and connected, outside the success zone, with a
     geodesic distance in [min_distance, max_distance].
@@ -143,6 +158,7 @@ def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_di
     window centred on it (the agent's map is that window), so no part of the house is off its map.
     ``categories`` restricts the goals drawn (a balanced benchmark asks for one at a time);
     ``first_index`` numbers the episode ids from there, so several calls on one scene do not collide.
+    ``accept(xy, category)``, when given, must also hold for a start to be kept.
     """
     rng = np.random.default_rng(seed)
     grids = world.grids
@@ -175,7 +191,7 @@ def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_di
         if not (min_distance <= d <= max_distance):
             continue
         xy = spec.cell_to_world(rc) + rng.uniform(-0.4, 0.4, size=2) * spec.resolution
-        if not world.is_navigable(*xy):
+        if not world.is_navigable(*xy) or (accept is not None and not accept(xy, cat)):
             continue
         yaw = float(rng.uniform(-math.pi, math.pi))
         episodes.append(Episode(f"{scene_id.removesuffix('.json')}-{first_index + len(episodes):03d}", scene_id,

@@ -142,7 +142,7 @@ U = 0.05  # metres per layout unit: every wall coordinate is a whole number of u
 
 PUBLIC = ("living_room", "kitchen", "dining_room")
 PRIVATE = ("bedroom", "bathroom", "office")
-LAYOUTS = ("end", "side", "split", "compact")
+LAYOUTS = ("end", "side", "split", "compact", "wings")
 DEFAULT_CONFIG = ProcgenConfig()
 
 
@@ -164,8 +164,7 @@ ROOM_PRIORS: dict[str, RoomPrior] = {
 MASTER_AREA = (12.0, 18.0)
 ENSUITE_AREA = (3.5, 5.0)
 HALL_WIDTH = (1.1, 1.5)
-SIZE_SCALE = (0.85, 1.5)
-SIDE_DEPTH = (3.0, 4.2)
+WINGS_HALL_WIDTH = (1.45, 1.8)  # a wing's corridor end is its only way in: wide enough for a door
 
 # Which neighbour a room opens onto, by preference (the first type with a wall long enough wins).
 _OPENS_ONTO = {
@@ -190,6 +189,22 @@ SMALL_CATEGORIES = tuple(_SMALL_SIZES)
 
 Rect = tuple[int, int, int, int]  # x0, y0, x1, y1 in layout units
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in metres
+
+
+def recorded_config(cfg: ProcgenConfig) -> dict:
+    """The config as a scene records it: the size-distribution fields (added after val-v1 was
+    made) are left out where they hold the ``v1`` preset's values, so a val-v1 house reads as it
+    did, byte for byte."""
+    out = to_dict(cfg)
+    v1 = to_dict(ProcgenConfig.v1())
+    for name in _DISTRIBUTION_FIELDS:
+        if out[name] == v1[name]:
+            del out[name]
+    return out
+
+
+_DISTRIBUTION_FIELDS = ("size_scale", "scale_tail_p", "scale_tail", "bedroom_probs", "side_depth", "room_limit_scale",
+                        "wings_p", "loop_door_p", "clutter")
 
 
 def scene_name(seed: int) -> str:
@@ -329,7 +344,7 @@ def _uni(rng: np.random.Generator, lo: float, hi: float) -> float:
 
 
 def _sample_program(rng: np.random.Generator, cfg: ProcgenConfig) -> list[_Spec]:
-    nbed = int(rng.choice(6, p=[0.05, 0.20, 0.30, 0.25, 0.14, 0.06]))
+    nbed = int(rng.choice(6, p=list(cfg.bedroom_probs)))
     if nbed <= 1:
         nbath = 1
     elif nbed == 2:
@@ -339,7 +354,9 @@ def _sample_program(rng: np.random.Generator, cfg: ProcgenConfig) -> list[_Spec]
     office = rng.random() < min(0.6, 0.15 + 0.1 * nbed)
     dining = rng.random() < min(0.75, 0.25 + 0.12 * nbed)
 
-    scale = _uni(rng, *SIZE_SCALE)  # roomy or cramped houses, not only roomy or cramped rooms
+    scale = _uni(rng, *cfg.size_scale)  # roomy or cramped houses, not only roomy or cramped rooms
+    if cfg.scale_tail_p > 0 and rng.random() < cfg.scale_tail_p:  # the long tail of large houses
+        scale = _uni(rng, *cfg.scale_tail)
 
     def room(t: str, role: str = "") -> _Spec:
         lo, hi = ROOM_PRIORS[t].area
@@ -347,8 +364,7 @@ def _sample_program(rng: np.random.Generator, cfg: ProcgenConfig) -> list[_Spec]
             lo, hi = MASTER_AREA
         elif role == "ensuite":
             lo, hi = ENSUITE_AREA
-        limits = ROOM_PRIORS[t].limits
-        return _Spec(t, min(_uni(rng, lo, hi) * scale, 0.95 * limits[1]), role)
+        return _Spec(t, min(_uni(rng, lo, hi) * scale, 0.95 * _limit_hi(t, cfg)), role)
 
     specs = [room("living_room"), room("kitchen")]
     specs[0].area += 2.0 * nbed  # bigger households, bigger living rooms
@@ -385,6 +401,11 @@ def _sample_program(rng: np.random.Generator, cfg: ProcgenConfig) -> list[_Spec]
     return specs
 
 
+def _limit_hi(t: str, cfg: ProcgenConfig) -> float:
+    """The largest accepted area of a room type (m²): its prior's, scaled by the config."""
+    return ROOM_PRIORS[t].limits[1] * cfg.room_limit_scale
+
+
 def _droppable(specs: list[_Spec], t: str) -> bool:
     n = sum(s.type == t for s in specs)
     return n > (1 if t == "bathroom" else 0)
@@ -408,12 +429,13 @@ class _Wing:
     corridor: tuple[int, int]  # y-range of the corridor (and foyer) at the open east end
 
 
-def _wing(rng: np.random.Generator, specs: list[_Spec], double: bool) -> _Wing | None:
+def _wing(rng: np.random.Generator, specs: list[_Spec], double: bool, cfg: ProcgenConfig,
+          hall_width: tuple[float, float] = HALL_WIDTH) -> _Wing | None:
     """Private rooms along a corridor that runs west to east in y in [dS, dS + wc]; the east end
     (x = length) stays open for the public zone."""
-    wc = _q(_uni(rng, *HALL_WIDTH))
-    d_s = _q(_uni(rng, *SIDE_DEPTH))
-    d_n = _q(_uni(rng, *SIDE_DEPTH)) if double else 0
+    wc = _q(_uni(rng, *hall_width))
+    d_s = _q(_uni(rng, *cfg.side_depth))
+    d_n = _q(_uni(rng, *cfg.side_depth)) if double else 0
     depth = d_s + wc + d_n
     specs = list(specs)
     placed: list[_Placed] = []
@@ -424,7 +446,7 @@ def _wing(rng: np.random.Generator, specs: list[_Spec], double: bool) -> _Wing |
     if beds and len(specs) >= 2 and rng.random() < 0.35:  # a bedroom across the corridor's far end
         end = master or beds[0]
         w = _width_for(end.area, depth, ROOM_PRIORS["bedroom"].min_side)
-        if w * depth * U * U <= ROOM_PRIORS["bedroom"].limits[1]:
+        if w * depth * U * U <= _limit_hi("bedroom", cfg):
             end_w = w
             placed.append(_Placed(end, [(0, 0, w, depth)]))
             specs.remove(end)
@@ -465,7 +487,7 @@ def _wing(rng: np.random.Generator, specs: list[_Spec], double: bool) -> _Wing |
         if not (diff >= _q(1.2) and diff <= _q(4.0) and rng.random() < 0.5):
             # stretch the rooms up to their area limit, widest first
             for s in sorted(rows[side], key=lambda s: -widths[id(s)]):
-                cap = int(ROOM_PRIORS[s.type].limits[1] / ((y1 - y0) * U * U)) - widths[id(s)]
+                cap = int(_limit_hi(s.type, cfg) / ((y1 - y0) * U * U)) - widths[id(s)]
                 grow = max(0, min(cap, diff))
                 widths[id(s)] += grow
                 diff -= grow
@@ -535,7 +557,7 @@ def _split_public(rng: np.random.Generator, rect: Rect, specs: list[_Spec], atta
     return out
 
 
-def _layout(rng: np.random.Generator, program: list[_Spec]) -> tuple[list[_Placed], str] | None:
+def _layout(rng: np.random.Generator, program: list[_Spec], cfg: ProcgenConfig) -> tuple[list[_Placed] | None, str]:
     public = [s for s in program if s.type in PUBLIC]
     private = [s for s in program if s.type in PRIVATE]
     has_hall = any(s.type == "hallway" for s in program)
@@ -543,6 +565,8 @@ def _layout(rng: np.random.Generator, program: list[_Spec]) -> tuple[list[_Place
     if not has_hall:
         return _layout_compact(rng, public, private, a_pub), "compact"
     nbed = sum(s.type == "bedroom" for s in private)
+    if cfg.wings_p > 0 and len(private) >= 4 and rng.random() < cfg.wings_p:
+        return _layout_wings(rng, public, private, a_pub, cfg), "wings"
     r = rng.random()
     if nbed >= 3 and r < 0.2:
         kind = "split"
@@ -551,7 +575,7 @@ def _layout(rng: np.random.Generator, program: list[_Spec]) -> tuple[list[_Place
     else:
         kind = "end"
     if kind == "side":
-        return _layout_side(rng, public, private, a_pub), kind
+        return _layout_side(rng, public, private, a_pub, cfg), kind
     suite: list[_Spec] = []
     if kind == "split":
         master = next(s for s in private if s.type == "bedroom")
@@ -560,7 +584,7 @@ def _layout(rng: np.random.Generator, program: list[_Spec]) -> tuple[list[_Place
             suite += [s for s in private if s.type == "office"]
         private = [s for s in private if s not in suite]
     double = len(private) >= 4 or (len(private) == 3 and rng.random() < 0.4)
-    wing = _wing(rng, private, double)
+    wing = _wing(rng, private, double, cfg)
     if wing is None:
         return None, kind
     depth, (c0, c1) = wing.depth, wing.corridor
@@ -590,8 +614,8 @@ def _layout(rng: np.random.Generator, program: list[_Spec]) -> tuple[list[_Place
     return rooms, kind
 
 
-def _layout_side(rng, public, private, a_pub) -> list[_Placed] | None:
-    wing = _wing(rng, private, double=False)
+def _layout_side(rng, public, private, a_pub, cfg: ProcgenConfig) -> list[_Placed] | None:
+    wing = _wing(rng, private, False, cfg)
     if wing is None:
         return None
     dq = _q(_uni(rng, 3.6, 6.5))
@@ -602,6 +626,54 @@ def _layout_side(rng, public, private, a_pub) -> list[_Placed] | None:
         return None
     y0 = wing.depth
     return wing.rooms + [wing.hall] + _split_public(rng, (x0, y0, x0 + lq, y0 + dq), public, "S")
+
+
+def _layout_wings(rng, public, private, a_pub, cfg: ProcgenConfig) -> list[_Placed] | None:
+    """Two private wings, each with its own corridor, on opposite sides of the public zone: the
+    corridors open onto it. Public and wing depths differ and the wings are aligned to either side
+    of the zone or to each other, which gives H, T and U footprints."""
+    master = next((s for s in private if s.role == "master"), None)
+    ensuite = next((s for s in private if s.role == "ensuite"), None)
+    units = [[s] for s in private if s is not master and s is not ensuite]
+    if master is not None:
+        units.append([master] + ([ensuite] if ensuite is not None else []))
+    elif ensuite is not None:
+        units.append([ensuite])
+    units = [units[k] for k in rng.permutation(len(units))]
+    groups: list[list[_Spec]] = [[], []]
+    for u in units:  # the lighter wing takes the next unit
+        groups[int(sum(s.area for s in groups[1]) < sum(s.area for s in groups[0]))] += u
+    if min(len(g) for g in groups) < 2:
+        return None
+    wings = []
+    for g in groups:
+        n_units = len(g) - (any(x is master for x in g) and any(x is ensuite for x in g))  # the master and its ensuite are one unit
+        double = n_units >= 4 or (n_units >= 3 and rng.random() < 0.5)  # two sides left after an end room
+        w = _wing(rng, g, double, cfg, WINGS_HALL_WIDTH)
+        if w is None:
+            return None
+        wings.append(w)
+    a, b = wings
+    m = _q(0.3)
+    dq = int(round(max(a.depth, b.depth) * _uni(rng, 0.7, 1.2)))
+    lo_q, hi_q = a.corridor[1] + m - dq, a.corridor[0] - m
+    if hi_q < lo_q:
+        return None
+    yq = int(round(_uni(rng, lo_q, hi_q)))
+    lo_b, hi_b = yq + m - b.corridor[0], yq + dq - m - b.corridor[1]
+    if hi_b < lo_b:
+        return None
+    opts = [y for y in (yq, yq + dq - b.depth, 0, a.depth - b.depth) if lo_b <= y <= hi_b]
+    yb = opts[int(rng.integers(len(opts)))] if opts and rng.random() < 0.7 else int(round(_uni(rng, lo_b, hi_b)))
+    lq = int(round(a_pub / dq))
+    x0 = a.length
+    xe = x0 + lq + b.length  # wing b mirrored: its open end faces the public zone
+
+    def mirrored(r: Rect) -> Rect:
+        return (xe - r[2], r[1] + yb, xe - r[0], r[3] + yb)
+
+    b_rooms = [_Placed(p.spec, [mirrored(q) for q in p.rects]) for p in b.rooms + [b.hall]]
+    return a.rooms + [a.hall] + b_rooms + _split_public(rng, (x0, yq, x0 + lq, yq + dq), public, "W")
 
 
 def _layout_compact(rng, public, private, a_pub) -> list[_Placed] | None:
@@ -632,7 +704,7 @@ def _fits_limits(rooms: list[_Placed], cfg: ProcgenConfig) -> bool:
         x0, y0, x1, y1 = r.bbox
         if min(x1 - x0, y1 - y0) < _q(prior.min_side):
             return False
-        if not prior.limits[0] <= r.area_m2 <= prior.limits[1]:
+        if not prior.limits[0] <= r.area_m2 <= _limit_hi(r.spec.type, cfg):
             return False
     if not cfg.min_rooms <= len(rooms) <= cfg.max_rooms:
         return False
@@ -666,7 +738,7 @@ def _transform(rooms: list[_Placed], turns: int, mirror: bool) -> None:
 
 def _plan(rng: np.random.Generator, cfg: ProcgenConfig) -> _Plan | None:
     program = _sample_program(rng, cfg)
-    rooms, kind = _layout(rng, program)
+    rooms, kind = _layout(rng, program, cfg)
     if rooms is None or not _fits_limits(rooms, cfg):
         return None
     _transform(rooms, int(rng.integers(4)), bool(rng.random() < 0.5))
@@ -807,7 +879,8 @@ def _connect(rng: np.random.Generator, rooms: list[_Placed], cfg: ProcgenConfig)
     while True:
         comp = _components(n, [d.rooms for d in doors])
         if len(set(comp)) == 1:
-            return doors
+            break
+
         added = False
         for (i, j) in pieces:
             if comp[i] != comp[j] and (comp[i] == comp[0] or comp[j] == comp[0]) and _may_join(types[i], types[j]):
@@ -817,6 +890,12 @@ def _connect(rng: np.random.Generator, rooms: list[_Placed], cfg: ProcgenConfig)
                     break
         if not added:
             return None
+    if cfg.loop_door_p > 0:  # second ways between rooms: loops through the house
+        for (i, j) in sorted(pieces):
+            if (_may_join(types[i], types[j]) and "bathroom" not in (types[i], types[j])
+                    and not any(d.rooms == (i, j) for d in doors) and rng.random() < cfg.loop_door_p):
+                add(i, j, "private")
+    return doors
 
 
 def _may_join(a: str, b: str) -> bool:
@@ -869,7 +948,7 @@ def _scene(name: str, plan: _Plan, objects: list[SceneObject], cfg: ProcgenConfi
     rooms = tuple(Room(r.id, r.spec.type, _room_polygon(r.rects)) for r in plan.rooms)
     doors = tuple(_scene_door(plan, d) for d in plan.doors)
     extras = {"generator": {"name": "dipp.sim.procgen", "version": GENERATOR_VERSION, "seed": seed,
-                            "layout": plan.layout, "config": to_dict(cfg)}}
+                            "layout": plan.layout, "config": recorded_config(cfg)}}
     return Scene(name, rooms, doors, tuple(objects), cfg.wall_height, cfg.wall_thickness, extras)
 
 
@@ -1354,6 +1433,30 @@ def _hallway(f: _Furnisher, room: _Placed, ctx: dict) -> bool:
     return True
 
 
+def _clutter(f: _Furnisher, n: int) -> None:
+    """``n`` extra pieces that narrow a room's free space, with only a narrow strip kept in front:
+    low cabinets and shelves along the walls, and boxes (a storage chest, a laundry basket, a side
+    table) standing free in the room, 0.5-0.9 m from a wall."""
+    for _ in range(n):
+        r = f.rng.random()
+        if r < 0.6:
+            kind = "cabinet" if f.rng.random() < 0.6 else "shelf"
+            f.against_wall(kind, f.u(0.4, 1.2), f.u(0.3, 0.55), f.u(0.5, 1.4), front=0.3, corner_p=0.2)
+            continue
+        w, d = f.u(0.35, 0.7), f.u(0.35, 0.6)
+        for _try in range(8):
+            ri = int(f.rng.integers(len(f.interiors)))
+            x0, y0, x1, y1 = f.interiors[ri]
+            if x1 - x0 < w + 1.0 or y1 - y0 < d + 1.0:
+                continue
+            cx = _uni(f.rng, x0 + 0.5 + w / 2, x1 - 0.5 - w / 2)
+            cy = _uni(f.rng, y0 + 0.5 + d / 2, y1 - 0.5 - d / 2)
+            b = (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
+            if f.free(b, gap=0.1):
+                f.add("cabinet", b, 0.0, w, d, f.u(0.4, 0.8))
+                break
+
+
 _FURNISH = {"bedroom": _bedroom, "bathroom": _bathroom, "kitchen": _kitchen, "living_room": _living,
             "dining_room": _dining, "office": _office, "hallway": _hallway}
 
@@ -1436,7 +1539,11 @@ def _furnish_room(rng: np.random.Generator, plan: _Plan, index: int, keep: list[
     keep = [z for z in keep if _overlap(z, region)]
     for _ in range(8):
         f = _Furnisher(interiors, keep, rng, cfg.furniture_density, minimal, cfg.wall_height)
-        if _FURNISH[room.spec.type](f, room, ctx) and _room_connected(space, f.objects, cfg.agent_radius):
+        if not _FURNISH[room.spec.type](f, room, ctx):
+            continue
+        if cfg.clutter > 0 and not minimal:
+            _clutter(f, int(rng.poisson(cfg.clutter)))
+        if _room_connected(space, f.objects, cfg.agent_radius):
             return f.objects
     return None
 

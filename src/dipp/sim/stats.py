@@ -39,9 +39,36 @@ def _scenes(items: Iterable[str | os.PathLike | Scene]) -> Iterable[Scene]:
             yield load_scene(path)  # SceneError names the file and the field
 
 
+# Gibson's ObjectNav scenes, per floor: from the scene metadata (data.json) in the source package of
+# `gibson` 1.0.3 on PyPI, the 25 train and 5 val scenes of Habitat's ObjectNav split. Area in m²,
+# rooms per floor. The targets the procedural houses (ProcgenConfig's defaults) are matched to.
+GIBSON: dict[str, dict[str, dict[str, float]]] = {
+    "train": {"area_m2": {"p10": 58.0, "median": 136.0, "p90": 270.0, "max": 435.0},
+              "rooms": {"p10": 3.3, "median": 5.0, "p90": 7.0}},
+    "val": {"area_m2": {"p10": 43.0, "median": 111.0, "p90": 192.0},
+            "rooms": {"median": 5.3}},
+}
+QUANTILES = ("p10", "median", "p90", "max")
+
+
 def _summary(values: list[float]) -> dict[str, float]:
     a = np.asarray(values, dtype=float)
-    return {"min": float(a.min()), "median": float(np.median(a)), "mean": float(a.mean()), "max": float(a.max())}
+    return {"min": float(a.min()), "p10": float(np.quantile(a, 0.1)), "median": float(np.median(a)),
+            "mean": float(a.mean()), "p90": float(np.quantile(a, 0.9)), "max": float(a.max())}
+
+
+def gibson_table(stats: dict[str, Any]) -> list[str]:
+    """Area and room quantiles of a scene set beside Gibson's (``GIBSON``)."""
+    out = [f"{'beside Gibson (per floor)':<27}" + "".join(f"{q:>9}" for q in QUANTILES)]
+    for label, ours, key in (("area m², these scenes", stats["area_m2"], "area_m2"),
+                             ("rooms, these scenes", stats["rooms_per_house"], "rooms")):
+        out.append(f"{label:<27}" + "".join(f"{ours[q]:>9.1f}" for q in QUANTILES))
+        for split in ("train", "val"):
+            ref = GIBSON[split][key]
+            out.append(f"{'  Gibson ' + split:<27}" + "".join(f"{ref[q]:>9.1f}" if q in ref else f"{'-':>9}"
+                                                              for q in QUANTILES))
+    out.append("(rooms here count hallways; Gibson: ObjectNav train 25 / val 5 scenes, gibson 1.0.3 data.json)")
+    return out
 
 
 def is_open_plan(scene: Scene, door) -> bool:
@@ -133,7 +160,8 @@ def format_stats(stats: dict[str, Any]) -> str:
     out.append(f"rooms per house: {mmm(r)}")
     for k, c in r["histogram"].items():
         out.append(f"  {k:>3} rooms  {c:>6}  {bar(c)}")
-    out.append(f"area (m²): {mmm(stats['area_m2'])}")
+    out.append(f"area (m²): {mmm(stats['area_m2'])}, p10 {stats['area_m2']['p10']:.1f}, "
+               f"p90 {stats['area_m2']['p90']:.1f}")
     out.append(f"extent (m, walls included): {mmm(stats['extent_m'])}")
     d = stats["doors_per_house"]
     out.append(f"doors per house: mean {d['mean']:.1f} ({100 * d['open_plan_fraction']:.0f}% open-plan)")
@@ -159,4 +187,6 @@ def format_stats(stats: dict[str, Any]) -> str:
     out.append("distinct goal categories per house:")
     for k, c in stats["goals_per_house"].items():
         out.append(f"  {k} of {len(GOAL_CATEGORIES)}  {c:>6}  {bar(c)}")
+    out.append("")
+    out += gibson_table(stats)
     return "\n".join(out)
