@@ -80,11 +80,11 @@ class PerceptionConfig:
     # Temporal flicker: each instance keeps its detection draw from frame to frame and redraws it
     # with this probability per frame (1: independent frames; the per-frame recall is unchanged)
     redraw_prob: float = 0.35
-    # Look-alike confusion among goal categories (chair / couch / bed), per detected instance
-    confusion_prob: float = 0.06
-    # False positives: a visible look-alike that is no goal (a tv cabinet or an oven as a tv, a sink
-    # as a toilet, a vase as a plant, ...; see LOOKALIKES) is labelled as that goal with this
-    # probability, drawn as the detections are (kept, redrawn at redraw_prob)
+    # Look-alike confusion among goal categories (chair / couch / bed): per instance and episode
+    confusion_prob: float = 0.03
+    # False positives: a look-alike that is no goal (a tv cabinet or an oven as a tv, a sink as a
+    # toilet, a vase as a plant, ...; see dipp.sim.perception.LOOKALIKES) is, per instance and
+    # episode, taken for that goal with this probability
     false_positive_prob: float = 0.03
     fp_min_pixels: int = 30  # a look-alike needs this many pixels (at 160 x 120) to be mistaken at all
     # Masks: each detection's mask grows (bleeds into its surroundings) or shrinks at its edge by

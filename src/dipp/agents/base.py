@@ -145,6 +145,7 @@ class MapAgent:
         with self.stage("mapping"):
             smap = self.mapper.update(observation["depth"], observation["semantic"], pose)
         self.trajectory.append((float(pose[0]), float(pose[1])))
+        self.after_mapping(smap, pose)
         goal_cells = smap.category(self.goal_category).astype(bool)
         if goal_cells.any():
             # The goal is on the map: go to it and stop in its success zone (every agent alike).
@@ -190,6 +191,9 @@ class MapAgent:
     # ---------------------------------------------------------------------------------- for subclasses
     def on_reset(self) -> None:
         pass
+
+    def after_mapping(self, smap: SemanticMap, pose: np.ndarray) -> None:
+        """Called every step after the map update."""
 
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation: dict[str, Any]):
         """Where to go while the goal is not on the map: world (x, y) or a bool mask on the map grid."""

@@ -339,6 +339,10 @@ class DippAgent(MapAgent):
         return TopoGraph(self.graph_cfg, scene=Path(self.episode.scene_id).stem)
 
     # ------------------------------------------------------------------------------------ deciding
+    def after_mapping(self, smap: SemanticMap, pose: np.ndarray) -> None:
+        with self.stage("window"):  # the model's window follows the agent (a no-op on a 24 m map)
+            self.window.update(smap.data, pose[:2])
+
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation: dict[str, Any]):
         self.since_replan += 1
         if self._replan_now or should_replan(self.since_replan, self._reached, self.cfg.planner,
@@ -355,7 +359,6 @@ class DippAgent(MapAgent):
         radius = self.cfg.sim.task.agent_radius
         with self.stage("graph"):
             trav = Traversability.from_map(smap.data, self.spec, radius)
-            self.window.update(smap.data, pose[:2])
             wmap = smap if self.window.whole else SemanticMap(self.window.crop(smap.data), self.window.spec,
                                                               smap.trail)
         with self.stage("sampling"):

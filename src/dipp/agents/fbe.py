@@ -33,6 +33,7 @@ from dipp.graph.candidates import dilate
 from dipp.mapping.frontier import frontier_mask
 from dipp.mapping.mapper import SemanticMap
 from dipp.sim.geodesic import geodesic_distance
+from dipp.sim.grid import GridSpec
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 
@@ -103,8 +104,24 @@ def nearest_frontier(smap: SemanticMap, pose: np.ndarray, agent_radius: float, m
     groups (8-connected) of at least ``min_cells``, at least ``min_distance`` away and farther than
     ``exclude_radius`` from every point of ``exclude`` (world (x, y)); None when none is reachable."""
     spec = smap.spec
+    agent = spec.world_to_cell(pose[:2])
+    if not spec.contains_cell(agent):
+        raise ValueError(f"nearest_frontier: the agent at {tuple(np.round(pose[:2], 2))} is outside the map")
     obstacle = smap.data[CH_OBSTACLE] > 0
     explored = smap.data[CH_EXPLORED] > 0
+    # Work on the box of what is mapped (and the agent), with a margin: frontiers, free space and
+    # distances all lie inside it, so the answer is the whole map's, at the cost of the mapped area.
+    seen = explored | obstacle
+    rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+    if len(rows):
+        pad = 6
+        r0, r1 = max(min(rows[0], agent[0]) - pad, 0), min(max(rows[-1], agent[0]) + pad + 1, spec.shape[0])
+        c0, c1 = max(min(cols[0], agent[1]) - pad, 0), min(max(cols[-1], agent[1]) + pad + 1, spec.shape[1])
+        if (r1 - r0, c1 - c0) != tuple(spec.shape):
+            obstacle, explored = obstacle[r0:r1, c0:c1], explored[r0:r1, c0:c1]
+            spec = GridSpec((spec.origin[0] + c0 * spec.resolution, spec.origin[1] + r0 * spec.resolution),
+                            spec.resolution, (r1 - r0, c1 - c0))
+            agent = np.array([agent[0] - r0, agent[1] - c0])
     frontier = frontier_mask(explored, obstacle)
     if min_cells > 1 and frontier.any():
         labels, n = ndimage.label(frontier, structure=_EIGHT)
@@ -113,9 +130,6 @@ def nearest_frontier(smap: SemanticMap, pose: np.ndarray, agent_radius: float, m
     if not frontier.any():
         return None
     free = explored & ~dilate(obstacle, agent_radius, spec.resolution)
-    agent = spec.world_to_cell(pose[:2])
-    if not spec.contains_cell(agent):
-        raise ValueError(f"nearest_frontier: the agent at {tuple(np.round(pose[:2], 2))} is outside the map")
     # the agent's own surroundings are passable even where a mapping artefact grows an obstacle onto it
     r = int(math.ceil(clear_radius_m / spec.resolution))
     rr, cc = np.mgrid[-r:r + 1, -r:r + 1]

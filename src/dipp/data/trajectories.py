@@ -15,14 +15,17 @@ The driver is privileged: it steers with the ground-truth navigable grid and geo
 Both use ``dipp.sim.demo.greedy_action`` (the env's discrete actions descending a distance field).
 Starts are drawn, as ``dipp.sim.episodes`` draws episode starts, where the whole reachable house
 fits in the agent's map centred on the start (when such a start exists); the driver never leaves
-that map.
+that map. In a house that fits from no start (one wider than the 24 m map), the agent's map is
+made larger, just enough to hold the house from the start (``map_size_for``), and a snapshot is
+the model's 24 m window of it, placed as a DIPP agent places it (``dipp.mapping.window``): the
+pair is what the model would be handed at that moment, and no trajectory leaves its map.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -30,6 +33,7 @@ from scipy import ndimage
 from dipp.categories import CH_EXPLORED, GOAL_CATEGORIES
 from dipp.config import DataConfig
 from dipp.mapping import SemanticMap, SemanticMapper, frontier_clusters, frontier_mask
+from dipp.mapping.window import STEP_CELLS, MapWindow
 from dipp.sim.demo import greedy_action
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode
@@ -48,7 +52,7 @@ class Snapshot:
     """The agent's map after ``step`` actions of one trajectory."""
 
     step: int
-    map: SemanticMap  # a copy: (19, 480, 480) uint8 in its GridSpec centred on the start
+    map: SemanticMap  # a copy: (19, 480, 480) uint8 in its GridSpec (centred on the start, or the model's window)
     pose: np.ndarray  # (3,) true world pose (x, y, yaw)
     pose_estimate: np.ndarray  # (3,) the pose the agent (and its mapper) believes; = pose without odometry noise
     kind: str  # FRONTIER or RANDOM_GOALS
@@ -82,6 +86,23 @@ def choose_start(world: World, rng: np.random.Generator, map_size_cells: int) ->
     return float(x), float(y), float(rng.uniform(-math.pi, math.pi))
 
 
+def map_size_for(world: World, start_xy: tuple[float, float], size_cells: int) -> int:
+    """The agent map for a trajectory from ``start_xy``: ``size_cells`` when the largest navigable
+    component fits in it centred on the start (as ``choose_start`` checks), else the smallest size
+    the model window can sit in (``check_map_size``) that holds the component with the driver's
+    margin to spare."""
+    reach = largest_component(world.grids.navigable)
+    cells = np.argwhere(reach)
+    lo, hi = cells.min(axis=0), cells.max(axis=0)
+    rc = world.grids.spec.world_to_cell(start_xy)
+    half = size_cells // 2 - 2
+    if np.all(rc - lo <= half) and np.all(hi - rc <= half - 1):
+        return size_cells
+    need = int(max(np.max(rc - lo), np.max(hi - rc))) + 3 + int(math.ceil(_WINDOW_MARGIN / world.grids.spec.resolution))
+    step = 2 * STEP_CELLS
+    return size_cells + step * max(1, -(-(2 * need - size_cells) // step))
+
+
 def drivable_region(world: World, map_spec: GridSpec, start_xy: tuple[float, float]) -> np.ndarray:
     """Navigable cells of the scene grid that the driver may use: inside the agent's map (less a
     margin) and connected to the start within it."""
@@ -113,9 +134,12 @@ def run_trajectory(world: World, env: ObjectNavEnv, kind: str, steps: Sequence[i
     if env.world is not world:
         raise ValueError("env must be an ObjectNavEnv over the same world")
     x, y, yaw = choose_start(world, rng, cfg.sim.grid.map_size_cells)
-    mapper = SemanticMapper(cfg.sim.sensor, cfg.sim.grid, cfg.mapper)
+    size = map_size_for(world, (x, y), cfg.sim.grid.map_size_cells)
+    grid = cfg.sim.grid if size == cfg.sim.grid.map_size_cells else replace(cfg.sim.grid, map_size_cells=size)
+    mapper = SemanticMapper(cfg.sim.sensor, grid, cfg.mapper)
     mapper.reset((x, y))
     smap = mapper.map
+    window = MapWindow(smap.spec, cfg.sim.grid.map_size_cells)
     region = drivable_region(world, smap.spec, (x, y))
     episode = Episode(episode_id, world.name, (x, y), yaw, _any_category(world), 0.0)
     obs, info = env.reset(seed=int(rng.integers(2**31)), options={"episode": episode})
@@ -127,8 +151,12 @@ def run_trajectory(world: World, env: ObjectNavEnv, kind: str, steps: Sequence[i
         obs, _, _, _, info = env.step(action)
         mapper.update(obs["depth"], obs["semantic"], obs["pose"])
         if step in wanted:
-            yield Snapshot(step, smap.copy(), info["world_pose"].copy(), np.asarray(obs["pose"], dtype=np.float64),
-                           kind)
+            if window.whole:
+                snap = smap.copy()
+            else:
+                window.update(smap.data, obs["pose"][:2])
+                snap = SemanticMap(window.crop(smap.data).copy(), window.spec, list(smap.trail), smap.dropped_points)
+            yield Snapshot(step, snap, info["world_pose"].copy(), np.asarray(obs["pose"], dtype=np.float64), kind)
 
 
 # ----------------------------------------------------------------------------------- internals

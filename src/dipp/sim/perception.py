@@ -11,12 +11,14 @@ docs/perception.md for the numbers and why they were chosen):
 - temporal flicker: each instance keeps its detection draw from frame to frame and redraws it with
   ``redraw_prob`` per frame, so detections come and go over a few frames while the per-frame recall
   stays the formula's;
-- confusion between look-alike goals (chair, couch, bed): a detected one is labelled as another of
-  the three with ``confusion_prob``;
+- confusion between look-alike goals (chair, couch, bed): with ``confusion_prob`` an instance is,
+  for the whole episode, taken for another of the three (drawn once, when it is first seen: a
+  detector that mistakes a piece from its appearance does so from every view);
 - false positives on non-goal objects that look like a goal (``LOOKALIKES``: a tv cabinet, a
   dresser or an oven as a tv, a sink, a bathtub or a washing machine as a toilet, a vase as a
-  potted plant, a desk or a nightstand as a chair), with ``false_positive_prob`` per visible
-  look-alike of at least ``fp_min_pixels`` pixels, drawn and kept as the detections are;
+  potted plant, a desk or a nightstand as a chair): with ``false_positive_prob`` a look-alike is,
+  for the whole episode, mistaken for that goal (drawn once, when first seen), and reported as it
+  whenever its detection draw passes and it shows at least ``fp_min_pixels`` pixels;
 - masks that bleed or shrink: each detection's mask grows into its surroundings (pixels of no
   other detection) or shrinks at its edge by ``mask_edge_px`` pixels, either with p 0.5 per frame.
 
@@ -68,7 +70,7 @@ class Detector:
                                     for k in kinds], dtype=np.int16)
         n = len(kinds)
         self._u = np.full(n, np.nan)  # persistent detection draw per instance (nan: not seen yet)
-        self._v = np.zeros(n)  # persistent confusion draw
+        self._v = np.full(n, np.nan)  # the episode's confusion / false-positive draw per instance
 
     def apply(self, semantic: np.ndarray, instance: np.ndarray, depth: np.ndarray) -> np.ndarray:
         """The detector's semantic image for one frame (int16, -1 where nothing is reported)."""
@@ -84,9 +86,10 @@ class Detector:
         pixels = counts[ids]
         mean_depth = np.bincount(instance.ravel() + 1, weights=depth.ravel().astype(float))[1:][ids] / pixels
         # flicker: redraw the persistent draws of new instances and of a redraw_prob share of the rest
+        new = np.isnan(self._v[ids])
+        self._v[ids[new]] = rng.random(int(new.sum()))
         redraw = np.isnan(self._u[ids]) | (rng.random(len(ids)) < cfg.redraw_prob)
         self._u[ids[redraw]] = rng.random(int(redraw.sum()))
-        self._v[ids[redraw]] = rng.random(int(redraw.sum()))
         u, v = self._u[ids], self._v[ids]
         cat, look = self._category[ids], self._lookalike[ids]
         label = np.full(len(ids), NO_CATEGORY, np.int16)
@@ -98,8 +101,8 @@ class Detector:
             pos = np.searchsorted(_CONFUSABLE_IDX, cat[conf])  # _CONFUSABLE_IDX is increasing
             step = 1 + (v[conf] < cfg.confusion_prob / 2)  # which of the other two, from the same draw
             label[conf] = _CONFUSABLE_IDX[(pos + step) % len(_CONFUSABLE_IDX)]
-        # false positives on look-alikes (the draw's upper end, independent of the recall's lower end)
-        fp = (look >= 0) & (pixels >= cfg.fp_min_pixels) & (u > 1.0 - cfg.false_positive_prob)
+        # false positives: mistaken look-alikes, reported when their detection draw passes
+        fp = (look >= 0) & (pixels >= cfg.fp_min_pixels) & (v < cfg.false_positive_prob) & (u < cfg.recall_max)
         label[fp] = look[fp]
         lut = np.full(int(ids[-1]) + 2, NO_CATEGORY, np.int16)  # last entry: instance -1
         lut[ids] = label
