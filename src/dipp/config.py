@@ -415,6 +415,7 @@ class ProcgenConfig:
     wings_p: float = 0.5  # a second private wing beyond the public zone (H, T, U footprints), >= 4 private rooms
     loop_door_p: float = 0.3  # per touching room pair left without a door: a second way round (loops)
     clutter: float = 1.0  # mean extra pieces per room (cabinets, shelves, boxes) that narrow its free space
+    chair_keeps_doors: bool = True  # a desk's chair also keeps out of door fronts (v1: only of other pieces)
 
     def __post_init__(self) -> None:
         if not 3 <= self.min_rooms <= self.max_rooms:
@@ -452,7 +453,8 @@ class ProcgenConfig:
         97 m², p90 114), rectangles with a corridor, no loops or clutter."""
         return cls(max_rooms=12, max_area=250.0, max_extent=24.0, size_scale=(0.85, 1.5), scale_tail_p=0.0,
                    scale_tail=(1.5, 1.5), bedroom_probs=(0.05, 0.20, 0.30, 0.25, 0.14, 0.06), side_depth=(3.0, 4.2),
-                   room_limit_scale=1.0, wings_p=0.0, loop_door_p=0.0, clutter=0.0, furniture_density=1.0)
+                   room_limit_scale=1.0, wings_p=0.0, loop_door_p=0.0, clutter=0.0, furniture_density=1.0,
+                   chair_keeps_doors=False)
 
     @classmethod
     def preset(cls, name: str) -> ProcgenConfig:

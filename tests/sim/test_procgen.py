@@ -30,7 +30,9 @@ N_HOUSES = 50  # the statistical checks; the per-house geometric checks use the 
 
 @pytest.fixture(scope="module")
 def houses():
-    return [generate_house(s) for s in range(N_HOUSES)]
+    """Houses of the v1 preset, whose priors the module docstring documents (the Gibson-matched
+    defaults are checked below and in tests/sim/test_benchmark.py)."""
+    return [generate_house(s, ProcgenConfig.v1()) for s in range(N_HOUSES)]
 
 
 def _room_objects(scene, room):
@@ -43,10 +45,11 @@ def test_houses_are_valid_and_within_limits(houses):
         validate_scene(h, h.name)
         assert h.name == scene_name(seed) == f"proc-{seed:06d}"
         scene_from_dict(scene_to_dict(h))  # what is saved loads back
-        assert 3 <= len(h.rooms) <= 12
-        assert 40.0 <= h.area() <= 250.0
+        cfg = ProcgenConfig.v1()
+        assert cfg.min_rooms <= len(h.rooms) <= cfg.max_rooms
+        assert cfg.min_area <= h.area() <= cfg.max_area
         xmin, ymin, xmax, ymax = h.bounds()
-        assert max(xmax - xmin, ymax - ymin) <= 24.0 + 1e-9
+        assert max(xmax - xmin, ymax - ymin) <= cfg.max_extent + 1e-9
         assert {r.type for r in h.rooms} >= {"living_room", "kitchen", "bathroom"}
 
 
@@ -83,7 +86,7 @@ def test_furniture_keeps_door_fronts_free(houses):
 # -------------------------------------------------------------------------------- determinism
 def test_same_seed_gives_the_same_file(houses, tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
-    save_scene(generate_house(7), a)
+    save_scene(generate_house(7, ProcgenConfig.v1()), a)
     save_scene(houses[7], b)  # made earlier in another order: the seed alone decides
     assert a.read_bytes() == b.read_bytes()
     assert load_scene(a).extras["generator"]["seed"] == 7
@@ -240,3 +243,42 @@ def test_sets_from_different_seeds_share_no_house():
     train = {house_seed(0, i) for i in range(2000)}
     val = {house_seed(1000, i) for i in range(2000)}
     assert len(train) == 2000 and not train & val
+
+
+def test_the_v1_preset_is_val_v1s_distribution_and_records_as_before():
+    from dipp.sim.benchmark import SHIPPED
+    from dipp.sim.procgen import recorded_config
+
+    assert "size_scale" not in recorded_config(ProcgenConfig.v1())
+    assert recorded_config(ProcgenConfig())["wings_p"] == ProcgenConfig().wings_p
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as d:
+        p = generate_scenes(d, 2, 1000, ProcgenConfig.v1(), progress=False)[1]
+        assert Path(p).read_bytes() == (SHIPPED / "scenes" / Path(p).name).read_bytes()
+
+
+def test_gibson_houses_have_wings_loops_and_clutter():
+    import networkx as nx
+
+    layouts, loops, extents = set(), 0, []
+    for i in range(12):
+        sc = generate_house(house_seed(2000, i), ProcgenConfig())
+        layouts.add(sc.extras["generator"]["layout"])
+        g = nx.MultiGraph([d.rooms for d in sc.doors])
+        loops += len(nx.cycle_basis(nx.Graph(g))) > 0
+        x0, y0, x1, y1 = sc.bounds()
+        extents.append(max(x1 - x0, y1 - y0))
+        validate_scene(sc, sc.name)
+        g = scene_grids(sc)
+        assert ndimage.label(g.navigable, structure=np.ones((3, 3)))[1] == 1
+        cfg = ProcgenConfig()
+        assert cfg.min_area <= sc.area() <= cfg.max_area and max(x1 - x0, y1 - y0) <= cfg.max_extent + 1e-9
+        floor = [o.footprint for o in sc.objects if o.elevation == 0]
+        for d in sc.doors:  # door fronts stay free, loop doors included
+            zone = door_gap(sc, d).buffer(0.6, cap_style="flat")
+            assert all(fp.intersection(zone).area < 1e-6 for fp in floor), f"{sc.name}: furniture in front of {d}"
+    assert "wings" in layouts and loops >= 2 and max(extents) > 24.0
+    v1 = [generate_house(house_seed(2000, i), ProcgenConfig.v1()) for i in range(6)]
+    assert all(s.extras["generator"]["layout"] != "wings" for s in v1)

@@ -4,7 +4,7 @@ import pytest
 
 from dipp.sim.procgen import generate_house
 from dipp.sim.scene import SceneError, load_scene, save_scene, scene_from_dict
-from dipp.sim.stats import format_stats, is_open_plan, scene_stats
+from dipp.sim.stats import GIBSON, format_stats, gibson_table, is_open_plan, scene_stats
 from tests.conftest import box_room_dict
 
 
@@ -93,3 +93,19 @@ def test_bad_input_is_refused(tmp_path):
     (tmp_path / "bad.json").write_text('{"format": "dipp-scene/1"}')
     with pytest.raises(SceneError, match="bad.json: name"):
         scene_stats(tmp_path)
+
+
+def test_quantiles_and_the_gibson_table_on_a_fixed_set():
+    """Five box houses of 10, 20, 30, 40 and 100 m²: p10 and p90 interpolate linearly (numpy's rule)."""
+    boxes = [scene_from_dict(box_room_dict(w, 2.0)) for w in (5.0, 10.0, 15.0, 20.0, 50.0)]
+    s = scene_stats(boxes)
+    a = s["area_m2"]
+    assert (a["min"], a["median"], a["max"]) == pytest.approx((10.0, 30.0, 100.0))
+    assert a["p10"] == pytest.approx(14.0) and a["p90"] == pytest.approx(76.0)
+    assert s["rooms_per_house"]["p90"] == pytest.approx(1.0)
+    lines = gibson_table(s)
+    ours = next(line for line in lines if line.startswith("area m², these scenes")).split()[-4:]
+    assert ours == ["14.0", "30.0", "76.0", "100.0"]
+    train = next(line for line in lines if line.strip().startswith("Gibson train")).split()[-4:]
+    assert [float(v) for v in train] == [GIBSON["train"]["area_m2"][q] for q in ("p10", "median", "p90", "max")]
+    assert "beside Gibson" in format_stats(s)

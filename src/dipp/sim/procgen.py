@@ -204,7 +204,7 @@ def recorded_config(cfg: ProcgenConfig) -> dict:
 
 
 _DISTRIBUTION_FIELDS = ("size_scale", "scale_tail_p", "scale_tail", "bedroom_probs", "side_depth", "room_limit_scale",
-                        "wings_p", "loop_door_p", "clutter")
+                        "wings_p", "loop_door_p", "clutter", "chair_keeps_doors")
 
 
 def scene_name(seed: int) -> str:
@@ -1158,6 +1158,11 @@ def _desk_with_chair(f: _Furnisher) -> bool:
         return False
     desk, side, _ = placed
     b = _centred_across(_front_box(_obj_box(desk), side, cd, offset=0.03), side, cw)
+    if f.chair_keeps_doors and any(_overlap(b, k) for k in f.keep[:f.n_door_zones]):
+        f.objects.pop()  # no desk without its chair
+        f.boxes.pop()
+        f.keep.pop()
+        return False
     fx, fy = _FRONT[side]
     f.add("chair", b, _yaw_facing(-fx, -fy), cw, cd, ch)  # inside the desk's kept strip, facing it
     f.put_on(desk, f.pick({"book": 0.6, "cup": 0.35, "clock": 0.15, "bottle": 0.2, "vase": 0.1}, 3))
@@ -1539,6 +1544,7 @@ def _furnish_room(rng: np.random.Generator, plan: _Plan, index: int, keep: list[
     keep = [z for z in keep if _overlap(z, region)]
     for _ in range(8):
         f = _Furnisher(interiors, keep, rng, cfg.furniture_density, minimal, cfg.wall_height)
+        f.chair_keeps_doors, f.n_door_zones = cfg.chair_keeps_doors, len(keep)
         if not _FURNISH[room.spec.type](f, room, ctx):
             continue
         if cfg.clutter > 0 and not minimal:
