@@ -308,11 +308,11 @@ def reproduce(
     out: Annotated[Path, typer.Option(help="folder for everything the run makes")] = Path("runs/reproduce"),
     preset: Annotated[str, typer.Option(help="cpu (this 2-core machine) or paper (GPUs)")] = "cpu",
     per_category: Annotated[int | None, typer.Option(
-        min=1, help="evaluate the first K episodes of each goal (default: all 216 of val-v1)")] = None,
+        min=1, help="evaluate the first K episodes of each goal (default: all 360 of val-v2)")] = None,
     workers: Annotated[int, typer.Option(min=1, help="processes for the dataset and the evaluations")] = 2,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="print the commands only")] = False,
 ) -> None:
-    """Scenes, training set, both curricula, every agent on val-v1 and the report; rerun to continue."""
+    """Scenes, training set, both curricula, every agent on val-v2 and the report; rerun to continue."""
     from dipp.reproduce import reproduce as run
 
     report = run(out, preset, per_category, workers, dry_run, echo=typer.echo)

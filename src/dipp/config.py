@@ -81,11 +81,11 @@ class PerceptionConfig:
     # with this probability per frame (1: independent frames; the per-frame recall is unchanged)
     redraw_prob: float = 0.35
     # Look-alike confusion among goal categories (chair / couch / bed): per instance and episode
-    confusion_prob: float = 0.03
+    confusion_prob: float = 0.02
     # False positives: a look-alike that is no goal (a tv cabinet or an oven as a tv, a sink as a
     # toilet, a vase as a plant, ...; see dipp.sim.perception.LOOKALIKES) is, per instance and
     # episode, taken for that goal with this probability
-    false_positive_prob: float = 0.03
+    false_positive_prob: float = 0.02
     fp_min_pixels: int = 30  # a look-alike needs this many pixels (at 160 x 120) to be mistaken at all
     # Masks: each detection's mask grows (bleeds into its surroundings) or shrinks at its edge by
     # mask_edge_px pixels, either with p 0.5

@@ -4,8 +4,9 @@ commands run one after the other (issue 7, item 5).
     dipp reproduce --preset cpu --out runs/repro [--per-category K] [--workers W] [--dry-run]
 
 Steps: training houses -> training set -> Topo-Diff with the two-stage curriculum and the
-"Only Stage 2" ablation -> the sampler benchmark (Fig. 4) -> every agent on the shipped val-v1
-benchmark (Tables I-III and the Node Recall baselines) -> ``REPORT.md``. Every command resumes where
+"Only Stage 2" ablation -> the sampler benchmark (Fig. 4) -> every agent on the shipped val-v2
+benchmark (Gibson-sized houses, the detector model; Tables I-III and the Node Recall baselines) ->
+``REPORT.md``. Every command resumes where
 it stopped (scenes and shards that exist are kept, training continues from its last checkpoint,
 evaluation skips finished episodes), and a step whose marker ``.done/<step>`` exists is skipped, so
 rerunning the same command after a kill continues the run. ``--dry-run`` prints the commands.
@@ -23,14 +24,16 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from dipp.sim.benchmark import SHIPPED
+from dipp.sim.benchmark import shipped
+
+DEFAULT_BENCHMARK = shipped("v2")
 
 
 @dataclass(frozen=True)
 class ReproducePreset:
     """Sizes of one reproduce run; the model and curriculum come from ``dipp train --preset``."""
 
-    train_houses: int  # training houses (seed 0; the benchmark's houses use seed 1000)
+    train_houses: int  # training houses (seed 0, the Gibson-matched generator; the benchmarks' use 1000 and 2000)
     samples: int  # training pairs (train + val splits of the training houses)
     epochs_scale: float  # both stages' epochs x this (1.0 = the paper's 200 + 150, Sec. V-C)
     sampling_pairs: int  # val pairs of the sampler benchmark
@@ -50,7 +53,7 @@ FUSION_ALPHAS = (0.0, 0.3, 0.5, 0.7)  # Table II's sweep (Sec. V-D-2a)
 
 
 def plan(out: Path, preset: str = "cpu", per_category: int | None = None, workers: int = 2,
-         benchmark: Path = SHIPPED) -> list[tuple[str, list[str]]]:
+         benchmark: Path = DEFAULT_BENCHMARK) -> list[tuple[str, list[str]]]:
     """The (step name, argv) list of a reproduce run into ``out``."""
     p = ReproducePreset.named(preset)
     scenes, data = out / "scenes-train", out / "dataset"

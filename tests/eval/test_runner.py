@@ -245,3 +245,19 @@ def test_per_category_takes_a_balanced_subset(flat, tmp_path):
     s = evaluate("fbe", path, tmp_path / "out", per_category=2, progress=False, max_steps=MAX_STEPS)
     assert s["n"] == 3 and s["complete"]
     assert [r["id"] for r in load_records(tmp_path / "out" / "episodes.jsonl")] == ["t0", "b0", "t1"]
+
+
+def test_val_v2_runs_with_its_detector_and_its_map_unless_told_not_to(tmp_path):
+    from dipp.sim.benchmark import shipped
+
+    demo = shipped("v2") / "demo.json.gz"
+    on = evaluate("fbe", demo, tmp_path / "on", limit=1, progress=False, max_steps=4)
+    assert on["settings"]["perception"] == "detector" and on["settings"]["odometry_noise"] is False
+    assert on["settings"]["map_size_cells"] == 1200 and on["n_errors"] == 0
+    off = evaluate("fbe", demo, tmp_path / "off", limit=1, progress=False, max_steps=4, benchmark_noise=False)
+    assert off["settings"]["perception"] is None and off["n_errors"] == 0
+    with pytest.raises(ValueError, match="different settings"):  # one folder never mixes the two
+        evaluate("fbe", demo, tmp_path / "on", limit=1, progress=False, max_steps=4, benchmark_noise=False)
+    # a run on the noise-free benchmark records none of it, as before
+    v1 = evaluate("fbe", shipped("v1") / "demo.json.gz", tmp_path / "v1", limit=1, progress=False, max_steps=2)
+    assert "perception" not in v1["settings"] and "map_size_cells" not in v1["settings"]

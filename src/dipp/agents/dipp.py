@@ -44,11 +44,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from dipp.agents.base import AgentConfig, MapAgent
+from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import DiffusionConfig, GraphConfig, ModelConfig, PotentialsConfig
 from dipp.graph.candidates import Traversability, extract_candidates
 from dipp.graph.topograph import TopoGraph
 from dipp.mapping.mapper import SemanticMap
-from dipp.mapping.window import MapWindow
+from dipp.mapping.window import STEP_CELLS, MapWindow
 from dipp.planning.fmm_local import LocalPlan
 from dipp.planning.hierarchical import HierarchicalPlanner, goal_location, should_replan
 from dipp.planning.reactive import ReactivePlanner
@@ -58,6 +59,7 @@ from dipp.sim.geodesic import geodesic_distance
 from dipp.sim.grid import GridSpec, transfer
 
 MODES = ("hier", "fusion")
+PLAN_MARGIN_M = 3.0  # on a map larger than the model's window, the planners' box reaches this beyond the mapped part
 SAME_TARGET_M = 0.5  # a new target this close to the old one continues its progress tracking
 
 
@@ -358,7 +360,11 @@ class DippAgent(MapAgent):
         self._reached = self._replan_now = False
         radius = self.cfg.sim.task.agent_radius
         with self.stage("graph"):
-            trav = Traversability.from_map(smap.data, self.spec, radius)
+            r0, r1, c0, c1 = box = self._planning_box(smap.data)
+            box_spec = self.spec if box == (0, self.spec.shape[0], 0, self.spec.shape[1]) else GridSpec(
+                (round(self.spec.origin[0] + c0 * self.spec.resolution, 9),
+                 round(self.spec.origin[1] + r0 * self.spec.resolution, 9)), self.spec.resolution, (r1 - r0, c1 - c0))
+            trav = Traversability.from_map(smap.data[:, r0:r1, c0:c1], box_spec, radius)
             wmap = smap if self.window.whole else SemanticMap(self.window.crop(smap.data), self.window.spec,
                                                               smap.trail)
         with self.stage("sampling"):
@@ -366,8 +372,8 @@ class DippAgent(MapAgent):
         self.last_potentials = pots
         with self.stage("graph"):
             u_topo, u_spec = pots.u_topo, pots.spec
-            if not self.window.whole:  # the window's field onto the map's work grid (0 outside the window)
-                u_topo, u_spec = self._on_map(u_topo, u_spec)
+            if not self.window.whole:  # the window's field onto the work grid (0 outside the window)
+                u_topo, u_spec = self._on_map(u_topo, u_spec, trav.spec, (r0, c0))
             cands = extract_candidates(u_topo, u_spec, trav, self.graph_cfg, existing_xy=self.graph.positions)
             self.last_update = self.graph.update(cands, trav)
         with self.stage("planning"):
@@ -415,16 +421,36 @@ class DippAgent(MapAgent):
                 return int(nid)
         return None
 
-    def _on_map(self, u: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, GridSpec]:
-        """A field on the model window's grid, resampled to the graph's work grid of the whole map
-        (the window's offset is a whole number of work cells), 0 outside the window."""
+    def _planning_box(self, data: np.ndarray) -> tuple[int, int, int, int]:
+        """(r0, r1, c0, c1): the part of the map the graph and the planners work on. The whole map up
+        to the model's 24 m; on a larger one, the box holding the model window, the start-centred
+        24 m square and whatever is mapped, grown by PLAN_MARGIN_M, in whole window steps (so the
+        graph's coarse grids and the window line up). The rest of the map is unknown space."""
+        n = self.spec.shape[0]
+        if self.window.whole:
+            return 0, n, 0, n
+        seen = (data[CH_OBSTACLE] > 0) | (data[CH_EXPLORED] > 0)
+        rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+        (wr, wc), size, home = self.window.offset, self.window.size, self.window.home
+        lo = [min([wr, home] + ([int(rows[0])] if len(rows) else [])),
+              min([wc, home] + ([int(cols[0])] if len(cols) else []))]
+        hi = [max([wr + size, home + size] + ([int(rows[-1]) + 1] if len(rows) else [])),
+              max([wc + size, home + size] + ([int(cols[-1]) + 1] if len(cols) else []))]
+        g = int(math.ceil(PLAN_MARGIN_M / self.spec.resolution))
+        lo = [max(0, (v - g) // STEP_CELLS * STEP_CELLS) for v in lo]
+        hi = [min(n, -(-(v + g) // STEP_CELLS) * STEP_CELLS) for v in hi]
+        return lo[0], hi[0], lo[1], hi[1]
+
+    def _on_map(self, u: np.ndarray, spec: GridSpec, box: GridSpec, box_offset) -> tuple[np.ndarray, GridSpec]:
+        """A field on the model window's grid, resampled to the graph's work grid of the planning box
+        (which holds the window, a whole number of work cells in), 0 outside the window."""
         from dipp.graph.astar import coarse_spec
         from dipp.graph.candidates import resample_field
 
         f = self.graph_cfg.work_downsample
-        work = coarse_spec(self.spec, f)
+        work = coarse_spec(box, f)
         out = np.zeros(work.shape, dtype=np.float32)
-        r, c = (o // f for o in self.window.offset)
+        r, c = ((o - b) // f for o, b in zip(self.window.offset, box_offset))
         part = resample_field(u, spec, coarse_spec(self.window.spec, f))
         out[r:r + part.shape[0], c:c + part.shape[1]] = part[:work.shape[0] - r, :work.shape[1] - c]
         return out, work

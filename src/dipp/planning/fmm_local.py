@@ -33,6 +33,8 @@ cleared.
 Step 3's window is only a speed-up: when the target cannot be reached inside it (the way round
 leaves the window, e.g. through a door behind the agent) the whole map is planned on; only when the
 target cannot be reached there either does the agent settle for the window's cell nearest the goal.
+On a map larger than 24 m (houses wider than the model's window), "the whole map" is the part that
+holds what is mapped, with a margin (``_whole``).
 """
 
 from __future__ import annotations
@@ -46,10 +48,12 @@ from scipy import ndimage
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import PlannerConfig, TaskConfig
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
+from dipp.mapping.window import WINDOW_CELLS  # maps up to the model's 24 m are planned on whole
 from dipp.sim.geodesic import geodesic_distance
 from dipp.sim.grid import GridSpec
 
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
+WHOLE_MARGIN_M = 3.0  # on a larger map, "whole" is the mapped box grown by this much
 
 
 @dataclass(frozen=True)
@@ -128,15 +132,16 @@ class FMMLocalPlanner:
 
         window = self._window(agent, goal_cells, cfg.fmm_window_margin_m)
         dist, trav, reason = self._distance(obstacle, goal_cells, agent, window, zone, explored)
-        if reason != "goal" and window != self._full():
+        whole = self._whole(m, agent, goal_cells) if reason != "goal" else None
+        if reason != "goal" and window != whole:
             # Not reachable inside the window: the way round may leave it (e.g. through a door
             # behind the agent), so plan on the whole map. If the goal cannot be reached there
             # either, keep the window's nearest cell: on the whole map the cell nearest the goal in
             # straight line can lie behind a wall, far away.
-            full = self._distance(obstacle, goal_cells, agent, self._full(), zone, explored,
+            full = self._distance(obstacle, goal_cells, agent, whole, zone, explored,
                                   reach_only=reason != "unreachable")
             if full[2] == "goal" or reason == "unreachable":
-                window = self._full()
+                window = whole
                 dist, trav, reason = full
         if reason != "goal" and self.collision_map.any():
             # Collision marks are where the centre failed to go once, not walls: a few of them in a
@@ -174,6 +179,25 @@ class FMMLocalPlanner:
     # --------------------------------------------------------------------------------- internals
     def _full(self) -> tuple[int, int, int, int]:
         return 0, self.spec.shape[0], 0, self.spec.shape[1]
+
+    def _whole(self, m: np.ndarray, agent, goal_cells: np.ndarray) -> tuple[int, int, int, int]:
+        """What "the whole map" is planned on: all of a map up to the model's 24 m; on a larger one
+        (a house wider than that), the box of what is mapped, the agent and the goal, grown by
+        WHOLE_MARGIN_M and never smaller than the start-centred 24 m square, so a plan costs what the
+        mapped part of the house does (the rest of the map is unknown, which a path can cross only
+        round the outside of the house)."""
+        h, w = self.spec.shape
+        if h <= WINDOW_CELLS and w <= WINDOW_CELLS:
+            return self._full()
+        seen = (m[CH_OBSTACLE] > MAP_THRESHOLD) | (m[CH_EXPLORED] > MAP_THRESHOLD) if m.ndim == 3 else m > 0
+        rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+        hr, hc = (h - WINDOW_CELLS) // 2, (w - WINDOW_CELLS) // 2
+        lo_r = min([hr, agent[0], int(goal_cells[:, 0].min())] + ([rows[0]] if len(rows) else []))
+        hi_r = max([hr + WINDOW_CELLS - 1, agent[0], int(goal_cells[:, 0].max())] + ([rows[-1]] if len(rows) else []))
+        lo_c = min([hc, agent[1], int(goal_cells[:, 1].min())] + ([cols[0]] if len(cols) else []))
+        hi_c = max([hc + WINDOW_CELLS - 1, agent[1], int(goal_cells[:, 1].max())] + ([cols[-1]] if len(cols) else []))
+        g = int(math.ceil(WHOLE_MARGIN_M / self.spec.resolution))
+        return max(0, lo_r - g), min(h, hi_r + g + 1), max(0, lo_c - g), min(w, hi_c + g + 1)
 
     def _obstacles(self, semantic_map: np.ndarray) -> np.ndarray:
         m = np.asarray(semantic_map)

@@ -1,13 +1,23 @@
 """The embedded benchmark: a fixed, versioned val set of held-out procedural houses and ObjectNav
 episodes balanced over the six goal categories (issue 7).
 
-    dipp episodes benchmark --out DIR       (BenchmarkConfig's defaults: val-v1)
+    dipp episodes benchmark --out DIR [--version v1|v2]      (BenchmarkConfig.v1() / .v2())
 
 writes ``DIR/scenes/*.json`` (houses of ``BenchmarkConfig.seed``; training sets use other seeds, so
 no house is shared), ``DIR/episodes.json.gz`` (``per_category`` episodes for each goal, grouped by
 scene), ``DIR/demo.json.gz`` (the first episode of each goal: the bundled demo set) and
 ``DIR/benchmark.json`` (name, config, counts and the files' sha256, so a result can name exactly
-what it ran on). The shipped copy is ``dipp.sim.benchmark.SHIPPED``.
+what it ran on). The shipped copies are ``shipped("v1")`` (``SHIPPED``) and ``shipped("v2")``.
+
+The versions:
+
+- val-v1: 24 houses of the ``v1`` house preset (seed 1000), 216 episodes, a 24 m agent map,
+  ground-truth perception;
+- val-v2: 48 houses of the Gibson-matched preset (seed 2000), 360 episodes, a 60 m agent map
+  (twice the largest house: it holds the house from any start; the DIPP agents hand the model a
+  24 m window of it, ``dipp.mapping.window``), starts from which no instance of the goal is in
+  view whichever way the agent turns (``goal_in_view``), and benchmark settings in the episode
+  files that ``dipp eval`` applies: the detector model (``dipp.sim.perception``), odometry noise off.
 
 Balance: for each goal, the houses that hold it take turns, one episode at a time, until the goal has
 ``per_category`` episodes; every draw has its own seed from (seed, house, goal, turn), so the set does
@@ -33,7 +43,7 @@ from dipp.sim.episodes import Episode, EpisodeError, generate_episodes, save_epi
 from dipp.sim.sensor import Sensor
 
 FORMAT = "dipp-benchmark/1"
-SHIPPED = Path(__file__).resolve().parent.parent / "assets" / "benchmarks" / BenchmarkConfig().name
+SHIPPED = Path(__file__).resolve().parent.parent / "assets" / "benchmarks" / BenchmarkConfig().name  # val-v1
 MAX_MISSES = 20  # consecutive failed draws after which a house is dropped for a goal
 
 
@@ -43,7 +53,7 @@ def goal_in_view(world, sensor: Sensor, xy, category: str, turns: int = 12) -> b
     goal = category_index(category)
     for k in range(turns):
         t, prim = sensor.cast(float(xy[0]), float(xy[1]), 2 * math.pi * k / turns)
-        if np.any((sensor._semantic_lut.take(prim) == goal) & (t < sensor.cfg.max_depth)):
+        if np.any((sensor.categories_of(prim) == goal) & (t < sensor.cfg.max_depth)):
             return True
     return False
 

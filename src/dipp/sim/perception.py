@@ -20,7 +20,8 @@ docs/perception.md for the numbers and why they were chosen):
   for the whole episode, mistaken for that goal (drawn once, when first seen), and reported as it
   whenever its detection draw passes and it shows at least ``fp_min_pixels`` pixels;
 - masks that bleed or shrink: each detection's mask grows into its surroundings (pixels of no
-  other detection) or shrinks at its edge by ``mask_edge_px`` pixels, either with p 0.5 per frame.
+  other detection that lie behind it: the wall or floor beyond its silhouette) or shrinks at its
+  edge by ``mask_edge_px`` pixels, either with p 0.5 per frame.
 
 Pixels of no instance (walls, floor) keep their label; instances the detector misses read -1.
 Every draw comes from the generator given at construction (one per episode), so a seeded episode
@@ -119,9 +120,10 @@ class Detector:
                 keep = (ndimage.maximum_filter(instance, size=size, mode="nearest")
                         == ndimage.minimum_filter(instance, size=size, mode="nearest"))
                 out[shrinking & ~keep] = NO_CATEGORY
-            if grow[:-1].any():  # bleed: the label spreads onto pixels no detection claims
+            if grow[:-1].any():  # bleed: the label spreads onto what is behind the object, unclaimed
                 src = np.where((inst_label >= 0) & grow[instance], inst_label, -1).astype(np.int16)
                 spread = ndimage.maximum_filter(src, size=size, mode="nearest")
-                bleed = (spread >= 0) & (inst_label < 0)
+                near = ndimage.minimum_filter(np.where(src >= 0, depth, np.inf), size=size, mode="nearest")
+                bleed = (spread >= 0) & (inst_label < 0) & (depth >= near)
                 out[bleed] = spread[bleed]
         return out

@@ -4,10 +4,28 @@ furnished by room-type priors, every one a valid ``dipp-scene/1`` scene.
 ``generate_house(seed)`` is a pure function of the seed and the config: the same seed gives the same
 house, byte for byte after ``save_scene``. The scene is named ``proc-<seed>`` (at least 6 digits).
 
+Two distributions, one config (``ProcgenConfig``; ``dipp scenes generate --preset``):
+
+- ``gibson`` (the defaults): matched to the per-floor areas of Gibson's ObjectNav scenes
+  (``dipp.sim.stats.GIBSON``; ``dipp scenes stats`` prints a set beside them). A house scales its
+  room areas by a factor from ``size_scale`` (1.0 = the table below), or with p ``scale_tail_p``
+  from ``scale_tail`` (the long tail of large houses), accepts rooms up to ``room_limit_scale``
+  times the table's maximum, draws bedrooms by ``bedroom_probs`` and private rooms ``side_depth``
+  deep; with p ``wings_p`` a house of four private rooms or more is a ``wings`` layout (below);
+  touching rooms left without a door get one with p ``loop_door_p`` (two ways between rooms); every
+  room gets Poisson(``clutter``) extra pieces (low cabinets and shelves along the walls, boxes
+  standing free) that narrow its free space; optional pieces are ``furniture_density`` = 1.2 times
+  as likely. Houses reach 450 m² and 30 m across. Measured on val-v2's 48 houses: area median
+  135 m², p10 69, p90 220, max 296 (Gibson ObjectNav train: 136, 58, 270, max ~435; val: 111,
+  43, 192).
+- ``v1`` (``ProcgenConfig.v1()``): the distribution of the val-v1 benchmark, which it regenerates
+  byte for byte: the table's sizes scaled by 0.85-1.5, four layouts, no loops or clutter, at most
+  250 m² and 24 m across (val-v1: median 97 m², p90 114).
+
 Floor plan
 ----------
 Walls lie on a 5 cm lattice, so two rooms that touch share their border exactly. A house has a
-*program* (the rooms it needs) and one of four *layouts*, all axis-aligned rectangles (the hallway
+*program* (the rooms it needs) and one of five *layouts*, all axis-aligned rectangles (the hallway
 may be an L):
 
 - ``end``: a private wing (bedrooms, bathrooms, office) on one or both sides of a corridor; the
@@ -20,6 +38,10 @@ may be an L):
   the public zone, opening onto it.
 - ``compact`` (flats without a hallway): the private rooms in a strip along the public zone and
   opening onto it.
+- ``wings`` (gibson preset only): two private wings, each with its own corridor (1.45-1.8 m wide,
+  its only way in), on opposite sides of the public zone, the corridors opening onto it. The zone
+  is 0.7-1.2 times as deep as the deeper wing, and each wing is aligned with a side of the zone or
+  with the other wing, which gives H, T and U footprints.
 
 The public zone is split recursively (a treemap) into its rooms, the living room preferably on the
 side where the hallway arrives. Where the two sides of a corridor differ in length, the shorter
@@ -53,10 +75,11 @@ office         7-11                   5.5-15       2.2 m
 hallway        corridor 1.1-1.5 m wide
 =============  =====================  ===========  ==========
 
-Each house scales all its target areas by one factor drawn from 0.85-1.5 (capped at 95% of the
-accepted maximum), so there are roomy and cramped houses, not only roomy and cramped rooms. Private
-rooms are 3.0-4.2 m deep (measured from the corridor). Program: 0-5 bedrooms
-(p 0.05, 0.20, 0.30, 0.25, 0.14, 0.06); 1 bathroom up to one bedroom, 1-2 with two, 2-3 from three
+In the v1 preset (the gibson preset's values are in ``ProcgenConfig`` and above): each house scales
+all its target areas by one factor drawn from 0.85-1.5 (capped at 95% of the accepted maximum), so
+there are roomy and cramped houses, not only roomy and cramped rooms. Private rooms are 3.0-4.2 m
+deep (measured from the corridor). Program: 0-5 bedrooms (p 0.05, 0.20, 0.30, 0.25, 0.14, 0.06);
+1 bathroom up to one bedroom, 1-2 with two, 2-3 from three
 (the second is the master's ensuite with p 0.6); an office with p 0.15 + 0.1 per bedroom (at most
 0.6); a dining room with p 0.25 + 0.12 per bedroom (at most 0.75); a hallway whenever there are 3
 private rooms or more (p 0.6 with two). House: 3-12 rooms, 40-250 m², at most 24 m across.

@@ -113,6 +113,10 @@ class Sensor:
         hit = self._scene.run(self._origins, self._dirs, output=1)
         return hit["tfar"], hit["primID"]
 
+    def categories_of(self, prim: np.ndarray) -> np.ndarray:
+        """The CATEGORIES index (or -1) of the faces ``cast`` hit (int16, -1 where nothing is hit)."""
+        return self._semantic_lut.take(prim)
+
     def render(self, x: float, y: float, yaw: float, rng: np.random.Generator | None = None) -> dict:
         """One frame at world pose (x, y, yaw): "rgb" (H, W, 3) uint8, "depth" (H, W) float32 z-depth
         in metres clipped to [min_depth, max_depth], "semantic" (H, W) int16 CATEGORIES index or -1,
