@@ -73,10 +73,10 @@ class PerceptionConfig:
     # Recall of a visible instance: recall_max x s² / (s² + size_half_px²) x (the distance term), s =
     # the square root of its visible pixels at a 640-pixel-wide image (small and far-off objects
     # are found less often)
-    recall_max: float = 0.9
+    recall_max: float = 0.85
     size_half_px: float = 40.0
-    distance_free_m: float = 2.5  # no loss of recall up to this range ...
-    distance_scale_m: float = 4.0  # ... then recall falls as exp(-(d - free) / scale)
+    distance_free_m: float = 0.5  # no loss of recall up to this range ...
+    distance_scale_m: float = 1.25  # ... then recall falls as exp(-(d - free) / scale)
     # Temporal flicker: each instance keeps its detection draw from frame to frame and redraws it
     # with this probability per frame (1: independent frames; the per-frame recall is unchanged)
     redraw_prob: float = 0.35
