@@ -342,8 +342,9 @@ class DippAgent(MapAgent):
 
     # ------------------------------------------------------------------------------------ deciding
     def after_mapping(self, smap: SemanticMap, pose: np.ndarray) -> None:
-        with self.stage("window"):  # the model's window follows the agent (a no-op on a 24 m map)
-            self.window.update(smap.data, pose[:2])
+        if not self.window.whole:  # the model's window follows the agent (on a map beyond 24 m)
+            with self.stage("window"):
+                self.window.update(smap.data, pose[:2])
 
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation: dict[str, Any]):
         self.since_replan += 1
