@@ -46,11 +46,14 @@ def scenes_generate(
     out: Annotated[Path, typer.Option(help="folder for the scene JSON files")],
     count: Annotated[int, typer.Option(min=1, help="number of houses")] = 10,
     seed: Annotated[int, typer.Option(help="seed; use different seeds for train and val")] = 0,
+    preset: Annotated[str, typer.Option(help="house distribution: gibson (matched to Gibson's per-floor areas) "
+                                             "or v1 (val-v1's)")] = "gibson",
 ) -> None:
     """Generate procedural houses as dipp-scene/1 JSON files (resumable: existing files are kept)."""
+    from dipp.config import ProcgenConfig
     from dipp.sim.procgen import generate_scenes
 
-    paths = generate_scenes(out, count, seed)
+    paths = generate_scenes(out, count, seed, ProcgenConfig.preset(preset))
     typer.echo(f"{len(paths)} scenes in {out}")
 
 
@@ -142,17 +145,18 @@ def episodes_benchmark(
     out: Annotated[Path, typer.Option(help="folder for scenes/, episodes.json.gz, demo.json.gz, benchmark.json")],
     houses: Annotated[int | None, typer.Option(min=1, help="held-out houses (default: BenchmarkConfig)")] = None,
     per_category: Annotated[int | None, typer.Option(min=1, help="episodes per goal category")] = None,
-    seed: Annotated[int | None, typer.Option(help="house and episode seed (default 1000; train uses 0)")] = None,
+    seed: Annotated[int | None, typer.Option(help="house and episode seed (v1 1000, v2 2000; train uses 0)")] = None,
+    version: Annotated[str, typer.Option(help="v1 or v2 (Gibson-sized houses, the detector model)")] = "v1",
 ) -> None:
     """Make the embedded val benchmark: held-out houses, episodes balanced over the six goals
-    (the defaults reproduce the shipped val-v1 byte for byte)."""
+    (the defaults of a version reproduce its shipped copy byte for byte)."""
     import dataclasses
 
     from dipp.config import BenchmarkConfig
     from dipp.sim.benchmark import make_benchmark
 
     changes = {k: v for k, v in (("houses", houses), ("per_category", per_category), ("seed", seed)) if v is not None}
-    cfg = BenchmarkConfig()
+    cfg = BenchmarkConfig.version(version)
     if changes:
         cfg = dataclasses.replace(cfg, name=f"{cfg.name}-custom", **changes)
     m = make_benchmark(out, cfg)
@@ -311,6 +315,8 @@ def eval_command(
     skip_invalid: Annotated[bool, typer.Option(
         "--skip-invalid", help="leave out episodes that cannot run (bad start or goal, broken scene), counted in "
                                "the summary; without it they are refused before any episode runs")] = False,
+    benchmark_noise: Annotated[bool, typer.Option(
+        help="apply the detector model and odometry noise the episode file records (val-v2 does)")] = True,
 ) -> None:
     """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs.
     One run writes into a folder at a time (a second is refused)."""
@@ -323,13 +329,16 @@ def eval_command(
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
                  workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
-                 skip_invalid=skip_invalid)
+                 skip_invalid=skip_invalid, benchmark_noise=benchmark_noise)
 
     def fmt(key: str) -> str:
         ci = s["ci"].get(key)
         return "-" if s[key] is None else f"{s[key]:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
 
     typer.echo(f"{agent}: SR {fmt('sr')}  SPL {fmt('spl')}  DTS {fmt('dts')}  Node Recall {fmt('node_recall')}")
+    b = s["settings"]
+    typer.echo(f"perception: {b.get('perception') or 'ground truth'}, pose: "
+               f"{'odometry noise' if b.get('odometry_noise') else 'exact'}")
     state = "complete" if s["complete"] else f"{s['n']} of {s['total']} episodes done"
     skipped = f", {s['n_invalid']} left out as invalid" if s.get("n_invalid") else ""
     typer.echo(f"{s['n']} episodes, {s['n_errors']} with errors{skipped} ({state}); results in {out}")
@@ -356,11 +365,11 @@ def reproduce(
     out: Annotated[Path, typer.Option(help="folder for everything the run makes")] = Path("runs/reproduce"),
     preset: Annotated[str, typer.Option(help="cpu (this 2-core machine) or paper (GPUs)")] = "cpu",
     per_category: Annotated[int | None, typer.Option(
-        min=1, help="evaluate the first K episodes of each goal (default: all 216 of val-v1)")] = None,
+        min=1, help="evaluate the first K episodes of each goal (default: all 360 of val-v2)")] = None,
     workers: Annotated[int, typer.Option(min=1, help="processes for the dataset and the evaluations")] = 2,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="print the commands only")] = False,
 ) -> None:
-    """Scenes, training set, both curricula, every agent on val-v1 and the report; rerun to continue."""
+    """Scenes, training set, both curricula, every agent on val-v2 and the report; rerun to continue."""
     from dipp.reproduce import reproduce as run
 
     report = run(out, preset, per_category, workers, dry_run, echo=typer.echo)

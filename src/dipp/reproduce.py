@@ -1,11 +1,13 @@
 """``dipp reproduce``: the whole paper pipeline on the embedded default, as a list of ``dipp``
-commands run one after the other (issue 7, item 5).
+commands run one after the other.
 
     dipp reproduce --preset cpu --out runs/repro [--per-category K] [--workers W] [--dry-run]
 
-Steps: training houses -> training set -> Topo-Diff with the two-stage curriculum and the
-"Only Stage 2" ablation -> the sampler benchmark (Fig. 4) -> every agent on the shipped val-v1
-benchmark (Tables I-III and the Node Recall baselines) -> ``REPORT.md``. Every command resumes where
+Steps: training houses -> training set -> Topo-Diff with the two-stage curriculum, the
+"Only Stage 2" ablation and the regression twin (with their ``dipp model quality`` figures) ->
+the sampler benchmark (Fig. 4) -> every agent on the shipped val-v2
+benchmark (Gibson-sized houses, the detector model; Tables I-III and the Node Recall baselines) ->
+``REPORT.md``. Every command resumes where
 it stopped (scenes and shards that exist are kept, training continues from its last checkpoint,
 evaluation skips finished episodes), and a step whose marker ``.done/<step>`` exists is skipped, so
 rerunning the same command after a kill continues the run. ``--dry-run`` prints the commands.
@@ -23,14 +25,16 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from dipp.sim.benchmark import SHIPPED
+from dipp.sim.benchmark import shipped
+
+DEFAULT_BENCHMARK = shipped("v2")
 
 
 @dataclass(frozen=True)
 class ReproducePreset:
     """Sizes of one reproduce run; the model and curriculum come from ``dipp train --preset``."""
 
-    train_houses: int  # training houses (seed 0; the benchmark's houses use seed 1000)
+    train_houses: int  # training houses (seed 0, the Gibson-matched generator; the benchmarks' use 1000 and 2000)
     samples: int  # training pairs (train + val splits of the training houses)
     epochs_scale: float  # both stages' epochs x this (1.0 = the paper's 200 + 150, Sec. V-C)
     sampling_pairs: int  # val pairs of the sampler benchmark
@@ -50,19 +54,19 @@ FUSION_ALPHAS = (0.0, 0.3, 0.5, 0.7)  # Table II's sweep (Sec. V-D-2a)
 
 
 def plan(out: Path, preset: str = "cpu", per_category: int | None = None, workers: int = 2,
-         benchmark: Path = SHIPPED) -> list[tuple[str, list[str]]]:
+         benchmark: Path = DEFAULT_BENCHMARK) -> list[tuple[str, list[str]]]:
     """The (step name, argv) list of a reproduce run into ``out``."""
     p = ReproducePreset.named(preset)
     scenes, data = out / "scenes-train", out / "dataset"
-    main_run, s2_run = out / "run-stage1+2", out / "run-stage2-only"
+    main_run, s2_run, twin_run = out / "run-stage1+2", out / "run-stage2-only", out / "run-regress"
     episodes = benchmark / "episodes.json.gz"
     ev = out / "eval"
     subset = [] if per_category is None else ["--per-category", str(per_category)]
     common = ["--episodes", str(episodes), "--workers", str(workers), *subset]
 
-    def train(run: Path, *extra: str) -> list[str]:
-        args = ["--data", str(data), "--out", str(run), "--preset", preset, "--epochs-scale", str(p.epochs_scale),
-                "--resume", *extra]
+    def train(run: Path, *extra: str, model_preset: str = preset) -> list[str]:
+        args = ["--data", str(data), "--out", str(run), "--preset", model_preset, "--epochs-scale",
+                str(p.epochs_scale), "--resume", *extra]
         if p.distributed:
             return ["accelerate", "launch", "-m", "dipp.train", *args, "--mixed-precision", "bf16"]
         return ["dipp", "train", *args]
@@ -73,6 +77,11 @@ def plan(out: Path, preset: str = "cpu", per_category: int | None = None, worker
                      str(p.samples), "--workers", str(workers), "--seed", "0"]),
         ("train-stage1+2", train(main_run, "--stage", "both")),
         ("train-stage2-only", train(s2_run, "--stage", "2", "--init", "none")),
+        # the regression twin on the same data and curriculum: the reference for the diffusion model
+        ("train-regress", train(twin_run, "--stage", "both", model_preset="regress-cpu")),
+        *[(f"quality-{name}", ["dipp", "model", "quality", "--checkpoint", str(run), "--data", str(data),
+                               "--out", str(out / f"quality-{name}.json")])
+          for name, run in (("stage1+2", main_run), ("regress", twin_run))],
     ]
     bench = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_sampling.py"
     if bench.is_file():  # a source checkout; a wheel install has no benchmarks/
@@ -86,6 +95,8 @@ def plan(out: Path, preset: str = "cpu", per_category: int | None = None, worker
           for a in FUSION_ALPHAS],
         ("eval-stage2-only", ["dipp", "eval", "--agent", "dipp-fusion", "--checkpoint", str(s2_run), "--alpha", "0.5",
                               "--out", str(ev / "dipp-fusion-a0.5-stage2-only"), *common]),
+        ("eval-dipp-regress", ["dipp", "eval", "--agent", "dipp-regress", "--checkpoint", str(twin_run), "--out",
+                               str(ev / "dipp-regress"), *common]),
         ("eval-fbe", ["dipp", "eval", "--agent", "fbe", "--out", str(ev / "fbe"), *common]),
         ("eval-oracle", ["dipp", "eval", "--agent", "oracle-potential", "--checkpoint", str(main_run), "--out",
                          str(ev / "oracle-potential"), *common]),
@@ -93,7 +104,8 @@ def plan(out: Path, preset: str = "cpu", per_category: int | None = None, worker
                             str(ev / name), *common]) for name in ("random-nodes", "frontier-nodes")],
     ]
     report = ["dipp", "report", *[str(ev / n) for n in (
-        "dipp-hier", *[f"dipp-fusion-a{a}" for a in FUSION_ALPHAS], "dipp-fusion-a0.5-stage2-only", "fbe",
+        "dipp-hier", *[f"dipp-fusion-a{a}" for a in FUSION_ALPHAS], "dipp-fusion-a0.5-stage2-only", "dipp-regress",
+        "fbe",
         "oracle-potential", "random-nodes", "frontier-nodes")], "--out", str(out / "REPORT.md"),
         "--overwrite"]  # the report is remade from the results whenever the pipeline reaches it
     if bench.is_file():
