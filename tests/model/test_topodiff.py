@@ -219,3 +219,18 @@ def test_map_concat_stacks_the_map_onto_the_unet_input(tmp_path):
     a = sample(model, maps[0], 1, sampler="dpm++", steps=3, seed=4)
     c = sample(loaded, maps[0], 1, sampler="dpm++", steps=3, seed=4)
     assert loaded.config.map_concat and torch.equal(a[0], c[0]) and torch.equal(a[1], c[1])
+
+
+def test_guidance_one_is_the_conditional_branch_at_half_the_cost(tiny_model, monkeypatch):
+    m = torch.rand(NUM_MAP_CHANNELS, 16, 16)
+    alone = sample(tiny_model, m, 2, sampler="ddim", steps=2, guidance=None, seed=3)
+    batches = []
+    real = tiny_model.denoise
+
+    def spy(x_t, t, context, spatial=None):
+        batches.append(x_t.shape[0])
+        return real(x_t, t, context, spatial)
+
+    monkeypatch.setattr(tiny_model, "denoise", spy)
+    one = sample(tiny_model, m, 2, sampler="ddim", steps=2, guidance=1.0, seed=3)
+    assert batches == [1, 1] and torch.equal(one[0], alone[0]) and torch.equal(one[1], alone[1])

@@ -73,7 +73,8 @@ def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", 
     goal: goal index / indices (0..5); None or -1 gives the null token.
     sampler: "ddpm" | "ddim" | "dpm++"; steps: default 500 for DDPM (paper Sec. V-C) and
     ``diffusion_config.fast_steps`` for the others.
-    guidance: CFG scale w (paper: 7.5); None runs the conditional branch alone (half the cost).
+    guidance: CFG scale w (paper: 7.5); None (or w = 1, which is the same field) runs the conditional
+    branch alone, at half the cost.
     seed: same seed, same output; item i of a batch uses its own generator.
     samples: fields averaged per map (default ``diffusion_config.samples_per_decision``), drawn in the
     same batched call; sample 0 of item i is the one a single-sample call draws.
@@ -82,6 +83,8 @@ def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", 
     """
     cfg = model.diffusion_config
     steps = steps or (cfg.ddpm_steps if sampler == "ddpm" else cfg.fast_steps)
+    if guidance is not None and float(guidance) == 1.0:  # null + 1 (cond - null) is the conditional branch
+        guidance = None
     m, batched, is_numpy = as_map_tensor(map)
     device, dtype = next(model.parameters()).device, next(model.parameters()).dtype
     size = model.config.input_size
