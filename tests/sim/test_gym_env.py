@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env
 import dipp  # noqa: F401  (registers dipp/ObjectNav-v0)
 from dipp.sim.env import STOP, TURN_LEFT
 from dipp.sim.episodes import Episode, read_episode_file
-from dipp.sim.gym_env import ENV_ID, HabitatReward, ObjectNavGymEnv
+from dipp.sim.gym_env import ENV_ID, HabitatReward, ObjectNavGymEnv, _extent
 from tests.conftest import EXAMPLE_SCENE
 
 VAL = Path(dipp.__file__).parent / "assets" / "benchmarks" / "val-v1"
@@ -57,6 +57,16 @@ def test_options_episode_still_selects_one():
     obs, info = env.reset(seed=0, options={"episode": ep})
     assert info["episode_id"] == ep.episode_id and env.episode == ep
     assert np.allclose(obs["pose"][:2], ep.start_position)
+
+    # an env made for one house refuses an episode of a house outside its pose space
+    all_eps = read_episode_file(VAL_EPISODES)[0]
+    one_house = ObjectNavGymEnv(episodes=[e for e in all_eps if e.scene_id == ep.scene_id])
+    space = one_house.observation_space["pose"]
+    bigger = [e for e in all_eps if np.any(_extent([e.scene_path], one_house.config)[1] > space.high[:2])]
+    assert bigger
+    with pytest.raises(ValueError, match="pose space"):
+        one_house.reset(options={"episode": bigger[0]})
+    assert one_house.reset(options={"episode": ep})[1]["episode_id"] == ep.episode_id
 
 
 def test_scenes_folder_samples_valid_episodes_by_the_seed():

@@ -122,7 +122,7 @@ class ObjectNavGymEnv(gym.Env):
         self._cursor = 0
         self._sampled = 0
         self._env: ObjectNavEnv | None = None
-        self._map_cache: tuple[int, str, np.ndarray] | None = None
+        self._map_cache: tuple[World, str, np.ndarray] | None = None
 
     # ------------------------------------------------------------------------------------ gym API
     @property
@@ -142,6 +142,12 @@ class ObjectNavGymEnv(gym.Env):
             episode = self._next_from_file() if self.episodes else self._sample_from_scenes()
         if episode.scene_path is None:
             raise ValueError(f"episode {episode.episode_id} carries no scene_path")
+        if options.get("episode") is not None:  # a house from elsewhere must fit the pose space too
+            lo, hi = _extent([str(episode.scene_path)], self.config)
+            space = self.observation_space["pose"]
+            if (lo < space.low[:2]).any() or (hi > space.high[:2]).any():
+                raise ValueError(f"episode {episode.episode_id}: its house {episode.scene_id} reaches outside this "
+                                 "env's pose space (make the env with the episodes or scenes it is to run)")
         self._env = self._inner(str(episode.scene_path))
         # The noise streams follow this env's generator, so the seed given to reset fixes them too.
         noise_seed = int(self.np_random.integers(2**31))
@@ -221,9 +227,9 @@ class ObjectNavGymEnv(gym.Env):
     def _top_down(self) -> np.ndarray:
         env = self._env
         assert env is not None and env.episode is not None
-        key = (id(env.world), env.episode.object_category)
-        if self._map_cache is None or self._map_cache[:2] != key:
-            self._map_cache = (*key, top_down_base(env.world, env.episode.object_category))
+        goal = env.episode.object_category
+        if self._map_cache is None or self._map_cache[0] is not env.world or self._map_cache[1] != goal:
+            self._map_cache = (env.world, goal, top_down_base(env.world, goal))
         img = self._map_cache[2].copy()
         draw_agent(img, env.world.grids.spec, env.pose, TOP_DOWN_SCALE)
         return img
