@@ -18,10 +18,11 @@ VAL = Path(dipp.__file__).parent / "assets" / "benchmarks" / "val-v1"
 VAL_EPISODES = VAL / "episodes.json.gz"
 
 
-def test_check_env_passes_without_warnings():
+@pytest.mark.parametrize("source", [{"episodes": str(VAL_EPISODES)}, {"scenes": str(VAL / "scenes")}])
+def test_check_env_passes_without_warnings(source):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        env = gymnasium.make(ENV_ID, episodes=str(VAL_EPISODES))
+        env = gymnasium.make(ENV_ID, **source)
         check_env(env.unwrapped)
         env.close()
     assert [str(w.message) for w in caught] == []

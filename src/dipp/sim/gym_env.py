@@ -13,7 +13,7 @@ dataset. Where its episodes come from:
 - ``episodes=FILE`` (a dipp-episodes JSON.gz, or a list of ``Episode``): ``reset()`` without options
   takes the next episode, as Habitat's episode iterator does: in file order, or shuffled by the seed
   (``shuffle=True``), episodes of one scene kept together (``group_by_scene``), cycling forever (a
-  shuffled iterator draws a new order each cycle). ``reset(seed=s)`` starts the iteration over: the
+  shuffled iterator draws a new order each cycle; ``shuffle`` and ``group_by_scene`` apply to files). ``reset(seed=s)`` starts the iteration over: the
   same seed gives the same sequence of episodes and the same noise streams.
 - ``scenes=DIR`` (dipp-scene JSON files): ``reset()`` samples a fresh episode: a house drawn from the
   folder, then a start and a goal drawn as ``dipp episodes generate`` draws them (goal reachable,
