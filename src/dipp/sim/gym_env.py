@@ -13,8 +13,9 @@ dataset. Where its episodes come from:
 - ``episodes=FILE`` (a dipp-episodes JSON.gz, or a list of ``Episode``): ``reset()`` without options
   takes the next episode, as Habitat's episode iterator does: in file order, or shuffled by the seed
   (``shuffle=True``), episodes of one scene kept together (``group_by_scene``), cycling forever (a
-  shuffled iterator draws a new order each cycle; ``shuffle`` and ``group_by_scene`` apply to files). ``reset(seed=s)`` starts the iteration over: the
-  same seed gives the same sequence of episodes and the same noise streams.
+  shuffled iterator draws a new order each cycle; ``shuffle`` and ``group_by_scene`` apply to files).
+  ``reset(seed=s)`` starts the iteration over: the same seed gives the same sequence of episodes and
+  the same noise streams.
 - ``scenes=DIR`` (dipp-scene JSON files): ``reset()`` samples a fresh episode: a house drawn from the
   folder, then a start and a goal drawn as ``dipp episodes generate`` draws them (goal reachable,
   geodesic distance 1-30 m, the whole house inside the agent's map window from the start).
@@ -51,13 +52,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from skimage.draw import polygon as draw_polygon
 
 from dipp.categories import CATEGORIES, GOAL_CATEGORIES
 from dipp.config import SimConfig
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode, generate_episodes, read_episode_file
-from dipp.sim.grid import GridSpec
 from dipp.sim.world import World, load_world
 
 ENV_ID = "dipp/ObjectNav-v0"  # registered by ``import dipp`` (dipp/__init__.py)
@@ -230,8 +229,14 @@ class ObjectNavGymEnv(gym.Env):
         goal = env.episode.object_category
         if self._map_cache is None or self._map_cache[0] is not env.world or self._map_cache[1] != goal:
             self._map_cache = (env.world, goal, top_down_base(env.world, goal))
+        from dipp.viz.episode_plot import _draw_agent, _Pixels
+
         img = self._map_cache[2].copy()
-        draw_agent(img, env.world.grids.spec, env.pose, TOP_DOWN_SCALE)
+        spec = env.world.grids.spec
+        # the episode pictures' arrowhead, on this picture's pixels (row 0 = the grid's north edge)
+        to_px = _Pixels(top=spec.origin[1] / spec.resolution + spec.shape[0], left=spec.origin[0] / spec.resolution,
+                        resolution=spec.resolution, scale=TOP_DOWN_SCALE)
+        _draw_agent(img, to_px, env.pose)
         return img
 
 
@@ -265,7 +270,7 @@ class HabitatReward(gym.Wrapper):
 # ------------------------------------------------------------------------------------- the top view
 TOP_DOWN_SCALE = 2  # pixels per 5 cm cell
 _OUTSIDE, _WALL, _FLOOR, _NAVIGABLE = (235, 235, 235), (40, 40, 40), (200, 200, 200), (255, 255, 255)
-_ZONE, _AGENT = np.array([60, 190, 90]), (20, 90, 220)
+_ZONE = np.array([60, 190, 90])
 
 
 def top_down_base(world: World, goal: str, scale: int = TOP_DOWN_SCALE) -> np.ndarray:
@@ -287,19 +292,6 @@ def top_down_base(world: World, goal: str, scale: int = TOP_DOWN_SCALE) -> np.nd
     img[zone] = (0.55 * img[zone] + 0.45 * _ZONE).astype(np.uint8)
     img = np.flipud(img)  # row = y grows north; pictures have north up
     return np.ascontiguousarray(np.repeat(np.repeat(img, scale, axis=0), scale, axis=1))
-
-
-def draw_agent(img: np.ndarray, spec: GridSpec, pose, scale: int = TOP_DOWN_SCALE) -> None:
-    """The agent as an arrowhead pointing along its yaw, on a top_down_base picture."""
-    x, y, yaw = (float(v) for v in pose)
-    rows = spec.shape[0] * scale
-    r = rows - (y - spec.origin[1]) / spec.resolution * scale
-    c = (x - spec.origin[0]) / spec.resolution * scale
-    size = 0.15 / spec.resolution * scale  # a 15 cm arrowhead, about the agent's radius
-    angles = np.array([0.0, 2.5, -2.5]) + yaw
-    lengths = np.array([1.6, 1.0, 1.0]) * size
-    rr, cc = draw_polygon(r - lengths * np.sin(angles), c + lengths * np.cos(angles), shape=img.shape[:2])
-    img[rr, cc] = _AGENT
 
 
 # ---------------------------------------------------------------------------------------- extents
