@@ -147,3 +147,14 @@ def test_async_vector_env_steps_and_resets_through_whole_episodes():
         assert {"proc-s1000-00000-000", "proc-s1000-00000-001", "proc-s1000-00000-002"} <= ids
     finally:
         envs.close()
+
+
+def test_import_of_dipp_registers_the_id():
+    import subprocess
+    import sys
+
+    code = ("import gymnasium; assert 'dipp/ObjectNav-v0' not in gymnasium.registry; import dipp; "
+            "spec = gymnasium.registry['dipp/ObjectNav-v0']; assert spec.entry_point == "
+            "'dipp.sim.gym_env:ObjectNavGymEnv'; import sys; assert 'dipp.sim.gym_env' not in sys.modules")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
