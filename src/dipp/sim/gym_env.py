@@ -57,11 +57,11 @@ from dipp.categories import CATEGORIES, GOAL_CATEGORIES
 from dipp.config import SimConfig
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode, generate_episodes, read_episode_file
+from dipp.sim.grid import GridSpec
 from dipp.sim.world import World, load_world
 
 ENV_ID = "dipp/ObjectNav-v0"  # registered by ``import dipp`` (dipp/__init__.py)
 RENDER_MODES = ("rgb_array", "top_down")
-_GRID_MARGIN_M = 0.5  # the margin GridSpec.covering leaves around a house by default
 _SAMPLE_TRIES = 100  # houses drawn before a scenes folder is declared to give no episode
 
 
@@ -306,11 +306,11 @@ def _extent(scene_paths: Sequence[str], config: SimConfig) -> tuple[np.ndarray, 
 def _scene_extent(path: str, mtime: float, config: SimConfig) -> tuple[float, float, float, float]:
     """One house's grid extent (xmin, ymin, xmax, ymax); cached per file version, as several envs of a
     process (a check, a vector of envs) read the same houses."""
-    if path.endswith(".json"):
+    if path.endswith(".json"):  # a dipp scene: its grid covers its footprint (as scene_grids places it)
         from dipp.sim.scene import load_scene
 
-        xmin, ymin, xmax, ymax = load_scene(path).bounds()
-        return xmin - _GRID_MARGIN_M, ymin - _GRID_MARGIN_M, xmax + _GRID_MARGIN_M, ymax + _GRID_MARGIN_M
-    spec = load_world(path, config).grids.spec  # a mesh scene: its grid is the extent
+        spec = GridSpec.covering(load_scene(path).bounds(), config.grid.resolution)
+    else:  # a mesh scene: the grid its world was rasterised on
+        spec = load_world(path, config).grids.spec
     return (spec.origin[0], spec.origin[1], spec.origin[0] + spec.shape[1] * spec.resolution,
             spec.origin[1] + spec.shape[0] * spec.resolution)
