@@ -13,6 +13,7 @@ from pathlib import Path
 QUICK_RUNS: list[tuple[str, list[str]]] = [
     ("bench_sensor.py", ["--frames", "300"]),
     ("bench_sim.py", []),
+    ("bench_gym.py", ["--steps", "100"]),
     ("bench_procgen.py", ["--count", "20"]),
     ("bench_big_scene.py", ["--objects", "20000"]),
     ("bench_mapping.py", ["--houses", "1"]),
