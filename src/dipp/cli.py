@@ -236,9 +236,11 @@ def model_quality_command(
     checkpoint: Annotated[Path, typer.Option(help="checkpoint or run folder (diffusion or regression)")],
     data: Annotated[Path, typer.Option(help="dataset folder (dipp dataset build); its val split is scored")],
     pairs: Annotated[int, typer.Option(min=1, help="val pairs, spread evenly over the split")] = 200,
-    sampler: Annotated[str, typer.Option(help="ddpm, ddim or dpm++ (diffusion models)")] = "dpm++",
-    steps: Annotated[int | None, typer.Option(min=1, help="sampler steps (default: the sampler's)")] = 20,
-    guidance: Annotated[float, typer.Option(help="classifier-free guidance scale w")] = 7.5,
+    sampler: Annotated[str | None, typer.Option(help="ddpm, ddim or dpm++ (default: the checkpoint's decision "
+                                                     "sampler)")] = None,
+    steps: Annotated[int | None, typer.Option(min=1, help="sampler steps (default: the checkpoint's)")] = None,
+    guidance: Annotated[float | None, typer.Option(help="classifier-free guidance scale w (default: the "
+                                                        "checkpoint's; 1 = the conditional branch alone)")] = None,
     samples: Annotated[int | None, typer.Option(min=1, help="samples averaged per decision "
                                                             "(default: the model's)")] = None,
     seed: Annotated[int, typer.Option(help="sampling seed")] = 0,
@@ -251,8 +253,9 @@ def model_quality_command(
 
     from dipp.eval.model_quality import model_quality, quality_lines
 
-    res = model_quality(checkpoint, data, pairs=pairs, sampler=sampler, steps=steps, guidance=guidance,
-                        samples=samples, seed=seed, threads=threads, out=out)
+    res = model_quality(checkpoint, data, pairs=pairs, sampler=sampler, steps=steps,
+                        guidance="checkpoint" if guidance is None else guidance, samples=samples, seed=seed,
+                        threads=threads, out=out)
     for line in quality_lines(res):
         typer.echo(line)
     if out is None:

@@ -280,6 +280,9 @@ class DiffusionConfig:
     timestep_spacing: str = "trailing"  # few-step samplers then start at t = T-1 (not in the paper)
     clip_sample: bool = True  # clip predicted x0 to [-1, 1], the fields' range (DDPM / DDIM)
     samples_per_decision: int = 1  # samples averaged into one decision's fields (one batched call; not in the paper)
+    # the sampler a decision uses unless told otherwise (agents, dipp model quality): DPM-Solver++ at
+    # fast_steps (the paper's 500-step DDPM is available as "ddpm"; Sec. V-C, Fig. 4)
+    decision_sampler: str = "dpm++"
 
     def __post_init__(self) -> None:
         if self.prediction_type not in PREDICTION_TYPES:
@@ -287,6 +290,9 @@ class DiffusionConfig:
                              f"{self.prediction_type!r}")
         if self.samples_per_decision < 1:
             raise ValueError(f"DiffusionConfig.samples_per_decision must be >= 1, got {self.samples_per_decision}")
+        if self.decision_sampler not in ("ddpm", "ddim", "dpm++"):
+            raise ValueError(f"DiffusionConfig.decision_sampler must be ddpm, ddim or dpm++, got "
+                             f"{self.decision_sampler!r}")
 
     @classmethod
     def cpu(cls) -> DiffusionConfig:

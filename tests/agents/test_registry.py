@@ -63,3 +63,20 @@ def test_a_regression_checkpoint_drives_any_dipp_agent_and_says_so(flat, untrain
         assert s["kind"] == "regression" and "sampler" not in s
     oracle = make_agent("oracle-potential", world=flat, checkpoint=untrained_regression)
     assert oracle.potentials.model_cfg.input_size == 48  # the twin's grid, read from its config
+
+
+def test_a_checkpoint_carries_its_decision_setting(tmp_path):
+    import torch
+
+    from dipp.config import DiffusionConfig
+    from dipp.model import TopoDiff
+
+    torch.manual_seed(0)
+    TopoDiff(ModelConfig.cpu_paper(), DiffusionConfig(prediction_type="sample", decision_sampler="ddim", fast_steps=2,
+                                           guidance_scale=1.0)).save_pretrained(tmp_path / "m")
+    s = make_agent("dipp-hier", checkpoint=tmp_path / "m").potentials.settings()
+    assert (s["sampler"], s["steps"], s["guidance"], s["samples"]) == ("ddim", 2, 1.0, 1)
+    given = make_agent("dipp-hier", checkpoint=tmp_path / "m", sampler="dpm++", guidance=None).potentials.settings()
+    assert (given["sampler"], given["steps"], given["guidance"]) == ("dpm++", 2, None)
+    paper = make_agent("dipp-hier", checkpoint=tmp_path / "m", sampler="ddpm").potentials.settings()
+    assert paper["steps"] == DiffusionConfig().ddpm_steps  # 500, the paper's

@@ -45,7 +45,7 @@ import numpy as np
 
 from dipp.agents.base import AgentConfig, MapAgent
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
-from dipp.config import DiffusionConfig, GraphConfig, ModelConfig, PotentialsConfig
+from dipp.config import GraphConfig, ModelConfig, PotentialsConfig
 from dipp.graph.candidates import Traversability, extract_candidates
 from dipp.graph.topograph import TopoGraph
 from dipp.mapping.mapper import SemanticMap
@@ -137,20 +137,21 @@ class ModelPotentials:
     """A learned potential model: Topo-Diff sampling (CFG, ``dipp.model.sample``) or the regression twin's
     one forward pass, whichever the checkpoint holds (``dipp.model.load_model``). ``checkpoint``: a
     checkpoint or run directory, or a loaded model. Decision k of an episode uses the seed
-    derive_seed(seed, episode_id, k), so a rerun repeats every sample. ``samples``: fields averaged per
-    decision (default the checkpoint's ``samples_per_decision``)."""
+    derive_seed(seed, episode_id, k), so a rerun repeats every sample. ``sampler``, ``steps``,
+    ``guidance`` (None: the conditional branch alone) and ``samples`` (fields averaged per decision)
+    default to the checkpoint's decision setting (dipp.model.inference.decision_setting)."""
 
     name = "model"
 
-    def __init__(self, checkpoint: Any, sampler: str = "dpm++", steps: int | None = None,
-                 guidance: float | None = DiffusionConfig().guidance_scale, seed: int = 0, device: str = "cpu",
+    def __init__(self, checkpoint: Any, sampler: str | None = None, steps: int | None = None,
+                 guidance: float | None | str = "checkpoint", seed: int = 0, device: str = "cpu",
                  weights: str = "auto", samples: int | None = None):
-        from dipp.model.inference import load_model
+        from dipp.model.inference import decision_setting, load_model
         from dipp.model.regressor import PotentialRegressor
         from dipp.model.sampling import SAMPLERS
         from dipp.model.topodiff import TopoDiff
 
-        if sampler not in SAMPLERS:
+        if sampler is not None and sampler not in SAMPLERS:
             raise ValueError(f"ModelPotentials: unknown sampler {sampler!r}; expected one of {', '.join(SAMPLERS)}")
         if steps is not None and steps < 1:
             raise ValueError(f"ModelPotentials: steps must be >= 1, got {steps}")
@@ -162,8 +163,9 @@ class ModelPotentials:
         else:
             self.model = load_model(checkpoint, weights=weights, map_location=device)
             self.checkpoint = self.model.checkpoint_info.get("path", str(checkpoint))
-        self.sampler, self.steps, self.guidance, self.seed = sampler, steps, guidance, int(seed)
-        self.samples = samples
+        # a diffusion checkpoint says how a decision samples it unless told otherwise
+        self.decision = decision_setting(self.model, sampler, steps, guidance, samples)
+        self.seed = int(seed)
         self._episode_seed = self.seed
         self.calls = 0
         self._spec: GridSpec | None = None
@@ -200,8 +202,7 @@ class ModelPotentials:
         self._check_extent(smap.spec)
         seed = derive_seed(self._episode_seed, self.calls)
         self.calls += 1
-        u_topo, u_nav = predict_fields(self.model, smap.as_float(), int(goal), self.sampler, self.steps,
-                                       self.guidance, seed, samples=self.samples)
+        u_topo, u_nav = predict_fields(self.model, smap.as_float(), int(goal), seed=seed, **self.decision)
         return Potentials(np.asarray(u_topo, np.float32), np.asarray(u_nav, np.float32),
                           field_spec(smap.spec, self.config.input_size), "model")
 
@@ -209,9 +210,7 @@ class ModelPotentials:
         out = {"source": "model", "kind": self.kind, "checkpoint": self.checkpoint,
                "input_size": self.config.input_size, "weights": self.model.checkpoint_info.get("weights"),
                "seed": self.seed}
-        if self.kind == "diffusion":  # the regression twin has no sampler
-            out.update(sampler=self.sampler, steps=self.steps, guidance=self.guidance,
-                       samples=self.samples or self.model.diffusion_config.samples_per_decision)
+        out.update(self.decision)  # the sampler's setting; the regression twin has none
         return out
 
 

@@ -187,20 +187,23 @@ def evaluate_model(predict: Callable[[Any, int, int], tuple[np.ndarray, np.ndarr
     return summarize(rows, seconds)
 
 
-def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sampler: str = "dpm++",
-                  steps: int | None = 20, guidance: float | None = 7.5, samples: int | None = None, seed: int = 0,
+def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sampler: str | None = None,
+                  steps: int | None = None, guidance: float | None | str = "checkpoint", samples: int | None = None,
+                  seed: int = 0,
                   threads: int | None = 1, out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
-    """``dipp model quality``: load the model and the dataset's val split, score, optionally write JSON."""
+    """``dipp model quality``: load the model and the dataset's val split, score, optionally write JSON.
+    The sampler settings not given are the checkpoint's decision setting, as the agents use it."""
     import torch
     from tqdm.auto import tqdm
 
     from dipp.data.dataset import PairDataset
     from dipp.fileio import atomic_write_text
-    from dipp.model.inference import load_model, model_kind, predict_fields
+    from dipp.model.inference import decision_setting, load_model, model_kind, predict_fields
 
     if threads:
         torch.set_num_threads(threads)
     model = load_model(checkpoint)
+    decision = decision_setting(model, sampler, steps, guidance, samples)
     ds = PairDataset(data, split="val", augment=False)
     cfg = ds.manifests[0].get("config", {})
     mpc = float(cfg.get("cell_size", 0.25))
@@ -210,21 +213,16 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sa
     def predict(m, g, k):
         nonlocal size
         size = m.shape[-1]
-        return predict_fields(model, m, g, sampler=sampler, steps=steps, guidance=guidance, seed=seed + k,
-                              out_size=size, samples=samples)
+        return predict_fields(model, m, g, seed=seed + k, out_size=size, **decision)
 
     bar = tqdm(total=min(pairs, len(ds)), desc="pairs", disable=not progress, dynamic_ncols=True)
     try:
         res = evaluate_model(predict, ds, pairs, mpc, cutoff, progress=lambda k, n: bar.update(1))
     finally:
         bar.close()
-    kind = model_kind(model)
-    diffusion = kind == "diffusion"
-    res["setting"] = {"checkpoint": str(model.checkpoint_info.get("path", checkpoint)), "kind": kind,
-                      "data": str(data), "sampler": sampler if diffusion else None,
-                      "steps": steps if diffusion else None, "guidance": guidance if diffusion else None,
-                      "samples": (samples or model.diffusion_config.samples_per_decision) if diffusion else None,
-                      "seed": seed, "threads": threads, "metres_per_cell": mpc}
+    res["setting"] = {"checkpoint": str(model.checkpoint_info.get("path", checkpoint)), "kind": model_kind(model),
+                      "data": str(data), "sampler": None, "steps": None, "guidance": None, "samples": None,
+                      **decision, "seed": seed, "threads": threads, "metres_per_cell": mpc}
     if out is not None:
         atomic_write_text(Path(out), json.dumps(res, indent=1) + "\n")
     return res

@@ -38,6 +38,23 @@ def checkpoint_model_config(checkpoint: Any) -> ModelConfig | RegressorConfig:
         raise CheckpointError(f"{checkpoint}: invalid model config: {e}") from None
 
 
+FROM_CHECKPOINT = "checkpoint"  # a guidance default meaning: the checkpoint's guidance_scale
+
+
+def decision_setting(model: PotentialModel, sampler: str | None = None, steps: int | None = None,
+                     guidance: float | None | str = FROM_CHECKPOINT, samples: int | None = None) -> dict[str, Any]:
+    """How one decision asks ``model`` for its fields: what is given, the rest from the checkpoint's
+    DiffusionConfig (decision_sampler, fast_steps or ddpm_steps, guidance_scale, samples_per_decision).
+    The regression twin has no sampler: its setting is empty."""
+    if not isinstance(model, TopoDiff):
+        return {}
+    d = model.diffusion_config
+    sampler = sampler or d.decision_sampler
+    return {"sampler": sampler, "steps": steps or (d.ddpm_steps if sampler == "ddpm" else d.fast_steps),
+            "guidance": d.guidance_scale if guidance == FROM_CHECKPOINT else guidance,
+            "samples": samples or d.samples_per_decision}
+
+
 def model_kind(model: PotentialModel) -> str:
     return REGRESSION if isinstance(model, PotentialRegressor) else "diffusion"
 
