@@ -118,3 +118,21 @@ def test_regression_checkpoints_are_validated_by_their_own_config(tmp_path):
         path.write_text(json.dumps(bad))
         with pytest.raises(CheckpointError, match=field):
             check_weights(tmp_path / "reg")
+
+
+def test_an_edited_input_size_on_the_shipped_checkpoint_is_caught(tmp_path):
+    """The shipped weights record the model config they were trained with, so an edit of a field that
+    changes no tensor shape (input_size) is refused too."""
+    import json
+    import shutil
+
+    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, check_weights
+
+    copy = tmp_path / "shipped"
+    shutil.copytree(SHIPPED_CHECKPOINT, copy)
+    assert check_weights(copy)["model"]["input_size"] == 32
+    cfg = json.loads((copy / "config.json").read_text())
+    cfg["model"]["input_size"] = 64
+    (copy / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(CheckpointError, match="model.input_size"):
+        check_weights(copy)
