@@ -296,8 +296,11 @@ class DiffusionConfig:
 
     @classmethod
     def cpu(cls) -> DiffusionConfig:
-        """The CPU recipe's diffusion (docs/model-recipe.md): the network predicts x0 instead of the noise."""
-        return cls(prediction_type="sample")
+        """The CPU recipe's diffusion (docs/model-recipe.md): the network predicts x0 instead of the noise,
+        and a decision is one DDIM step from pure noise without guidance (w = 1): the x0-predictor's
+        estimate of E[x0 | map, goal]. On the recipe's first ablation that beat 5 and 20 steps, w = 3 and
+        7.5, and the mean of 4 samples on every goal and correlation figure (RESULTS.md)."""
+        return cls(prediction_type="sample", decision_sampler="ddim", fast_steps=1, guidance_scale=1.0)
 
 
 PREDICTION_TYPES = ("epsilon", "sample", "v_prediction")  # diffusers' names

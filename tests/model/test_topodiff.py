@@ -47,6 +47,9 @@ def test_presets_build():
     assert recipe.input_size == 48 and recipe.map_concat and recipe.goal_planes
     assert TopoDiff(recipe).unet.config.in_channels == 2 + NUM_MAP_CHANNELS + NUM_GOALS
     assert DiffusionConfig().prediction_type == "epsilon" and DiffusionConfig.cpu().prediction_type == "sample"
+    assert DiffusionConfig().guidance_scale == 7.5 and DiffusionConfig().decision_sampler == "dpm++"  # the paper's w
+    cpu = DiffusionConfig.cpu()
+    assert (cpu.decision_sampler, cpu.fast_steps, cpu.guidance_scale) == ("ddim", 1, 1.0)
     with pytest.raises(ValueError, match="divisible"):
         ModelConfig(input_size=100)
     with pytest.raises(ValueError, match="prediction_type"):
