@@ -59,7 +59,7 @@ def test_presets_build():
 def test_goal_planes_carry_the_goal_and_the_null_branch_gets_none():
     import dataclasses
 
-    from dipp.model.topodiff import goal_planes
+    from dipp.model.base import goal_planes
 
     planes = goal_planes(torch.tensor([2, NUM_GOALS]), NUM_GOALS, (4, 4))
     assert planes.shape == (2, NUM_GOALS, 4, 4)
@@ -81,19 +81,25 @@ def test_goal_planes_carry_the_goal_and_the_null_branch_gets_none():
     assert not torch.allclose(a, b)
 
 
-def test_several_samples_per_decision_are_one_batched_call_and_their_mean(tiny_model, monkeypatch):
-    m = torch.rand(NUM_MAP_CHANNELS, 16, 16)
-    one = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5)
-    again = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5, samples=1)
-    assert torch.equal(one[0], again[0])
-    batches = []
-    real = tiny_model.denoise
+def _count_batches(model, monkeypatch) -> list[int]:
+    """The batch size of every UNet call the model makes from now on."""
+    batches: list[int] = []
+    real = model.denoise
 
     def spy(x_t, t, context, spatial=None):
         batches.append(x_t.shape[0])
         return real(x_t, t, context, spatial)
 
-    monkeypatch.setattr(tiny_model, "denoise", spy)
+    monkeypatch.setattr(model, "denoise", spy)
+    return batches
+
+
+def test_several_samples_per_decision_are_one_batched_call_and_their_mean(tiny_model, monkeypatch):
+    m = torch.rand(NUM_MAP_CHANNELS, 16, 16)
+    one = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5)
+    again = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5, samples=1)
+    assert torch.equal(one[0], again[0])
+    batches = _count_batches(tiny_model, monkeypatch)
     four = sample(tiny_model, m, 1, sampler="ddim", steps=2, seed=5, samples=4)
     assert batches == [8, 8]  # 4 samples x (cond + null), in one forward per step
     assert four[0].shape == one[0].shape and not torch.equal(four[0], one[0])
@@ -227,13 +233,6 @@ def test_map_concat_stacks_the_map_onto_the_unet_input(tmp_path):
 def test_guidance_one_is_the_conditional_branch_at_half_the_cost(tiny_model, monkeypatch):
     m = torch.rand(NUM_MAP_CHANNELS, 16, 16)
     alone = sample(tiny_model, m, 2, sampler="ddim", steps=2, guidance=None, seed=3)
-    batches = []
-    real = tiny_model.denoise
-
-    def spy(x_t, t, context, spatial=None):
-        batches.append(x_t.shape[0])
-        return real(x_t, t, context, spatial)
-
-    monkeypatch.setattr(tiny_model, "denoise", spy)
+    batches = _count_batches(tiny_model, monkeypatch)
     one = sample(tiny_model, m, 2, sampler="ddim", steps=2, guidance=1.0, seed=3)
     assert batches == [1, 1] and torch.equal(one[0], alone[0]) and torch.equal(one[1], alone[1])

@@ -19,17 +19,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dipp.config import RegressorConfig, from_dict, to_dict
-from dipp.model.checkpoint import (
-    CONFIG_NAME,
-    CheckpointError,
-    config_differences,
-    load_into,
-    loaded_info,
-    open_checkpoint,
-    write_checkpoint,
-)
-from dipp.model.topodiff import goal_indices, goal_planes, resize_map
+from dipp.config import RegressorConfig, to_dict
+from dipp.model.base import PotentialModelMixin, goal_planes, stored_config
+from dipp.model.checkpoint import CheckpointError, load_into, loaded_info, open_checkpoint
+from dipp.model.topodiff import resize_map
 
 KIND = "regression"
 
@@ -40,7 +33,7 @@ def _block(c_in: int, c_out: int, groups: int) -> nn.Sequential:
         nn.Conv2d(c_out, c_out, 3, padding=1), nn.GroupNorm(groups, c_out), nn.SiLU())
 
 
-class PotentialRegressor(nn.Module):
+class PotentialRegressor(PotentialModelMixin, nn.Module):
     """f_theta(m, g) -> [U_topo, U_nav]. ``goal`` as in TopoDiff: indices 0..5, -1 or 6 for null."""
 
     def __init__(self, config: RegressorConfig | None = None):
@@ -57,16 +50,6 @@ class PotentialRegressor(nn.Module):
         self.up = nn.ModuleList(_block(widths[i + 1] + widths[i], widths[i], g)
                                 for i in reversed(range(len(widths) - 1)))
         self.head = nn.Conv2d(widths[0], c.field_channels, 1)
-
-    @property
-    def null_goal(self) -> int:
-        return self.config.num_goals
-
-    def num_parameters(self) -> int:
-        return sum(p.numel() for p in self.parameters())
-
-    def goal_tensor(self, goal: Any, batch: int) -> torch.Tensor:
-        return goal_indices(goal, batch, self.config.num_goals, self.head.weight.device)
 
     def forward(self, map: torch.Tensor, goal: Any) -> torch.Tensor:
         """Fields (B, 2, S, S) in [0, 1] for maps (B, C, S, S) on the model grid and goals (B,)."""
@@ -98,9 +81,6 @@ class PotentialRegressor(nn.Module):
     def config_dict(self) -> dict[str, Any]:
         return {"kind": KIND, "model": to_dict(self.config)}
 
-    def save_pretrained(self, directory: str | Path) -> Path:
-        return write_checkpoint(Path(directory), config=self.config_dict(), model_state=self.state_dict())
-
     @classmethod
     def from_pretrained(cls, path: str | Path, weights: str = "auto", config: RegressorConfig | None = None,
                         map_location: str | torch.device = "cpu") -> PotentialRegressor:
@@ -108,17 +88,7 @@ class PotentialRegressor(nn.Module):
         directory, raw, name = open_checkpoint(Path(path), weights)
         if raw.get("kind") != KIND:
             raise CheckpointError(f"{directory} holds a {raw.get('kind', 'diffusion')} model, not a regression one")
-        try:
-            cfg = from_dict(RegressorConfig, raw["model"])
-        except (TypeError, ValueError) as e:
-            raise CheckpointError(f"{directory / CONFIG_NAME}: invalid config: {e}") from None
-        if config is not None and cfg != config:
-            diffs = config_differences(to_dict(cfg), to_dict(config))
-            raise CheckpointError(f"checkpoint {directory} was made for another model config: " + "; ".join(diffs))
-        model = cls(cfg)
+        model = cls(stored_config(RegressorConfig, raw, directory, config))
         load_into(model, directory, name, raw)
         model.checkpoint_info = loaded_info(directory, name, raw)
         return model.to(map_location).eval()
-
-    def load_weights_file(self, directory: Path, name: str, raw_config: dict[str, Any] | None = None) -> None:
-        load_into(self, directory, name, raw_config)

@@ -18,15 +18,8 @@ from diffusers import UNet2DConditionModel
 from torch import nn
 
 from dipp.config import DiffusionConfig, ModelConfig, from_dict, to_dict
-from dipp.model.checkpoint import (
-    CONFIG_NAME,
-    CheckpointError,
-    config_differences,
-    load_into,
-    loaded_info,
-    open_checkpoint,
-    write_checkpoint,
-)
+from dipp.model.base import PotentialModelMixin, goal_planes, stored_config
+from dipp.model.checkpoint import CONFIG_NAME, CheckpointError, load_into, loaded_info, open_checkpoint
 from dipp.model.encoder import ResNet18Encoder
 
 KIND = "diffusion"  # config.json's "kind" (absent in older checkpoints, which are all diffusion models)
@@ -51,28 +44,7 @@ def resize_field(u: torch.Tensor, size: int | tuple[int, int]) -> torch.Tensor:
     return F.interpolate(u, size=hw, mode=mode, **({} if mode == "area" else {"align_corners": False}))
 
 
-def goal_indices(goal: Any, batch: int, num_goals: int, device: torch.device | str = "cpu") -> torch.Tensor:
-    """Goal indices as a (batch,) int64 tensor; None or -1 mean the null token (index num_goals)."""
-    if goal is None:
-        return torch.full((batch,), num_goals, dtype=torch.long, device=device)
-    g = torch.as_tensor(goal, dtype=torch.long, device=device).reshape(-1)
-    if g.numel() == 1 and batch > 1:
-        g = g.expand(batch)
-    if g.numel() != batch:
-        raise ValueError(f"{g.numel()} goals for a batch of {batch} maps")
-    g = torch.where(g < 0, torch.full_like(g, num_goals), g)
-    if bool((g > num_goals).any()):
-        raise ValueError(f"goal index out of range 0..{num_goals - 1} (or -1 / {num_goals} for null)")
-    return g
-
-
-def goal_planes(goal: torch.Tensor, num_goals: int, hw: tuple[int, int] | torch.Size) -> torch.Tensor:
-    """(B,) goal indices -> (B, num_goals, H, W) one-hot planes; the null token (index num_goals) is all zeros."""
-    onehot = F.one_hot(goal.long().clamp(0, num_goals), num_goals + 1)[:, :num_goals].float()
-    return onehot[:, :, None, None].expand(-1, -1, *hw)
-
-
-class TopoDiff(nn.Module):
+class TopoDiff(PotentialModelMixin, nn.Module):
     """eps_theta(x_t, t, m, g). ``goal`` is an int64 tensor of goal indices; ``null_goal`` (= 6) or -1
     selects the null token."""
 
@@ -99,18 +71,7 @@ class TopoDiff(nn.Module):
             attention_head_dim=c.attention_heads,  # diffusers' (legacy) name for the number of heads
         )
 
-    @property
-    def null_goal(self) -> int:
-        return self.config.num_goals
-
-    def num_parameters(self) -> int:
-        return sum(p.numel() for p in self.parameters())
-
     # ------------------------------------------------------------------------------- condition
-    def goal_tensor(self, goal: Any, batch: int) -> torch.Tensor:
-        """Goal indices as a (batch,) int64 tensor; None or -1 mean the null token."""
-        return goal_indices(goal, batch, self.config.num_goals, self.goal_embedding.weight.device)
-
     def encode_map(self, m: torch.Tensor) -> torch.Tensor:
         if m.ndim != 4 or m.shape[1] != self.config.map_channels:
             raise ValueError(f"map must be (B, {self.config.map_channels}, H, W), got {tuple(m.shape)}")
@@ -153,10 +114,6 @@ class TopoDiff(nn.Module):
     def config_dict(self) -> dict[str, Any]:
         return {"kind": KIND, "model": to_dict(self.config), "diffusion": to_dict(self.diffusion_config)}
 
-    def save_pretrained(self, directory: str | Path) -> Path:
-        """Write config.json + model.safetensors (atomically) to ``directory``."""
-        return write_checkpoint(Path(directory), config=self.config_dict(), model_state=self.state_dict())
-
     @classmethod
     def from_pretrained(cls, path: str | Path, weights: str = "auto", config: ModelConfig | None = None,
                         map_location: str | torch.device = "cpu") -> TopoDiff:
@@ -170,19 +127,12 @@ class TopoDiff(nn.Module):
         if raw.get("kind", KIND) != KIND:
             raise CheckpointError(f"{directory} holds a {raw['kind']} model, not a diffusion one "
                                   "(dipp.model.load_model opens either)")
+        model_cfg = stored_config(ModelConfig, raw, directory, config)
         try:
-            model_cfg = from_dict(ModelConfig, raw["model"])
             diffusion_cfg = from_dict(DiffusionConfig, raw["diffusion"])
         except (TypeError, ValueError) as e:
             raise CheckpointError(f"{directory / CONFIG_NAME}: invalid config: {e}") from None
-        if config is not None and model_cfg != config:
-            diffs = config_differences(to_dict(model_cfg), to_dict(config))
-            raise CheckpointError(f"checkpoint {directory} was made for another model config: " + "; ".join(diffs))
         model = cls(model_cfg, diffusion_cfg)
         load_into(model, directory, name, raw)
         model.checkpoint_info = loaded_info(directory, name, raw)
         return model.to(map_location).eval()
-
-    def load_weights_file(self, directory: Path, name: str, raw_config: dict[str, Any] | None = None) -> None:
-        """Load one weights file of a checkpoint into this model, checking every key and shape."""
-        load_into(self, directory, name, raw_config)
