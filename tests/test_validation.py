@@ -382,9 +382,22 @@ def test_two_concurrent_dataset_builds_into_one_folder_exactly_one_runs(tmp_path
 
 
 def test_weights_without_a_recorded_config_are_checked_by_their_shapes(tmp_path):
-    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, CheckpointError, check_weights
+    import shutil
 
-    bad = _edited(SHIPPED_CHECKPOINT, tmp_path / "bad", lambda c: c["model"].update(context_hidden_dim=128))
+    from safetensors.torch import load_file
+
+    from dipp.fileio import file_sha256
+    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, CheckpointError, check_weights, save_weights
+
+    # weights written before they recorded their model config (as older checkpoints are)
+    old = tmp_path / "old"
+    shutil.copytree(SHIPPED_CHECKPOINT, old)
+    save_weights(load_file(str(old / "ema.safetensors")), old / "ema.safetensors")
+    cfg = json.loads((old / "config.json").read_text())
+    cfg["files"]["ema.safetensors"] = file_sha256(old / "ema.safetensors")
+    (old / "config.json").write_text(json.dumps(cfg))
+    check_weights(old)
+    bad = _edited(old, tmp_path / "bad", lambda c: c["model"].update(context_hidden_dim=128))
     with pytest.raises(CheckpointError, match=r"config.json: model: does not match the weights in ema.safetensors: "
                                               r"\d+ shape mismatch"):
         check_weights(bad)
