@@ -49,7 +49,7 @@ def is_known_kind(name: str) -> bool:
     return name in _INDEX or name in OBSTACLE_KINDS
 
 #: Channel layout of every top-down semantic map (the mapper's m_t and the simulator's complete map):
-#: four structural channels, then one per category in CATEGORIES order (issue 3).
+#: four structural channels, then one per category in CATEGORIES order.
 STRUCTURAL_CHANNELS: tuple[str, ...] = ("obstacle", "explored", "current_location", "past_locations")
 MAP_CHANNELS: tuple[str, ...] = STRUCTURAL_CHANNELS + CATEGORIES
 NUM_MAP_CHANNELS = len(MAP_CHANNELS)

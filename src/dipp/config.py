@@ -123,7 +123,7 @@ class TaskConfig:
 
 @dataclass(frozen=True)
 class GridConfig:
-    """Top-down grids: the navigable grid, complete maps and the agent's map (DESIGN.md)."""
+    """Top-down grids: the navigable grid, complete maps and the agent's map (README, Conventions)."""
 
     resolution: float = 0.05  # metres per cell (SemExp/PONI maps, paper Sec. IV-D-a)
     map_size_cells: int = 480  # agent's global map side: 480 x 5 cm = 24 m (SemExp on Gibson)
@@ -148,17 +148,17 @@ class SimConfig:
 
 
 # ------------------------------------------------------------------------------ model and training
-# (section of the model stage, issue 5; imported here so the defaults follow the one category list)
+# (imported here so the model's defaults follow the one category list)
 from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS  # noqa: E402
 
 
 @dataclass(frozen=True)
 class ModelConfig:
     """Topo-Diff's architecture (paper Sec. IV-C-1, V-C). The defaults are the GPU-sized ``paper``
-    preset; ``cpu()`` is a small layout for 2-core machines (DESIGN.md, Speed)."""
+    preset; ``cpu()`` is the recipe for 2-core machines (docs/model-recipe.md)."""
 
     input_size: int = 128  # model grid side in cells; maps and targets are resized to it (not in the paper)
-    map_extent_m: float = 24.0  # metres the grid spans: 480 cells x 5 cm (DESIGN.md); sets metres per cell
+    map_extent_m: float = 24.0  # metres the grid spans: 480 cells x 5 cm (GridConfig); sets metres per cell
     map_channels: int = NUM_MAP_CHANNELS  # ResNet-18 input = the semantic map m_t's channels (Sec. IV-C-1)
     field_channels: int = 2  # x_t = [U_topo,t, U_nav,t] (Sec. IV-C-1)
     num_goals: int = NUM_GOALS  # 6 Gibson ObjectNav goals (Sec. V-A); index num_goals is the null token
@@ -276,7 +276,7 @@ class DiffusionConfig:
     prediction_type: str = "epsilon"
     guidance_scale: float = 7.5  # classifier-free guidance scale w (Sec. V-C)
     ddpm_steps: int = 500  # accelerated 500-step DDPM sampling used in all experiments (Sec. V-C, Fig. 4)
-    fast_steps: int = 20  # default steps of DDIM / DPM-Solver++ (issue 5's <= 20-step target; not in the paper)
+    fast_steps: int = 20  # default steps of DDIM / DPM-Solver++ (a <= 20-step fast solver, Fig. 4; not in the paper)
     timestep_spacing: str = "trailing"  # few-step samplers then start at t = T-1 (not in the paper)
     clip_sample: bool = True  # clip predicted x0 to [-1, 1], the fields' range (DDPM / DDIM)
     samples_per_decision: int = 1  # samples averaged into one decision's fields (one batched call; not in the paper)
@@ -371,7 +371,7 @@ class TrainConfig:
 # ----------------------------------------------------------------------------------------- mapping
 @dataclass(frozen=True)
 class MapperConfig:
-    """The semantic mapper's choices beyond GridConfig (issue 3; SemExp-style projection)."""
+    """The semantic mapper's choices beyond GridConfig (SemExp-style projection, dipp.mapping.mapper)."""
 
     carve_free_space: bool = True  # mark explored the floor under every ray that stays in the obstacle band
     location_radius_cells: int = 1  # current / past location marks are (2r+1)² squares, as SemExp's 3 x 3
@@ -465,7 +465,7 @@ class PotentialsConfig:
 # ----------------------------------------------------------------------------------------- procgen
 @dataclass(frozen=True)
 class ProcgenConfig:
-    """Procedural houses (issue 2, ``dipp scenes generate``); the priors themselves are documented
+    """Procedural houses (``dipp scenes generate``); the priors themselves are documented
     in ``dipp.sim.procgen``."""
 
     min_rooms: int = 3  # hallways count as rooms
@@ -632,7 +632,7 @@ class PlannerConfig:
 # -------------------------------------------------------------------------------------------- data
 @dataclass(frozen=True)
 class DataConfig:
-    """Training pairs (issue 4, items 3-6; dipp.data): exploration trajectories in the simulator,
+    """Training pairs (dipp.data): exploration trajectories in the simulator,
     map snapshots at random times, targets on the complete map, resampling and shards. Not in the
     paper, which trains on Gibson pairs it does not describe further; these are ours."""
 
@@ -711,7 +711,7 @@ class DataConfig:
 # --------------------------------------------------------------------------------------- benchmark
 @dataclass(frozen=True)
 class BenchmarkConfig:
-    """The embedded val benchmark (issue 7; the paper's Gibson val set has 1000 episodes in 5 houses,
+    """The embedded val benchmark (the paper's Gibson val set has 1000 episodes in 5 houses,
     Sec. V-A): held-out procedural houses and episodes balanced over the six goals."""
 
     name: str = "val-v1"  # bump when anything below or the generator changes

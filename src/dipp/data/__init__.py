@@ -1,4 +1,4 @@
-"""Training pairs for the potential diffusion model (issue 4): exploration trajectories in the
+"""Training pairs for the potential diffusion model: exploration trajectories in the
 simulator, (partial map, goal, [U_topo, U_nav]) pairs, shards on disk and the torch Dataset.
 
 ``build_dataset`` is ``dipp dataset build``; ``dipp.viz.dataset_plot.show_dataset`` is

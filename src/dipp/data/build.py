@@ -1,4 +1,4 @@
-"""``dipp dataset build``: training pairs from a folder of scenes (issue 4, items 3-6).
+"""``dipp dataset build``: training pairs from a folder of scenes.
 
 The work is split into deterministic units before anything runs:
 
@@ -542,5 +542,5 @@ def build_summary(result: BuildResult) -> list[str]:
 
 
 def pairs_per_second_per_core(result: BuildResult) -> float:
-    """Pairs made per CPU second (all workers' CPU time): the speed figure of issue 4."""
+    """Pairs made per CPU second (all workers' CPU time): the speed figure of benchmarks/bench_dataset.py."""
     return result.pairs_built / result.cpu_seconds if result.cpu_seconds > 0 else math.nan

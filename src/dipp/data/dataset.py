@@ -1,4 +1,4 @@
-"""The torch Dataset of training pairs (issue 4, item 4).
+"""The torch Dataset of training pairs.
 
 ``PairDataset(root)`` reads a folder written by ``dipp.data.build`` (or several: a list). ``root``
 is the build folder (then ``split`` picks "train" or "val") or one of its split folders

@@ -1,4 +1,4 @@
-"""Training pairs from map snapshots (issue 4, item 3; paper Sec. IV-B, Fig. 3 step 3).
+"""Training pairs from map snapshots (paper Sec. IV-B, Fig. 3 step 3).
 
 A pair is (m_t, g, x_0 = [U_topo, U_nav]):
 

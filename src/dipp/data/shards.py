@@ -1,4 +1,4 @@
-"""Pair shards and the dataset manifest on disk (issue 4, item 4; DESIGN.md, Training data).
+"""Pair shards and the dataset manifest on disk (the format is below).
 
 Layout of a dataset folder::
 

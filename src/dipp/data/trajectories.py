@@ -1,4 +1,4 @@
-"""Exploration trajectories for training pairs (issue 4, item 3): the agent's semantic map as it
+"""Exploration trajectories for training pairs: the agent's semantic map as it
 would hold it mid-episode, made by the real ObjectNavEnv (sensor, motion model, odometry and
 segmentation noise as configured) and the real SemanticMapper.
 

@@ -1,4 +1,4 @@
-"""``dipp demo``: the main job on the embedded default (issue 7, item 7).
+"""``dipp demo``: the main job on the embedded default.
 
 The shipped cpu checkpoint drives DIPP's hierarchical agent through the bundled demo episodes (the
 first episode of each goal in val-v1: six houses' worth of ObjectNav in two held-out houses), then

@@ -1,4 +1,4 @@
-"""ObjectNav metrics exactly as DESIGN.md defines them (Habitat's, plus the paper's Node Recall).
+"""ObjectNav metrics as Habitat defines them, plus the paper's Node Recall (Sec. V-A).
 
 - success: STOP called while inside the success zone (geodesic distance to the nearest goal
   instance's surface <= 1.0 m).

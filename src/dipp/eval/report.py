@@ -47,7 +47,7 @@ PAPER_TABLE3: dict[str, tuple[float, float, float]] = {
 #: Node Recall at 1.5 m (Sec. V-B-1, text beside Table I).
 PAPER_NODE_RECALL: dict[str, float] = {"dipp-hier": 0.61, "random-nodes": 0.11, "frontier-nodes": 0.22}
 
-#: The issue's targets (issue 7), in SR / SPL points (hundredths).
+#: The targets this reproduction set itself, in SR / SPL points (hundredths).
 TARGET_HIER_VS_FBE_SR = 16.0
 TARGET_HIER_VS_FBE_SPL = 19.0
 TARGET_HIER_VS_FUSION_SR = 6.0

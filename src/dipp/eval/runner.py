@@ -1,5 +1,5 @@
 """The evaluation harness behind ``dipp eval``: run one agent over an episode file and write the
-results (DESIGN.md, "Evaluation"; paper Sec. V).
+results (paper Sec. V).
 
 Output directory::
 

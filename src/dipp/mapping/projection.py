@@ -1,6 +1,6 @@
 """Pure geometry of the egocentric camera: depth image -> camera-frame points -> world points.
 
-Frames (DESIGN.md conventions):
+Frames (README, Conventions):
 - camera: x right, y down, z forward (optical axis), metres. Pixel (row v, column u) has its centre
   at image coordinates (u, v) and looks along ((u - cx) / fx, (v - cy) / fy, 1), with the principal
   point at the image centre, (cx, cy) = ((W - 1) / 2, (H - 1) / 2): the convention of

@@ -1,4 +1,4 @@
-"""How good is an agent's map? Figures against the simulator's complete map (issue 3).
+"""How good is an agent's map? Figures against the simulator's complete map.
 
 The protocol the tests and benchmarks/bench_mapping.py share:
 - ``scan_poses``: a scripted trajectory that turns 360° (12 headings 30° apart) on the navigable

@@ -1,5 +1,5 @@
 """ResNet-18 map encoder (paper Sec. IV-C-1), defined here because torchvision does not install beside
-torch 2.13 on these machines (DESIGN.md). Layout as He et al. 2016: a 7x7/2 stem, a 3x3/2 max-pool,
+torch 2.13 on these machines (README, Set up). Layout as He et al. 2016: a 7x7/2 stem, a 3x3/2 max-pool,
 then four stages of two BasicBlocks, the last three halving the resolution."""
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ the model should learn the same kind of targets on every scene. A room-label map
 has one (the simulator does: ``room_label_map``), replaces the geometric room centres by one node at
 each room's most central traversable cell.
 
-All coordinates are grid cells (row, col), row = y (DESIGN.md). Pure functions over numpy arrays.
+All coordinates are grid cells (row, col), row = y (README, Conventions). Pure functions over numpy arrays.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The embedded benchmark: a fixed, versioned val set of held-out procedural houses and ObjectNav
-episodes balanced over the six goal categories (issue 7).
+episodes balanced over the six goal categories.
 
     dipp episodes benchmark --out DIR [--version v1|v2]      (BenchmarkConfig.v1() / .v2())
 

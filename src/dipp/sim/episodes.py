@@ -299,7 +299,7 @@ def _fits_window(cells: np.ndarray, reachable: np.ndarray, size_cells: int) -> n
 
 
 def agent_map_spec(start_xy: tuple[float, float], resolution: float, size_cells: int) -> GridSpec:
-    """The agent's map placement for an episode: centred on the start (DESIGN.md)."""
+    """The agent's map placement for an episode: centred on the start (README, Conventions)."""
     return GridSpec.centred(start_xy, resolution, size_cells)
 
 

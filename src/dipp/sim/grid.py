@@ -1,6 +1,6 @@
 """Top-down grids of a scene: free space, the navigable grid and the complete semantic map.
 
-Convention (DESIGN.md): cell (row, col) covers x in [x0 + col*res, x0 + (col+1)*res) and y in
+Convention (README, Conventions): cell (row, col) covers x in [x0 + col*res, x0 + (col+1)*res) and y in
 [y0 + row*res, y0 + (row+1)*res); row grows with y (north), so plots use ``origin="lower"``.
 Origins are snapped to multiples of the resolution so that any two grids of one resolution differ
 by a whole number of cells.

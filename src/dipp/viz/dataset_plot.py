@@ -1,4 +1,4 @@
-"""``dipp dataset show DIR --out PNG``: a grid of training pairs (issue 4, item 5).
+"""``dipp dataset show DIR --out PNG``: a grid of training pairs.
 
 One row per pair: the partial map m_t the model sees (dipp.viz.map_plot colours; the agent as a
 blue arrow), U_topo with the ground-truth nodes (yellow dots), and U_nav for the pair's goal with
