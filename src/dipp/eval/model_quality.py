@@ -208,12 +208,8 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sa
     cfg = ds.manifests[0].get("config", {})
     mpc = float(cfg.get("cell_size", 0.25))
     cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
-    size = None
-
-    def predict(m, g, k):
-        nonlocal size
-        size = m.shape[-1]
-        return predict_fields(model, m, g, seed=seed + k, out_size=size, **decision)
+    def predict(m, g, k):  # the fields on the pair's own grid
+        return predict_fields(model, m, g, seed=seed + k, out_size=m.shape[-1], **decision)
 
     bar = tqdm(total=min(pairs, len(ds)), desc="pairs", disable=not progress, dynamic_ncols=True)
     try:

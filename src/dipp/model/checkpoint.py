@@ -168,11 +168,7 @@ def check_weights(directory: Path, weights: str = "auto") -> dict[str, Any]:
     raw = read_config(directory)
     regression = raw.get("kind") == "regression"
     model_cls = RegressorConfig if regression else ModelConfig
-    if weights == "auto":
-        weights = "ema" if (directory / EMA_WEIGHTS).is_file() else "model"
-    if weights not in ("ema", "model"):
-        raise CheckpointError(f"weights must be 'ema', 'model' or 'auto', not {weights!r}")
-    name = EMA_WEIGHTS if weights == "ema" else MODEL_WEIGHTS
+    name = weights_file(directory, weights)
     path = verify_file(directory, name, raw)
     try:
         with safe_open(str(path), framework="pt") as f:
@@ -234,11 +230,17 @@ def open_checkpoint(path: Path, weights: str = "auto") -> tuple[Path, dict[str, 
     ``weights``: "ema" (what evaluation uses), "model" (live weights) or "auto" (EMA when present)."""
     directory = resolve_checkpoint(Path(path))
     raw = read_config(directory)
+    return directory, raw, weights_file(directory, weights)
+
+
+def weights_file(directory: Path, weights: str = "auto") -> str:
+    """The weights file a checkpoint is read from: "ema" (what evaluation uses), "model" (live
+    weights) or "auto" (EMA when present)."""
     if weights == "auto":
-        weights = "ema" if (directory / EMA_WEIGHTS).is_file() else "model"
+        weights = "ema" if (Path(directory) / EMA_WEIGHTS).is_file() else "model"
     if weights not in ("ema", "model"):
-        raise ValueError(f"weights must be 'ema', 'model' or 'auto', not {weights!r}")
-    return directory, raw, EMA_WEIGHTS if weights == "ema" else MODEL_WEIGHTS
+        raise CheckpointError(f"weights must be 'ema', 'model' or 'auto', not {weights!r}")
+    return EMA_WEIGHTS if weights == "ema" else MODEL_WEIGHTS
 
 
 def load_into(model: torch.nn.Module, directory: Path, name: str, raw_config: Mapping[str, Any] | None = None) -> None:
