@@ -173,12 +173,14 @@ def dataset_build(
     workers: Annotated[int, typer.Option(min=1, help="worker processes")] = 1,
     shard: Annotated[str, typer.Option(help="this machine's slice I/N of the shards")] = "0/1",
     seed: Annotated[int, typer.Option(help="seed")] = 0,
+    split: Annotated[str | None, typer.Option(help="build only this split's shards (train or val); a later call "
+                                                   "without it builds the rest")] = None,
 ) -> None:
     """Build (or resume) the training set: partial maps along exploration trajectories, targets
     [U_topo, U_nav] from the complete map."""
     from dipp.data.build import build_dataset, build_summary
 
-    result = build_dataset(scenes, out, samples, workers=workers, shard=shard, seed=seed)
+    result = build_dataset(scenes, out, samples, workers=workers, shard=shard, seed=seed, split=split)
     for line in build_summary(result):
         typer.echo(line)
 
@@ -213,6 +215,8 @@ def train(
     epochs_scale: Annotated[float, typer.Option(help="multiply both stages' epochs (the paper: 200 + 150)")] = 1.0,
     val: Annotated[str | None, typer.Option(help="validation dataset folder")] = None,
     max_steps: Annotated[int | None, typer.Option(help="stop after this many optimiser steps")] = None,
+    max_minutes: Annotated[float | None, typer.Option(min=0.01, help="stop after training this long (wall "
+                                                                     "clock; resume with --resume)")] = None,
     mixed_precision: Annotated[str | None, typer.Option(help="no, fp16 or bf16 (GPUs)")] = None,
     batch_size: Annotated[int | None, typer.Option(min=1, help="per-process batch (default: the preset's)")] = None,
     seed: Annotated[int | None, typer.Option(help="training seed (default: the preset's)")] = None,
@@ -226,7 +230,7 @@ def train(
         raise ValueError(f"--stage must be 1, 2 or both, not {stage!r}")
     result = train_command(data, str(out), preset=preset, stage=stage, resume=resume, init=init,
                            epochs_scale=epochs_scale, val=val, max_steps=max_steps, mixed_precision=mixed_precision,
-                           batch_size=batch_size, seed=seed, settings=set_ or ())
+                           batch_size=batch_size, seed=seed, settings=set_ or (), max_minutes=max_minutes)
     state = "finished" if result.completed else "stopped early (resume with --resume)"
     typer.echo(f"{state}: stage {result.stage}, step {result.step}, last checkpoint {result.checkpoint}")
 

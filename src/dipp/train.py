@@ -24,6 +24,7 @@ import os
 import random
 import shutil
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -382,13 +383,16 @@ class _Position:
 def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | None = None,
           diffusion_cfg: DiffusionConfig | None = None, train_cfg: TrainConfig | None = None,
           stage: str | int = "both", init: str = "auto", resume: bool = False, val_data: Dataset | None = None,
-          max_steps: int | None = None, progress: bool = True, accelerator: Any = None) -> TrainResult:
+          max_steps: int | None = None, progress: bool = True, accelerator: Any = None,
+          max_minutes: float | None = None) -> TrainResult:
     """Run the curriculum's stage 1, 2 or both into ``run_dir``.
 
     init (where Stage 2 starts when it is not resumed): "auto" = this run's Stage-1 final checkpoint,
     "none" = random weights (Table III's "Only Stage 2"), or a path to a checkpoint (its live weights).
     resume: continue from the latest checkpoint (step counter, EMA, optimizer, data order).
-    max_steps: stop after this many optimizer steps of this call, writing a checkpoint (a time budget).
+    max_steps: stop after this many optimizer steps of this call, writing a checkpoint (a step budget).
+    max_minutes: stop once this call has trained this long (wall clock), writing a checkpoint. Every
+    checkpoint records ``train_seconds``, the run's training time over all calls, for model cards.
     """
     from accelerate import Accelerator
 
@@ -404,6 +408,9 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
         raise ValueError("--init applies to a Stage-2-only run; with --stage both Stage 2 starts from Stage 1")
     if len(train_data) == 0:
         raise ValueError("the training set is empty")
+    if max_minutes is not None and not max_minutes > 0:
+        raise ValueError(f"max_minutes must be > 0, got {max_minutes}")
+    deadline = None if max_minutes is None else time.monotonic() + 60.0 * max_minutes
     run_dir = Path(run_dir)
     accelerator = accelerator or Accelerator(mixed_precision=train_cfg.mixed_precision)
 
@@ -443,7 +450,7 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
                         f"--init is for Stage 2) or keep the epochs")
             extend = final
         result = _train_stage(s, train_data, val_data, run_dir, model_cfg, diffusion_cfg, train_cfg, init, resume,
-                              steps_left, progress, accelerator, result.step, extend)
+                              steps_left, progress, accelerator, result.step, extend, deadline)
         done += result.steps_this_call
         if not result.completed:
             break
@@ -456,7 +463,8 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
 
 def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir: Path, model_cfg: ModelConfig,
                  diffusion_cfg: DiffusionConfig, cfg: TrainConfig, init: str, resume: bool, max_steps: int | None,
-                 progress: bool, accelerator: Any, prev_step: int, extend: Path | None = None) -> TrainResult:
+                 progress: bool, accelerator: Any, prev_step: int, extend: Path | None = None,
+                 deadline: float | None = None) -> TrainResult:
     stage_cfg = cfg.stage1 if s == 1 else cfg.stage2
     main = accelerator.is_main_process
     configs = build_model(model_cfg, diffusion_cfg).config_dict() | {"train": to_dict(cfg)}
@@ -468,7 +476,9 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
     if extend is not None:  # a finished stage given more epochs: from its final, or a newer periodic one
         newer = [p for p in periodic if read_config(p).get("step", 0) > read_config(extend).get("step", 0)]
         resume_from = newer[-1] if newer else extend
+    t_call = time.perf_counter()
     state, st = None, _Position(step=prev_step)
+    seconds_before = 0.0  # training time of the weights this stage starts from (resumes and Stage 1)
     last_good: Path | None = resume_from
     # which curriculum the weights went through, for reports (Table III): a Stage-2 run started from
     # Stage-1 weights is "stage1+2", one from random weights "stage2-only"
@@ -479,6 +489,7 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
         state = load_train_state(resume_from)
         st = _Position(state["epoch"], state["batch_in_epoch"], state["step"], state["stage_step"])
         curriculum = read_config(resume_from).get("curriculum", curriculum)
+        seconds_before = float(read_config(resume_from).get("train_seconds", 0.0))
         init_from = read_config(resume_from).get("init")
         stored = read_config(resume_from).get("train", {})
         changed = config_differences(stored, to_dict(cfg), "train.")
@@ -492,6 +503,7 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
         raw = _check_compatible(src, model_cfg, diffusion_cfg)
         model.load_weights_file(src, MODEL_WEIGHTS, raw)  # live weights: fine-tuning continues training
         st.step = int(raw.get("step", 0)) if init == "auto" else 0
+        seconds_before = float(raw.get("train_seconds", 0.0))
         last_good = src
         init_from = str(src)
         if raw.get("stage") == 2:  # continuing a Stage-2 model: it keeps its own curriculum
@@ -538,6 +550,7 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
                 train_state["scaler"] = accelerator.scaler.state_dict()
             write_checkpoint(path, config={**configs, "stage": s, "step": st.step, "epoch": st.epoch,
                                            "curriculum": curriculum, "init": init_from,
+                                           "train_seconds": round(seconds_before + time.perf_counter() - t_call, 1),
                                            "dipp_version": dipp.__version__},
                              model_state=net.state_dict(), ema_state=ema.shadow, train_state=train_state)
             others = [p for p in periodic_checkpoints(run_dir) if p != path]  # oldest first
@@ -600,6 +613,9 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
                 if cfg.sample_every_steps and st.step % cfg.sample_every_steps == 0:
                     log_eval()
                 stop = max_steps is not None and steps_this_call >= max_steps
+                if deadline is not None and not stop:
+                    late = torch.tensor([float(time.monotonic() >= deadline)])
+                    stop = bool((accelerator.gather(late) if nproc > 1 else late).max() > 0)  # all stop together
                 if (cfg.checkpoint_every_steps and st.step % cfg.checkpoint_every_steps == 0) or stop:
                     if st.epoch < stage_cfg.epochs:  # the stage's last step is saved as the final below
                         ckpt = last_good = save(run_dir / "checkpoints" / f"stage{s}-step{st.step:08d}", False)
@@ -641,7 +657,8 @@ def _val_loss(model: TopoDiff, data: Dataset, stage: StageConfig, noise_schedule
 def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both", resume: bool = False,
                   init: str = "auto", epochs_scale: float = 1.0, val: str | None = None,
                   mixed_precision: str | None = None, batch_size: int | None = None, max_steps: int | None = None,
-                  seed: int | None = None, progress: bool = True, settings: Sequence[str] = ()) -> TrainResult:
+                  seed: int | None = None, progress: bool = True, settings: Sequence[str] = (),
+                  max_minutes: float | None = None) -> TrainResult:
     """``dipp train --data DIR --out RUN [--preset paper|cpu] [--stage 1|2|both] [--resume]
     [--init none|auto|PATH] [--epochs-scale F]``. ``--data synthetic:N`` trains on SyntheticPairs.
     On --resume the preset's model config must match the run's (else CheckpointError naming the
@@ -672,7 +689,8 @@ def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both",
         val_data = SyntheticPairs(max(2, len(train_data) // 10), model_cfg.input_size, train_cfg.seed + 1)
     Path(out).mkdir(parents=True, exist_ok=True)
     return train(train_data, out, model_cfg=model_cfg, diffusion_cfg=diffusion_cfg, train_cfg=train_cfg,
-                 stage=stage, init=init, resume=resume, val_data=val_data, max_steps=max_steps, progress=progress)
+                 stage=stage, init=init, resume=resume, val_data=val_data, max_steps=max_steps, progress=progress,
+                 max_minutes=max_minutes)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -689,6 +707,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--mixed-precision", default=None, choices=["no", "bf16", "fp16"])
     p.add_argument("--batch-size", type=int, default=None)
     p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this long")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="change one field of the preset's model / diffusion / train config (repeatable)")
@@ -696,7 +715,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
         r = train_command(a.data, a.out, a.preset, a.stage, a.resume, a.init, a.epochs_scale, a.val,
-                          a.mixed_precision, a.batch_size, a.max_steps, a.seed, settings=a.set)
+                          a.mixed_precision, a.batch_size, a.max_steps, a.seed, settings=a.set,
+                          max_minutes=a.max_minutes)
     except (TrainingDiverged, CheckpointError, FileExistsError, FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

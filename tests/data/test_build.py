@@ -129,6 +129,19 @@ def test_a_folder_of_another_build_is_refused(built, scenes_dir, tmp_path):
     assert json.loads((out / "manifest.json").read_text()) == built.manifest  # left as it was
 
 
+def test_val_split_first_then_the_rest(built, scenes_dir, tmp_path):
+    out = tmp_path / "by-split"
+    first = build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, split="val")
+    m = first.manifest
+    assert not m["complete"] and m["splits"]["train"]["pairs"] == 0
+    assert m["splits"]["val"]["pairs"] == built.manifest["splits"]["val"]["pairs"] > 0
+    rest = build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False)
+    assert rest.reused == first.built and rest.manifest["complete"]
+    assert shard_hashes(rest.manifest) == shard_hashes(built.manifest)
+    with pytest.raises(DatasetError, match="split 'test'"):
+        build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, split="test")
+
+
 @pytest.mark.parametrize("bad", ["1", "2/2", "a/b", "-1/3"])
 def test_bad_shard_spec(bad):
     with pytest.raises(DatasetError, match="--shard"):

@@ -184,6 +184,22 @@ def test_train_command_on_synthetic_data(tmp_path):
         load_pairs("synthetic:x", 32)
 
 
+def test_a_time_budget_stops_with_a_checkpoint_and_the_training_time_adds_up(tmp_path, monkeypatch):
+    data = SyntheticPairs(8, 16, seed=2)
+    clock = iter(range(0, 10**6, 40))  # every reading of the clock is 40 s later: the budget ends soon
+    monkeypatch.setattr("dipp.train.time.monotonic", lambda: float(next(clock)))
+    first = train(data, tmp_path / "r", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False,
+                  max_minutes=2.0)
+    assert not first.completed and 1 <= first.step < 4
+    spent = read_config(first.checkpoint)["train_seconds"]
+    assert spent > 0
+    rest = train(data, tmp_path / "r", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, resume=True, progress=False)
+    assert rest.completed and rest.step == 4
+    assert read_config(rest.checkpoint)["train_seconds"] > spent  # the resumed call's time is added
+    with pytest.raises(ValueError, match="max_minutes"):
+        train(data, tmp_path / "x", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False, max_minutes=0)
+
+
 def test_resume_with_more_epochs_extends_a_finished_stage(tmp_path):
     data = SyntheticPairs(8, 16, seed=2)
     first = train(data, tmp_path / "r", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False)

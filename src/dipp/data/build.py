@@ -347,12 +347,15 @@ class BuildResult:
 
 def build_dataset(scenes_dir: str | Path, out_dir: str | Path, samples: int, workers: int = 1,
                   shard: tuple[int, int] | str = (0, 1), seed: int = 0, cfg: DataConfig | None = None,
-                  progress: bool = True, after_shard: Callable[[int], None] | None = None) -> BuildResult:
+                  progress: bool = True, after_shard: Callable[[int], None] | None = None,
+                  split: str | None = None) -> BuildResult:
     """Build (or resume) a dataset of ``samples`` pairs from the scenes in ``scenes_dir``.
 
     ``workers`` processes build shards in parallel; ``shard = (i, n)`` (or ``"i/n"``) builds only
-    this machine's slice. ``after_shard(k)`` is called in this process after the k-th shard made
-    here (progress hooks; tests use it to stop a build half way). Returns a BuildResult whose
+    this machine's slice; ``split`` ("train" or "val") only that split's shards (the plan is the
+    same, so a later call without it resumes the rest: a partial build can be scored or trained on).
+    ``after_shard(k)`` is called in this process after the k-th shard made here (progress hooks;
+    tests use it to stop a build half way). Returns a BuildResult whose
     ``manifest`` is what ``manifest.json`` now says.
     """
     t_start = time.perf_counter()
@@ -364,19 +367,22 @@ def build_dataset(scenes_dir: str | Path, out_dir: str | Path, samples: int, wor
         raise DatasetError(f"shard {part}/{parts}: need 0 <= I < N")
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise DatasetError(f"workers must be a positive integer, got {workers!r}")
+    if split is not None and split not in SPLITS:
+        raise DatasetError(f"split {split!r}: expected one of {', '.join(SPLITS)}")
     plan = plan_build(scenes_dir, samples, seed, cfg)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out}: exists and is not a folder")
     with folder_lock(out, "dipp dataset build", DatasetError):  # one writer per dataset folder, held for the build
-        return _build_locked(plan, scenes_dir, out, cfg, part, parts, workers, progress, after_shard, t_start)
+        return _build_locked(plan, scenes_dir, out, cfg, part, parts, workers, progress, after_shard, t_start,
+                             split)
 
 
 def _build_locked(plan: BuildPlan, scenes_dir, out: Path, cfg: DataConfig, part: int, parts: int, workers: int,
-                  progress: bool, after_shard, t_start: float) -> BuildResult:
+                  progress: bool, after_shard, t_start: float, split: str | None = None) -> BuildResult:
     _check_folder(out, plan)
     recorded = _recorded_entries(out, plan.fingerprint)
-    mine = [sh for k, sh in enumerate(plan.shards) if k % parts == part]
+    mine = [sh for k, sh in enumerate(plan.shards) if k % parts == part and split in (None, sh.split)]
     done = {sh.file: e for sh in mine if (e := _existing_entry(out, sh, plan.fingerprint, recorded)) is not None}
     pending = [sh for sh in mine if sh.file not in done]
     need = estimate_bytes(sum(sh.planned_pairs for sh in pending),
