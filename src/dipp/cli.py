@@ -274,6 +274,8 @@ def report(
     dirs: Annotated[list[Path], typer.Argument(help="evaluation folders (summary.json or episodes.jsonl)")],
     sampling: Annotated[Path | None,
                         typer.Option(help="sampling benchmark JSON (benchmarks/bench_sampling.py --out)")] = None,
+    quality: Annotated[list[Path] | None, typer.Option(help="'dipp model quality --out' JSON (repeatable): a table "
+                                                            "beside chance and the hand rule, and targets")] = None,
     out: Annotated[Path | None, typer.Option(help="markdown file to write")] = None,
     figures: Annotated[Path | None, typer.Option(help="folder for the figures (default: --out's folder)")] = None,
     seed: Annotated[int, typer.Option(help="bootstrap seed for CIs recomputed from episodes.jsonl")] = 0,
@@ -287,7 +289,7 @@ def report(
         refuse_existing(out, overwrite)
     figure_dir = figures if figures is not None else (out.parent if out is not None else None)
     text = build_report(dirs, sampling=sampling, figure_dir=figure_dir,
-                        report_dir=out.parent if out is not None else None, seed=seed)
+                        report_dir=out.parent if out is not None else None, seed=seed, quality=quality or ())
     typer.echo(text)
     if out is not None:
         atomic_write_text(out, text)

@@ -207,3 +207,44 @@ def test_cli_bad_dir_exits_2(tmp_path, monkeypatch, capsys):
         main()
     assert e.value.code == 2
     assert "error:" in capsys.readouterr().err
+
+
+def quality_file(path, kind="diffusion", off=0.30, corr=0.9, data="ds"):
+    setting = {"checkpoint": f"runs/{kind}/checkpoints/stage2-step00000100", "kind": kind, "data": data,
+               "sampler": None if kind == "regression" else "ddim", "steps": None if kind == "regression" else 1,
+               "guidance": 1.0, "samples": 1, "seed": 0, "threads": 1}
+    refs = {"chance": {"goal_hit": 0.07, "goal_hit_on_map": 0.08, "goal_hit_off_map": 0.05},
+            "hand_rule": {"goal_hit": 0.60, "goal_hit_on_map": 0.80, "goal_hit_off_map": 0.05}}
+    d = {"pairs": 200, "goal_hit": 0.6, "goal_hit_on_map": 0.85, "goal_hit_off_map": off, "corr_topo": corr,
+         "corr_nav": 0.8, "node_recall": 0.8, "node_precision": 0.7, "peaks_per_map": 9.0,
+         "seconds_per_decision": 0.1, "on_map_fraction": 0.75, "references": refs, "setting": setting}
+    path.write_text(json.dumps(d))
+    return path
+
+
+def test_quality_table_with_references_and_targets(tmp_path, full):
+    diff = quality_file(tmp_path / "diff.json")
+    reg = quality_file(tmp_path / "reg.json", kind="regression", off=0.10)
+    md = build_report(full[:1], quality=[diff, reg])
+    assert "| `diffusion` (ddim 1, w 1.0) | `ds` | 200 | 0.600 | 0.850 | 0.300 |" in md
+    assert "| `regression` (regression, one pass) | `ds` | 200 | 0.600 | 0.850 | 0.100 |" in md
+    assert md.count("| hand rule |") == 1  # one reference block per set of pairs
+    assert "goal hit off the map >= 0.25: **met** (0.300 vs 0.250)" in md
+    assert "goal hit off the map >= 4x its chance: **met** (0.300 vs 0.200)" in md
+    assert "U_nav correlation >= 0.85: **NOT met** (0.800 vs 0.850)" in md
+    assert "goal hit on the map >= the hand rule's: **met**" in md
+    assert md.count("Targets for") == 1  # the regression twin is a reference, not held to the targets
+    low = quality_file(tmp_path / "low.json", off=0.15, data="other")
+    md = build_report(full[:1], quality=[low])
+    assert "goal hit off the map >= 0.25: **NOT met** (0.150 vs 0.250)" in md
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"pairs": 3}))
+    with pytest.raises(ValueError, match="not a 'dipp model quality' file"):
+        build_report(full[:1], quality=[bad])
+
+
+def test_cli_report_reads_quality_files(tmp_path, full):
+    q = quality_file(tmp_path / "q.json")
+    r = CliRunner().invoke(app, ["report", str(full[0]), "--quality", str(q)])
+    assert r.exit_code == 0, r.output
+    assert "## Model quality" in r.output

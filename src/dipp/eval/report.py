@@ -680,6 +680,126 @@ def sampling_section(path: Path, figure_dir: Path | None, report_dir: Path | Non
     return lines
 
 
+# -------------------------------------------------------------------------------- model quality
+#: What the shipped diffusion checkpoint is meant to reach on the val split of an unseen-house
+#: dataset (docs/model-recipe.md): the goal guess where the goal is not yet seen, the fields' fit,
+#: the node peaks, and the time of one decision on one core.
+QUALITY_OFF_MAP_HIT = 0.25
+QUALITY_OFF_MAP_VS_CHANCE = 4.0
+QUALITY_CORR = 0.85
+QUALITY_NODE_RECALL = 0.75
+QUALITY_NODE_PRECISION = 0.6
+QUALITY_SECONDS = 0.5
+_QUALITY_FIGURES = ("goal_hit", "goal_hit_on_map", "goal_hit_off_map", "corr_topo", "corr_nav", "node_recall",
+                    "node_precision", "peaks_per_map", "seconds_per_decision")
+
+
+@dataclass(frozen=True)
+class QualityRecord:
+    path: Path
+    figures: dict[str, float | None]
+    references: dict[str, dict[str, float | None]]  # chance, hand_rule
+    setting: dict[str, Any]
+    pairs: int
+    on_map_fraction: float | None
+
+    @property
+    def kind(self) -> str:
+        return str(self.setting.get("kind") or "diffusion")
+
+    @property
+    def label(self) -> str:
+        ck = Path(str(self.setting.get("checkpoint") or self.path.stem))
+        name = ck.parent.parent.name if ck.parent.name == "checkpoints" else ck.name
+        if self.kind == "regression":
+            return f"`{name}` (regression, one pass)"
+        how = [f"{self.setting.get('sampler')} {self.setting.get('steps')}", f"w {self.setting.get('guidance')}"]
+        if (self.setting.get("samples") or 1) > 1:
+            how.append(f"mean of {self.setting['samples']}")
+        return f"`{name}` ({', '.join(how)})"
+
+
+def load_quality(path: Path) -> QualityRecord:
+    """Read a ``dipp model quality --out`` JSON."""
+    path = Path(path)
+    d = _read_json(path)
+    if not isinstance(d, dict) or not isinstance(d.get("references"), dict) or not isinstance(d.get("setting"), dict):
+        raise ValueError(f"{path}: not a 'dipp model quality' file (needs 'references' and 'setting')")
+    figures = {k: _number(d, k, str(path), optional=True) for k in _QUALITY_FIGURES}
+    refs = {}
+    for name in ("chance", "hand_rule"):
+        r = d["references"].get(name)
+        if not isinstance(r, dict):
+            raise ValueError(f"{path}: references: missing {name!r}")
+        refs[name] = {k: _number(r, k, f"{path}: references.{name}", optional=True)
+                      for k in ("goal_hit", "goal_hit_on_map", "goal_hit_off_map")}
+    pairs = _number(d, "pairs", str(path))
+    return QualityRecord(path, figures, refs, d["setting"], int(pairs or 0),  # type: ignore[arg-type]
+                         _number(d, "on_map_fraction", str(path), optional=True))
+
+
+def quality_checks(q: QualityRecord) -> list[Claim]:
+    """The shipped-model targets on one quality file (met / not met, with the numbers)."""
+    f, chance = q.figures, q.references["chance"]
+    hand = q.references["hand_rule"]
+
+    def at_least(text: str, v: float | None, target: float | None) -> Claim:
+        if v is None or target is None:
+            return Claim(text, None, "not measured", "")
+        return Claim(text, v >= target, f"{v:.3f} vs {target:.3f}", "")
+
+    off, off_chance = f["goal_hit_off_map"], chance["goal_hit_off_map"]
+    out = [at_least(f"goal hit off the map >= {QUALITY_OFF_MAP_HIT}", off, QUALITY_OFF_MAP_HIT),
+           at_least(f"goal hit off the map >= {QUALITY_OFF_MAP_VS_CHANCE:g}x its chance", off,
+                    None if off_chance is None else QUALITY_OFF_MAP_VS_CHANCE * off_chance),
+           at_least("goal hit on the map >= the hand rule's", f["goal_hit_on_map"], hand["goal_hit_on_map"]),
+           at_least(f"U_topo correlation >= {QUALITY_CORR}", f["corr_topo"], QUALITY_CORR),
+           at_least(f"U_nav correlation >= {QUALITY_CORR}", f["corr_nav"], QUALITY_CORR)]
+    nr, prec = f["node_recall"], f["node_precision"]
+    if nr is None or prec is None:
+        out.append(Claim("Node Recall / precision", None, "not measured", ""))
+    else:
+        out.append(Claim(f"Node Recall >= {QUALITY_NODE_RECALL} at precision >= {QUALITY_NODE_PRECISION}",
+                         nr >= QUALITY_NODE_RECALL and prec >= QUALITY_NODE_PRECISION, f"{nr:.3f} at {prec:.3f}", ""))
+    sec = f["seconds_per_decision"]
+    out.append(Claim(f"one decision <= {QUALITY_SECONDS} s", None if sec is None else sec <= QUALITY_SECONDS,
+                     "not measured" if sec is None else f"{sec:.3f} s", ""))
+    return out
+
+
+def quality_section(paths: Sequence[Path]) -> list[str]:
+    """Goal guess and field fit of each model on val pairs, beside chance and the hand rule."""
+    records = [load_quality(p) for p in paths]
+    lines = ["## Model quality (`dipp model quality`, val pairs of unseen houses)", "",
+             "Goal hit: the argmax of Û_nav within 0.5 m of the success zone; on / off: whether the goal is "
+             "already on the partial map. References on the same pairs: chance (a random traversable cell) and "
+             "the hand rule (the seen free cell near the goal's marks with the most clearance; random off the "
+             "map).", ""]
+    header = ["model", "data", "pairs", "goal hit", "on map", "off map", "corr topo", "corr nav", "NR", "precision",
+              "s / decision"]
+    rows, seen_refs = [], set()
+    for q in records:
+        f = q.figures
+        data = f"`{Path(str(q.setting.get('data', '?'))).name}`"
+        rows.append([q.label, data, str(q.pairs), fmt(f["goal_hit"]), fmt(f["goal_hit_on_map"]),
+                     fmt(f["goal_hit_off_map"]), fmt(f["corr_topo"]), fmt(f["corr_nav"]), fmt(f["node_recall"]),
+                     fmt(f["node_precision"]), fmt(f["seconds_per_decision"])])
+        key = (data, q.pairs)
+        if key not in seen_refs:  # the references depend only on the pairs
+            seen_refs.add(key)
+            for name in ("chance", "hand_rule"):
+                r = q.references[name]
+                rows.append([name.replace("_", " "), data, str(q.pairs), fmt(r["goal_hit"]), fmt(r["goal_hit_on_map"]),
+                             fmt(r["goal_hit_off_map"]), "", "", "", "", ""])
+    lines += _table(header, rows, "llr" + "r" * (len(header) - 3))
+    for q in records:
+        if q.kind != "diffusion":
+            continue
+        lines += ["", f"Targets for {q.label} on `{Path(str(q.setting.get('data', '?'))).name}`:", ""]
+        lines += [f"- {c.text}: **{c.verdict}** ({c.ours})" for c in quality_checks(q)]
+    return lines
+
+
 # ---------------------------------------------------------------------------------------- report
 def _settings_note(r: RunRecord) -> str:
     s = r.settings
@@ -707,22 +827,26 @@ def header(runs: Sequence[RunRecord], today: str, c: Classified) -> list[str]:
 
 
 def render(runs: Sequence[RunRecord], today: str, sampling: Path | None = None, figure_dir: Path | None = None,
-           report_dir: Path | None = None) -> str:
-    """The markdown for loaded runs (pure, except the sampling file and the figure)."""
+           report_dir: Path | None = None, quality: Sequence[Path] = ()) -> str:
+    """The markdown for loaded runs (pure, except the sampling and quality files and the figure)."""
     c = classify(runs)
     sections = [header(runs, today, c), table1(c), table2(c), table3(c), table_node_recall(c),
                 table_per_category(c), claims_section(c)]
+    if quality:
+        sections.append(quality_section(quality))
     if sampling is not None:
         sections.append(sampling_section(sampling, figure_dir, report_dir))
     return "\n\n".join("\n".join(s) for s in sections) + "\n"
 
 
 def build_report(dirs: list[Path], sampling: Path | None = None, figure_dir: Path | None = None, *,
-                 report_dir: Path | None = None, seed: int = 0, today: str | None = None) -> str:
+                 report_dir: Path | None = None, seed: int = 0, today: str | None = None,
+                 quality: Sequence[Path] = ()) -> str:
     """Read the evaluation folders and return the markdown report. The sampler figure goes to
-    ``figure_dir`` (linked relative to ``report_dir`` when given); ``seed`` drives recomputed CIs."""
+    ``figure_dir`` (linked relative to ``report_dir`` when given); ``seed`` drives recomputed CIs;
+    ``quality``: ``dipp model quality --out`` files, shown as a table with the model targets."""
     if not dirs:
         raise ValueError("no evaluation folders given")
     runs = [load_run(Path(d), seed=seed) for d in dirs]
     return render(runs, today or date.today().isoformat(), sampling, figure_dir,
-                  report_dir if report_dir is not None else figure_dir)
+                  report_dir if report_dir is not None else figure_dir, quality)
