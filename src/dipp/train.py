@@ -212,14 +212,26 @@ class LossOutput:
     t: torch.Tensor | None = None  # diffusion only
 
 
+Part = tuple[int, int]  # (this process's index, number of processes)
+
+
+def _draw(draw, b: int, part: Part) -> torch.Tensor:
+    """``draw(n)`` for the whole global batch (n = b x processes), this process's slice of it: every
+    process draws the same numbers, so the randomness of a sample depends on its place in the global
+    batch, not on how many processes share it (N processes train as one with N times the batch)."""
+    index, count = part
+    return draw(b * count)[index * b:(index + 1) * b]
+
+
 def _stage_inputs(batch: dict[str, torch.Tensor], stage: StageConfig, generator: torch.Generator,
-                  null_goal: int) -> tuple[torch.Tensor, torch.Tensor]:
+                  null_goal: int, part: Part = (0, 1)) -> tuple[torch.Tensor, torch.Tensor]:
     """The stage's (masked) target fields in [0, 1] and the goals after dropout."""
     target, device = batch["target"], batch["target"].device
     if stage.mask_nav:
         target = target.clone()
         target[:, 1] = 0.0  # Stage 1: the nav channel of x_0 is set to zero, a potential of 0 (Sec. IV-C-2a)
-    drop = (torch.rand(target.shape[0], generator=generator) < stage.goal_drop_prob).to(device)
+    drop = _draw(lambda n: torch.rand(n, generator=generator), target.shape[0], part) < stage.goal_drop_prob
+    drop = drop.to(device)
     return target, torch.where(drop, torch.full_like(batch["goal"], null_goal), batch["goal"])
 
 
@@ -251,16 +263,20 @@ def min_snr_weights(noise_scheduler: Any, t: torch.Tensor, gamma: float, predict
 
 
 def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
-                 generator: torch.Generator, null_goal: int, snr_gamma: float | None = None) -> LossOutput:
+                 generator: torch.Generator, null_goal: int, snr_gamma: float | None = None,
+                 part: Part = (0, 1)) -> LossOutput:
     """Per-channel MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout: on the noise
     (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted. All
-    random draws come from ``generator`` (CPU) so they do not depend on the device."""
-    target, goal = _stage_inputs(batch, stage, generator, null_goal)
+    random draws come from ``generator`` (CPU) so they do not depend on the device; ``part``: this
+    batch is slice (index, of count) of a global batch drawn alike on every process."""
+    target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
     device = target.device
     x0 = target * 2 - 1  # the model works on fields in [-1, 1]
     b = x0.shape[0]
-    noise = torch.randn(x0.shape, generator=generator).to(device=device, dtype=x0.dtype)
-    t = torch.randint(0, noise_scheduler.config.num_train_timesteps, (b,), generator=generator).to(device)
+    noise = _draw(lambda n: torch.randn((n, *x0.shape[1:]), generator=generator), b, part)
+    noise = noise.to(device=device, dtype=x0.dtype)
+    steps = noise_scheduler.config.num_train_timesteps
+    t = _draw(lambda n: torch.randint(0, steps, (n,), generator=generator), b, part).to(device)
     x_t = noise_scheduler.add_noise(x0, noise, t)
     pred = model(x_t, t, batch["map"], goal).float()
     kind = noise_scheduler.config.prediction_type
@@ -272,21 +288,22 @@ def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: 
 
 
 def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
-                    generator: torch.Generator, null_goal: int) -> LossOutput:
+                    generator: torch.Generator, null_goal: int, part: Part = (0, 1)) -> LossOutput:
     """The regression twin's loss: per-channel MSE of the predicted fields (Eq. 5's weights), with the
     same stage masking and goal dropout as the diffusion model."""
-    target, goal = _stage_inputs(batch, stage, generator, null_goal)
+    target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
     pred = model(batch["map"], goal).float()
     loss, l_topo, l_nav = _weighted_loss(pred, target, stage)
     return LossOutput(loss, l_topo, l_nav, target, goal, pred, target)
 
 
 def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
-               noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None) -> LossOutput:
+               noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None,
+               part: Part = (0, 1)) -> LossOutput:
     """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper)."""
     if isinstance(net, PotentialRegressor):
-        return regression_loss(model, batch, stage, generator, net.null_goal)
-    return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma)
+        return regression_loss(model, batch, stage, generator, net.null_goal, part)
+    return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part)
 
 
 # ------------------------------------------------------------------------------------------- train
@@ -380,6 +397,15 @@ class _Position:
     stage_step: int = 0  # optimizer steps within this stage
 
 
+def make_accelerator(cfg: TrainConfig) -> Any:
+    """The accelerator for this launch. Without a GPU it is asked for the CPU explicitly: only then does
+    accelerate see a torchrun / ``accelerate launch`` of N processes as N ranks (gloo) instead of N
+    separate single-process runs."""
+    from accelerate import Accelerator
+
+    return Accelerator(mixed_precision=cfg.mixed_precision, cpu=not torch.cuda.is_available())
+
+
 def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | None = None,
           diffusion_cfg: DiffusionConfig | None = None, train_cfg: TrainConfig | None = None,
           stage: str | int = "both", init: str = "auto", resume: bool = False, val_data: Dataset | None = None,
@@ -394,8 +420,6 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
     max_minutes: stop once this call has trained this long (wall clock), writing a checkpoint. Every
     checkpoint records ``train_seconds``, the run's training time over all calls, for model cards.
     """
-    from accelerate import Accelerator
-
     model_cfg = model_cfg or ModelConfig()
     diffusion_cfg = diffusion_cfg or DiffusionConfig()
     train_cfg = train_cfg or TrainConfig()
@@ -412,7 +436,7 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
         raise ValueError(f"max_minutes must be > 0, got {max_minutes}")
     deadline = None if max_minutes is None else time.monotonic() + 60.0 * max_minutes
     run_dir = Path(run_dir)
-    accelerator = accelerator or Accelerator(mixed_precision=train_cfg.mixed_precision)
+    accelerator = accelerator or make_accelerator(train_cfg)
 
     # refuse to mix a new run into an old one
     for s in stages:
@@ -527,9 +551,14 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
         _set_rng_state(state["rng"])
     noise_scheduler = make_scheduler("ddpm", diffusion_cfg)
     steps_per_epoch = len(loader)
-    if state is not None and state.get("steps_per_epoch") != steps_per_epoch and main:
-        log.warning("the data changed since %s: %s batches per epoch, now %s", resume_from,
-                    state.get("steps_per_epoch"), steps_per_epoch)
+    if state is not None:
+        st.batch_in_epoch = _batches_done(state, cfg.batch_size * nproc)
+        if st.batch_in_epoch >= steps_per_epoch:  # the whole epoch was seen by the other launch
+            st.epoch, st.batch_in_epoch = st.epoch + 1, 0
+        samples = state.get("samples_per_step", cfg.batch_size * nproc)
+        if samples == cfg.batch_size * nproc and state.get("steps_per_epoch") != steps_per_epoch and main:
+            log.warning("the data changed since %s: %s batches per epoch, now %s", resume_from,
+                        state.get("steps_per_epoch"), steps_per_epoch)
 
     writer = None
     if main:
@@ -545,6 +574,7 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
             train_state = {"optimizer": optimizer.state_dict(), "ema": ema.state_dict(), "stage": s,
                            "epoch": st.epoch, "batch_in_epoch": st.batch_in_epoch, "step": st.step,
                            "stage_step": st.stage_step, "steps_per_epoch": steps_per_epoch, "complete": complete,
+                           "processes": nproc, "samples_per_step": cfg.batch_size * nproc,
                            "rng": _rng_state()}
             if accelerator.scaler is not None:
                 train_state["scaler"] = accelerator.scaler.state_dict()
@@ -578,9 +608,10 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
             batches = accelerator.skip_first_batches(loader, st.batch_in_epoch) if st.batch_in_epoch else loader
             bar.set_description(f"stage {s} epoch {st.epoch + 1}/{stage_cfg.epochs}")
             for batch in batches:
-                gen = torch.Generator().manual_seed(derive_seed(cfg.seed, s, st.step, accelerator.process_index))
+                gen = torch.Generator().manual_seed(derive_seed(cfg.seed, s, st.step))  # the same on every process
                 model.train()
-                out = model_loss(model, net, batch, stage_cfg, noise_scheduler, gen, cfg.snr_gamma)
+                out = model_loss(model, net, batch, stage_cfg, noise_scheduler, gen, cfg.snr_gamma,
+                                 (accelerator.process_index, nproc))
                 finite = torch.isfinite(out.loss.detach()).float().reshape(1)
                 if nproc > 1:  # every process must take the same decision, or the others hang
                     finite = accelerator.gather(finite)
@@ -631,6 +662,15 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
             writer.close()
         accelerator.free_memory()  # drop accelerate's references to this stage's model and optimizer
     return TrainResult(run_dir, ckpt, s, st.step, True, steps_this_call)
+
+
+def _batches_done(state: dict[str, Any], samples_per_step: int) -> int:
+    """The resumed position in the epoch, in this launch's steps: a checkpoint written by N processes
+    (or with another batch) resumes into M at the same number of samples seen, rounded down (a few
+    samples are seen twice rather than skipped)."""
+    done = int(state["batch_in_epoch"])
+    before = int(state.get("samples_per_step", samples_per_step))
+    return done * before // samples_per_step
 
 
 @torch.no_grad()
