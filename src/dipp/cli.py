@@ -31,13 +31,44 @@ def main() -> None:
     """Entry point: run the app, turning user-input errors into one clear line
     (``error: FILE: FIELD: what is wrong`` for a bad input file, see dipp.validation)."""
     try:
-        app()
+        app(args=bare_ray(sys.argv[1:]))
     except (ValueError, OSError, KeyError) as e:
         if os.environ.get("DIPP_DEBUG"):
             raise
         msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         typer.secho(f"error: {one_line(str(msg))}", err=True, fg="red")
         sys.exit(2)
+
+
+RAY_LOCAL = "local"  # what a bare --ray stands for: a local Ray on this machine
+RAY_HELP = ("run the tasks on Ray: a bare --ray (or --ray local) starts a local Ray on this machine, --ray auto "
+            "or --ray ray://HOST:PORT joins a cluster (pip install -e '.[ray]'; README, Running on a cluster)")
+RAY_FS_HELP = "with --ray: the workers read the checkpoint and scenes at these paths (a filesystem every node shares)"
+
+
+def bare_ray(args: list[str]) -> list[str]:
+    """``--ray`` with no address after it (last, or another option next) stands for a local Ray:
+    the parser needs a value, so one is put in."""
+    out: list[str] = []
+    for i, a in enumerate(args):
+        out.append(a)
+        if a == "--ray" and (i + 1 == len(args) or args[i + 1].startswith("-")):
+            out.append(RAY_LOCAL)
+    return out
+
+
+def ray_config(address: str | None, workers: int | None, shared_fs: bool):
+    """The RayConfig of --ray [ADDRESS] (None without it); --workers, if given, is the number of actors."""
+    if address is None:
+        if shared_fs:
+            raise ValueError("--ray-shared-fs goes with --ray")
+        return None
+    from dipp.config import RayConfig
+    from dipp.distributed.ray_pool import import_ray
+
+    import_ray()  # not installed: one line saying how, before anything runs
+    return RayConfig(address=None if address == RAY_LOCAL else address, actors=workers, shared_fs=shared_fs,
+                     num_cpus=workers if address == RAY_LOCAL else None)
 
 
 # ------------------------------------------------------------------------------------------ scenes
@@ -170,17 +201,21 @@ def dataset_build(
     scenes: Annotated[Path, typer.Option(help="folder of scene files (train and val scenes are split from it)")],
     out: Annotated[Path, typer.Option(help="dataset folder: manifest.json, train/ and val/ shards")],
     samples: Annotated[int, typer.Option(min=1, help="number of training pairs, all splits together")],
-    workers: Annotated[int, typer.Option(min=1, help="worker processes")] = 1,
+    workers: Annotated[int | None, typer.Option(min=1, help="worker processes (default 1; with --ray: actors, "
+                                                           "default one per CPU of the cluster)")] = None,
     shard: Annotated[str, typer.Option(help="this machine's slice I/N of the shards")] = "0/1",
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     split: Annotated[str | None, typer.Option(help="build only this split's shards (train or val); a later call "
                                                    "without it builds the rest")] = None,
+    ray: Annotated[str | None, typer.Option("--ray", metavar="[ADDRESS]", help=RAY_HELP)] = None,
+    ray_shared_fs: Annotated[bool, typer.Option("--ray-shared-fs", help=RAY_FS_HELP)] = False,
 ) -> None:
     """Build (or resume) the training set: partial maps along exploration trajectories, targets
     [U_topo, U_nav] from the complete map."""
     from dipp.data.build import build_dataset, build_summary
 
-    result = build_dataset(scenes, out, samples, workers=workers, shard=shard, seed=seed, split=split)
+    result = build_dataset(scenes, out, samples, workers=workers or 1, shard=shard, seed=seed, split=split,
+                           ray=ray_config(ray, workers, ray_shared_fs))
     for line in build_summary(result):
         typer.echo(line)
 
@@ -312,7 +347,9 @@ def eval_command(
     guidance: Annotated[float | None, typer.Option(help="DIPP: classifier-free guidance scale")] = None,
     samples: Annotated[int | None, typer.Option(min=1, help="DIPP: samples averaged per decision")] = None,
     alpha: Annotated[float | None, typer.Option(min=0.0, max=1.0, help="dipp-fusion: weight of U_topo")] = None,
-    workers: Annotated[int, typer.Option(min=1, help="worker processes (one thread each)")] = 1,
+    workers: Annotated[int | None, typer.Option(
+        min=1, help="worker processes, one thread each (default 1; with --ray: actors, default one per CPU of the "
+                    "cluster)")] = None,
     limit: Annotated[int | None, typer.Option(min=1, help="only the first N episodes of the file")] = None,
     per_category: Annotated[int | None, typer.Option(
         min=1, help="only the first K episodes of each goal category (a balanced subset)")] = None,
@@ -326,6 +363,8 @@ def eval_command(
                                "the summary; without it they are refused before any episode runs")] = False,
     benchmark_noise: Annotated[bool, typer.Option(
         help="apply the detector model and odometry noise the episode file records (val-v2 does)")] = True,
+    ray: Annotated[str | None, typer.Option("--ray", metavar="[ADDRESS]", help=RAY_HELP)] = None,
+    ray_shared_fs: Annotated[bool, typer.Option("--ray-shared-fs", help=RAY_FS_HELP)] = False,
 ) -> None:
     """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs.
     One run writes into a folder at a time (a second is refused)."""
@@ -337,8 +376,9 @@ def eval_command(
              "num_nodes": num_nodes,
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
-                 workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
-                 skip_invalid=skip_invalid, benchmark_noise=benchmark_noise)
+                 workers=workers or 1, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
+                 skip_invalid=skip_invalid, benchmark_noise=benchmark_noise,
+                 ray=ray_config(ray, workers, ray_shared_fs))
 
     def fmt(key: str) -> str:
         ci = s["ci"].get(key)

@@ -51,7 +51,8 @@ from dipp.data.shards import (
     read_manifest,
     read_shard,
     shard_arrays,
-    write_shard,
+    shard_bytes,
+    write_shard_bytes,
 )
 from dipp.data.trajectories import run_trajectory, snapshot_schedule, trajectory_kind
 from dipp.fileio import atomic_write_text
@@ -229,6 +230,23 @@ def _scene_context(path: Path, cfg: DataConfig):
 def build_shard(plan: ShardPlan, scenes_dir: str | Path, out_dir: str | Path, seed: int, cfg: DataConfig,
                 fingerprint: str) -> tuple[dict, dict]:
     """Make and write one shard. Returns (its manifest entry, timings in CPU seconds)."""
+    data, meta, timing = make_shard(plan, scenes_dir, seed, cfg, fingerprint)
+    return _write(out_dir, plan, data, meta, timing)
+
+
+def _write(out_dir: str | Path, plan: ShardPlan, data: bytes, meta: dict, timing: dict) -> tuple[dict, dict]:
+    """Write a made shard: (its manifest entry, the timings with the writing added)."""
+    t0 = time.process_time()
+    written = write_shard_bytes(Path(out_dir) / plan.file, data)
+    spent = time.process_time() - t0
+    timing = {**timing, "write": timing["write"] + spent, "total": timing["total"] + spent}
+    return _entry(plan.file, meta, written), timing
+
+
+def make_shard(plan: ShardPlan, scenes_dir: str | Path, seed: int, cfg: DataConfig, fingerprint: str
+               ) -> tuple[bytes, dict, dict]:
+    """Make one shard in memory: (its file's bytes, its meta, timings in CPU seconds; "write" is the
+    encoding so far)."""
     t0 = time.process_time()
     path = Path(scenes_dir) / plan.scene
     try:
@@ -277,12 +295,11 @@ def build_shard(plan: ShardPlan, scenes_dir: str | Path, out_dir: str | Path, se
             "trajectories": list(plan.trajectories), "snapshots": len(records), "pairs": len(arrays["pair_goal"]),
             "size": size, "cell_size": cfg.cell_size, "map_encoding": encoding, "fingerprint": fingerprint,
             "pairs_by_goal": by_goal, "skipped": skipped}
-    written = write_shard(Path(out_dir) / plan.file, arrays, meta)
+    data = shard_bytes(arrays, meta)
     t_end = time.process_time()
-    entry = _entry(plan.file, meta, written)
     timing = {"scene": t_scene - t0, "drive": t_drive - t_scene - t_pairs, "pairs": t_pairs,
               "write": t_end - t_drive, "total": t_end - t0}
-    return entry, timing
+    return data, meta, timing
 
 
 def _entry(file: str, meta: dict, written: dict) -> dict:
@@ -348,10 +365,11 @@ class BuildResult:
 def build_dataset(scenes_dir: str | Path, out_dir: str | Path, samples: int, workers: int = 1,
                   shard: tuple[int, int] | str = (0, 1), seed: int = 0, cfg: DataConfig | None = None,
                   progress: bool = True, after_shard: Callable[[int], None] | None = None,
-                  split: str | None = None) -> BuildResult:
+                  split: str | None = None, ray=None) -> BuildResult:
     """Build (or resume) a dataset of ``samples`` pairs from the scenes in ``scenes_dir``.
 
-    ``workers`` processes build shards in parallel; ``shard = (i, n)`` (or ``"i/n"``) builds only
+    ``workers`` processes build shards in parallel (or, with ``ray``, a dipp.config.RayConfig, Ray
+    actors: one task per shard, the shards written here); ``shard = (i, n)`` (or ``"i/n"``) builds only
     this machine's slice; ``split`` ("train" or "val") only that split's shards (the plan is the
     same, so a later call without it resumes the rest: a partial build can be scored or trained on).
     ``after_shard(k)`` is called in this process after the k-th shard made here (progress hooks;
@@ -375,11 +393,11 @@ def build_dataset(scenes_dir: str | Path, out_dir: str | Path, samples: int, wor
         raise DatasetError(f"{out}: exists and is not a folder")
     with folder_lock(out, "dipp dataset build", DatasetError):  # one writer per dataset folder, held for the build
         return _build_locked(plan, scenes_dir, out, cfg, part, parts, workers, progress, after_shard, t_start,
-                             split)
+                             split, ray)
 
 
 def _build_locked(plan: BuildPlan, scenes_dir, out: Path, cfg: DataConfig, part: int, parts: int, workers: int,
-                  progress: bool, after_shard, t_start: float, split: str | None = None) -> BuildResult:
+                  progress: bool, after_shard, t_start: float, split: str | None = None, ray=None) -> BuildResult:
     _check_folder(out, plan)
     recorded = _recorded_entries(out, plan.fingerprint)
     mine = [sh for k, sh in enumerate(plan.shards) if k % parts == part and split in (None, sh.split)]
@@ -411,7 +429,9 @@ def _build_locked(plan: BuildPlan, scenes_dir, out: Path, cfg: DataConfig, part:
             after_shard(built)
 
     try:
-        if workers == 1 or len(pending) <= 1:
+        if ray is not None and pending:
+            _run_ray(pending, scenes_dir, out, plan, cfg, ray, finished)
+        elif workers == 1 or len(pending) <= 1:
             for sh in pending:
                 entry, t = build_shard(sh, scenes_dir, out, plan.seed, cfg, plan.fingerprint)
                 finished(entry, t, sh)
@@ -448,6 +468,36 @@ def _run_pool(pending, scenes_dir, out, plan, cfg, workers, finished) -> None:
             for fut in running:
                 fut.cancel()
             raise
+
+
+class _RayShards:
+    """A Ray actor's shards (dipp.distributed.ray_pool): made in memory from the shipped scene (or
+    the driver's folder on a shared filesystem), written by the driver."""
+
+    def __init__(self, scenes_dir: str, seed: int, cfg: DataConfig, fingerprint: str):
+        self.args = (scenes_dir, seed, cfg, fingerprint)
+
+    def __call__(self, sh: ShardPlan, scene_dir: Path | None) -> tuple[bytes, dict, dict]:
+        scenes_dir, seed, cfg, fingerprint = self.args
+        return make_shard(sh, scene_dir or scenes_dir, seed, cfg, fingerprint)
+
+
+def _run_ray(pending, scenes_dir, out, plan, cfg, ray_cfg, finished) -> None:
+    from dipp.distributed.ray_pool import TaskLost, beside, session
+
+    with session(ray_cfg) as ray:
+        results = ray.run(_RayShards, (str(scenes_dir), plan.seed, cfg, plan.fingerprint), pending,
+                          files_of=lambda sh: ray.files(scenes_dir, beside(scenes_dir, sh.scene)),
+                          label=lambda sh: f"shard {sh.file} (scene {sh.scene})")
+        try:
+            for sh, res in results:
+                if isinstance(res, TaskLost):
+                    raise DatasetError(f"{out}: {res}; the shards made so far are kept, run the build again to "
+                                       "resume")
+                entry, t = _write(out, sh, *res)
+                finished(entry, t, sh)
+        finally:
+            results.close()
 
 
 def _progress_bar(total: int, shards: int, enabled: bool):

@@ -154,7 +154,11 @@ def shard_bytes(arrays: dict[str, np.ndarray], meta: dict) -> bytes:
 
 def write_shard(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> dict:
     """Write a shard (temporary name, then rename) and return its manifest entry (without 'file')."""
-    data = shard_bytes(arrays, meta)
+    return write_shard_bytes(path, shard_bytes(arrays, meta))
+
+
+def write_shard_bytes(path: str | Path, data: bytes) -> dict:
+    """Write a shard's bytes (made by shard_bytes, perhaps elsewhere) atomically: its size and sha256."""
     atomic_write_bytes(Path(path), data)
     return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
 

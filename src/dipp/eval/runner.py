@@ -492,8 +492,72 @@ def _grouped(episodes: list) -> list:
     return sorted(episodes, key=lambda e: first[e.scene_path])
 
 
-def _results(job: _Job, pending: list, workers: int, parent: _Worker) -> Generator[dict[str, Any], None, None]:
-    """Records as episodes finish: in this process, or from a spawn pool in the order they arrive."""
+class _RayEpisodes:
+    """A Ray actor's episodes (dipp.distributed.ray_pool): the model loaded once, from the shipped
+    checkpoint (or the driver's path on a shared filesystem), each scene from its shipped copy."""
+
+    def __init__(self, job: _Job, checkpoint_files: Any = None):
+        if checkpoint_files is not None:
+            job = replace(job, checkpoint=str(checkpoint_files.local()))
+        _init_worker(job)
+        assert _WORKER is not None
+        self.worker = _WORKER
+
+    def __call__(self, ep, scene_dir: Path | None) -> dict[str, Any]:
+        if scene_dir is not None:
+            ep = replace(ep, scene_path=str(scene_dir / Path(ep.scene_path).name))
+        return self.worker.run(ep)
+
+
+class _Lost:
+    """Stands in for the worker of an episode whose Ray task was lost: run_episode then records it
+    as it records an episode that raised, with the loss as its error."""
+
+    def __init__(self, lost: Exception):
+        self.lost = lost
+
+    def world(self, scene_path: str):
+        raise self.lost
+
+    def checkpoint(self):
+        return None
+
+
+def _ray_results(job: _Job, pending: list, cfg) -> Generator[dict[str, Any], None, None]:
+    """Records as episodes finish on Ray actors, one task per episode; a lost one is a failure."""
+    from dipp.distributed.ray_pool import TaskLost, beside, session
+
+    with session(cfg) as ray:
+        ckpt = None
+        if job.checkpoint is not None and job.agent in _CHECKPOINT_AGENTS:
+            from dipp.model.checkpoint import TRAIN_STATE
+
+            folder = Path(job.checkpoint)  # all but the training state (optimiser, RNG): not read here
+            ckpt = ray.files(folder, sorted(p.name for p in folder.iterdir() if p.is_file() and p.name != TRAIN_STATE))
+
+        def files_of(ep):
+            return ray.files(Path(ep.scene_path).parent, beside(Path(ep.scene_path).parent, Path(ep.scene_path).name))
+
+        results = ray.run(_RayEpisodes, (job, ckpt), pending, files_of=files_of,
+                          label=lambda ep: f"episode {ep.episode_id}")
+        try:
+            for ep, rec in results:
+                if isinstance(rec, TaskLost):
+                    lost = rec
+                    rec = run_episode(job, ep, _Lost(lost))
+                    rec["error"] = f"{type(lost).__name__}: {lost}"  # the loss, not where it was raised
+                yield rec
+        finally:
+            results.close()
+
+
+def _results(job: _Job, pending: list, workers: int, parent: _Worker,
+             ray=None) -> Generator[dict[str, Any], None, None]:
+    """Records as episodes finish: in this process, from a spawn pool or from Ray actors (``ray``:
+    a RayConfig) in the order they arrive."""
+    if ray is not None and pending:
+        yield from _ray_results(job, pending, ray)
+        return
     if workers == 1 or len(pending) <= 1:
         with _one_thread_here(job):
             for ep in pending:
@@ -514,7 +578,7 @@ def _results(job: _Job, pending: list, workers: int, parent: _Worker) -> Generat
 def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: str | Path | None = None,
              options: dict[str, Any] | None = None, workers: int = 1, limit: int | None = None, seed: int = 0,
              progress: bool = True, max_steps: int | None = None, per_category: int | None = None,
-             skip_invalid: bool = False, benchmark_noise: bool = True) -> dict[str, Any]:
+             skip_invalid: bool = False, benchmark_noise: bool = True, ray=None) -> dict[str, Any]:
     """Run ``agent`` (a name of dipp.agents.AGENT_NAMES) on the episodes of ``episodes`` (the first
     ``limit``), writing config.json, episodes.jsonl and summary.json under ``out`` (see the module
     docstring); returns the summary. ``options`` go to make_agent, except ``node_counts_from`` (an
@@ -524,6 +588,8 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     Without ``checkpoint`` the DIPP and oracle agents use the shipped cpu checkpoint. The agents' map
     is the one the episode file records; the detector model and odometry noise it records (val-v2's
     benchmark settings) are applied unless ``benchmark_noise`` is False, and the settings say which.
+    ``ray`` (a dipp.config.RayConfig) runs the episodes on Ray actors instead of ``workers``
+    processes: the same records, written here.
     Resumes a folder holding the same evaluation; refuses one holding another, or one another process
     is writing.
 
@@ -680,7 +746,7 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
 
         bar = tqdm(total=len(selected), initial=len(selected) - len(pending), unit="ep", desc=f"eval {agent}",
                    disable=not progress, dynamic_ncols=True)
-        results = _results(job, pending, workers, parent)
+        results = _results(job, pending, workers, parent, ray)
         try:
             with open(jsonl, "a") as sink:
                 for k, rec in enumerate(results, 1):

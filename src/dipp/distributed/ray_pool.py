@@ -1,0 +1,213 @@
+"""Work spread over a Ray cluster, for ``dipp eval --ray`` and ``dipp dataset build --ray``.
+
+One task per unit of work (an episode, a shard), run by long-lived actors of one CPU each that
+keep what is costly to make (a loaded model, the current scene). Results come back to the calling
+process as the tasks finish, and that process alone writes the result folder: resuming, the
+progress bar and the summary are those of a run with local worker processes.
+
+Files reach the actors through Ray's object store: the driver puts each file once, and an actor
+copies the ones a task needs into a private temporary folder the first time (one copy per
+content). With ``RayConfig.shared_fs`` the actors read the driver's own paths instead (a
+filesystem mounted at the same place on every node).
+
+A task lost with its actor (the process died, its node left the cluster) is run again on a fresh
+actor, at most ``RayConfig.max_retries`` times; after that it comes back as a :class:`TaskLost`
+for the caller to record. An exception raised by the task itself is raised here, as a local pool
+would raise it.
+
+Ray is imported only when a run asks for it (the optional ``ray`` extra).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+from collections import deque
+from collections.abc import Callable, Generator, Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from dipp.config import RayConfig
+
+INSTALL_HINT = "pip install -e '.[ray]'"
+
+
+class RayUnavailable(ValueError):
+    """Ray is asked for but not installed (one line: how to install it)."""
+
+
+class TaskLost(RuntimeError):
+    """A task whose actor died on every try: the unit it stood for did not run."""
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailable(f"--ray needs Ray, which is not installed here: {INSTALL_HINT}") from None
+    return ray
+
+
+# ------------------------------------------------------------------------------------------ files
+@dataclass(frozen=True)
+class Files:
+    """Files of one folder for the actors: shipped through the object store (``refs``: name ->
+    object ref of the bytes) or, with ``refs`` None, read where the driver has them."""
+
+    root: str  # the driver's folder
+    names: tuple[str, ...]
+    refs: tuple | None = None  # object refs, one per name
+    key: str = ""  # content hash: names the actor's private copy
+
+    def local(self) -> Path:
+        """The folder holding these files on this node (called in an actor)."""
+        if self.refs is None:
+            return Path(self.root)
+        here = _private_dir() / self.key
+        if not here.is_dir():
+            ray = import_ray()
+            tmp = Path(tempfile.mkdtemp(dir=_private_dir(), prefix=".part-"))
+            for name, data in zip(self.names, ray.get(list(self.refs))):
+                (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+                (tmp / name).write_bytes(data)
+            tmp.rename(here)  # whole or absent
+        return here
+
+
+_PRIVATE: list[Path] = []
+
+
+def _private_dir() -> Path:
+    """This actor's folder for shipped files (removed when the actor ends)."""
+    if not _PRIVATE:
+        _PRIVATE.append(Path(tempfile.mkdtemp(prefix="dipp-ray-")))
+    return _PRIVATE[0]
+
+
+def beside(folder: str | Path, name: str) -> tuple[str, ...]:
+    """A scene file and the files next to it that share its stem (a PLY's ``<stem>.objects.json``
+    sidecar, a glTF's ``<stem>.bin``): what a worker needs to load that scene."""
+    folder = Path(folder)
+    stem = Path(name).stem + "."
+    extra = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name.startswith(stem) and p.name != name)
+    return (name, *extra)
+
+
+# ----------------------------------------------------------------------------------------- actors
+class DippWorker:
+    """A Ray actor: ``setup(*args)`` once (a callable keeping its state, e.g. a loaded model), then
+    ``run(item, files)`` per task, with the local folder of the task's files (or None)."""
+
+    def __init__(self, setup: Callable[..., Callable[[Any, Path | None], Any]], args: tuple):
+        self._fn = setup(*args)
+
+    def pid(self) -> int:
+        return os.getpid()
+
+    def run(self, item: Any, files: Files | None) -> Any:
+        return self._fn(item, None if files is None else files.local())
+
+    def close(self) -> None:
+        """Remove the shipped files' copies (the actor is killed next)."""
+        for d in _PRIVATE:
+            shutil.rmtree(d, ignore_errors=True)
+
+
+class Session:
+    """A connection to Ray for one run: ships files and runs tasks on actors."""
+
+    def __init__(self, ray, cfg: RayConfig):
+        self.ray, self.cfg = ray, cfg
+        self._shipped: dict[tuple[str, tuple[str, ...]], Files] = {}
+
+    def files(self, folder: str | Path, names: Iterable[str]) -> Files:
+        """``names`` of ``folder`` for the actors (each folder and set of names put once per run)."""
+        folder, names = Path(folder).resolve(), tuple(names)
+        key = (str(folder), names)
+        if key not in self._shipped:
+            if self.cfg.shared_fs:
+                self._shipped[key] = Files(str(folder), names)
+            else:
+                h = hashlib.sha256()
+                refs = []
+                for name in names:
+                    data = (folder / name).read_bytes()
+                    h.update(name.encode() + b"\0" + hashlib.sha256(data).digest())
+                    refs.append(self.ray.put(data))
+                self._shipped[key] = Files(str(folder), names, tuple(refs), h.hexdigest()[:24])
+        return self._shipped[key]
+
+    def run(self, setup: Callable, args: tuple, items: list, *, files_of: Callable[[Any], Files | None],
+            label: Callable[[Any], str]) -> Generator[tuple[Any, Any], None, None]:
+        """(item, result) as the tasks finish; the result is a TaskLost for an item whose actor died
+        on each of its 1 + max_retries tries. The actors end with the generator."""
+        ray, exc = self.ray, self.ray.exceptions
+        lost_errors = (exc.RayActorError, exc.WorkerCrashedError, exc.ObjectLostError, exc.NodeDiedError)
+        remote = ray.remote(num_cpus=1, max_restarts=0)(DippWorker)
+        n = self.cfg.actors or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        todo = deque((item, 0) for item in items)
+        idle = [remote.remote(setup, args) for _ in range(min(n, len(todo)))]
+        running: dict[Any, tuple[Any, Any, int]] = {}
+        try:
+            while todo or running:
+                while todo and idle:
+                    actor = idle.pop()
+                    item, tries = todo.popleft()
+                    running[actor.run.remote(item, files_of(item))] = (actor, item, tries)
+                ready, _ = ray.wait(list(running), num_returns=1)
+                actor, item, tries = running.pop(ready[0])
+                try:
+                    result = ray.get(ready[0])
+                except exc.RayTaskError as e:  # the task itself raised: its own exception, as locally
+                    if isinstance(e.cause, BaseException):
+                        raise e.cause from None
+                    raise
+                except lost_errors as e:
+                    if isinstance(e, exc.RayActorError) and getattr(e, "actor_init_failed", False):
+                        raise RuntimeError(f"a Ray worker failed to start: {_first_line(e)}") from e
+                    ray.kill(actor)
+                    idle.append(remote.remote(setup, args))  # a fresh actor in its place
+                    if tries < self.cfg.max_retries:
+                        todo.appendleft((item, tries + 1))
+                        continue
+                    yield item, TaskLost(f"{label(item)}: lost with its Ray worker on every try (tries: {tries + 1}; "
+                                         f"last: {type(e).__name__}: {_first_line(e)})")
+                    continue
+                idle.append(actor)
+                yield item, result
+        finally:
+            busy = [actor for actor, _, _ in running.values()]
+            for actor in busy:  # an interrupted run: nothing of theirs is wanted any more
+                ray.kill(actor)
+            try:
+                ray.wait([a.close.remote() for a in idle], num_returns=len(idle), timeout=10)
+            finally:
+                for actor in idle:
+                    ray.kill(actor)
+
+
+def _first_line(e: BaseException) -> str:
+    text = str(e).strip()
+    return next((line.strip() for line in text.splitlines() if line.strip()), type(e).__name__)[:300]
+
+
+@contextmanager
+def session(cfg: RayConfig) -> Iterator[Session]:
+    """Ray for one run: the running one if this process is connected already (it is left as it
+    is), else a new local Ray (no address) or the cluster at ``cfg.address``, shut down after."""
+    ray = import_ray()
+    started = not ray.is_initialized()
+    if started:
+        if cfg.address is None:
+            ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False, logging_level="WARNING")
+        else:
+            ray.init(address=cfg.address, logging_level="WARNING")
+    try:
+        yield Session(ray, cfg)
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,233 @@
+"""Evaluation and dataset builds on Ray (a local Ray of 2 CPUs, started once for this file): the same
+records and shard bytes as local workers, a task lost with its actor retried then recorded, resume
+after the driver stops. Skipped when Ray is not installed (pip install -e '.[ray]')."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from dipp.config import RayConfig
+from dipp.data import build_dataset
+from dipp.data.shards import DatasetError, read_manifest
+from dipp.eval import runner
+from dipp.eval.runner import evaluate, load_records
+from tests.data.conftest import TINY, built, scenes_dir  # noqa: F401 - fixtures used below
+from tests.data.test_build import SAMPLES, SEED, shard_hashes
+from tests.eval.test_runner import MAX_STEPS, _stable, _summary, episodes_file, flat  # noqa: F401 - fixtures
+
+ray = pytest.importorskip("ray")
+
+LOCAL = RayConfig()  # the Ray this file started (2 CPUs: two actors)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    yield
+    ray.shutdown()
+
+
+class ActorKiller(threading.Thread):
+    """Kills (SIGKILL) the first Ray worker process seen running a task, `times` times."""
+
+    def __init__(self, times: int = 1):
+        super().__init__(daemon=True)
+        self.times, self.killed, self.stop = times, [], threading.Event()
+
+    @staticmethod
+    def busy() -> list[int]:
+        pids = []
+        for d in Path("/proc").iterdir():
+            try:
+                title = (d / "cmdline").read_bytes().replace(b"\0", b" ")
+            except OSError:
+                continue
+            if d.name.isdigit() and title.startswith(b"ray::DippWorker.run"):
+                pids.append(int(d.name))
+        return pids
+
+    def run(self) -> None:
+        while not self.stop.is_set() and len(self.killed) < self.times:
+            for pid in self.busy()[:1]:
+                os.kill(pid, signal.SIGKILL)
+                self.killed.append(pid)
+                time.sleep(0.5)
+            time.sleep(0.01)
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop.set()
+        self.join()
+
+
+# ---------------------------------------------------------------------------------------- the pool
+def test_pool_retries_a_lost_task_and_reports_one_lost_every_time(tmp_path):
+    from dipp.distributed.ray_pool import TaskLost, session
+
+    marker = str(tmp_path / "died-once")
+
+    def setup(offset):
+        def task(item, files):
+            if item == "die-once" and not os.path.exists(marker):
+                open(marker, "w").close()
+                os._exit(1)  # the worker process dies mid-task
+            if item == "die-always":
+                os._exit(1)
+            if item == "raise":
+                raise KeyError("a task's own error")
+            return (item, offset, os.getpid())
+        return task
+
+    with session(RayConfig(max_retries=1)) as s:
+        got = dict(s.run(setup, (7,), ["a", "die-once", "b", "die-always"], files_of=lambda _: None, label=str))
+        assert got["a"][:2] == ("a", 7) and got["b"][:2] == ("b", 7) and got["die-once"][:2] == ("die-once", 7)
+        assert isinstance(got["die-always"], TaskLost) and "die-always: lost" in str(got["die-always"])
+        assert "tries: 2" in str(got["die-always"])
+        with pytest.raises(KeyError, match="own error"):  # a task's own exception is raised, not retried
+            list(s.run(setup, (0,), ["raise"], files_of=lambda _: None, label=str))
+
+
+def test_files_reach_the_actors_through_the_object_store(tmp_path):
+    from dipp.distributed.ray_pool import beside, session
+
+    (tmp_path / "house.ply").write_bytes(b"mesh")
+    (tmp_path / "house.objects.json").write_text("{}")
+    (tmp_path / "other.ply").write_bytes(b"x")
+    assert beside(tmp_path, "house.ply") == ("house.ply", "house.objects.json")
+
+    def setup():
+        return lambda item, folder: (str(folder), sorted(p.name for p in folder.iterdir()),
+                                     (folder / item).read_bytes())
+
+    for shared in (False, True):
+        with session(RayConfig(shared_fs=shared)) as s:
+            files = s.files(tmp_path, beside(tmp_path, "house.ply"))
+            [(_, (folder, names, data))] = list(s.run(setup, (), ["house.ply"], files_of=lambda _, f=files: f,
+                                                      label=str))
+        assert data == b"mesh" and names == (["house.objects.json", "house.ply"] if not shared else
+                                             ["house.objects.json", "house.ply", "other.ply"])
+        assert (folder == str(tmp_path.resolve())) == shared  # a private copy unless the filesystem is shared
+
+
+def test_without_ray_the_option_says_how_to_install_it(monkeypatch):
+    from dipp.cli import ray_config
+    from dipp.distributed.ray_pool import RayUnavailable
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed
+    with pytest.raises(RayUnavailable, match=r"pip install -e '\.\[ray\]'") as e:
+        ray_config("local", None, False)
+    assert "\n" not in str(e.value)
+    assert ray_config(None, 2, False) is None
+
+
+# -------------------------------------------------------------------------------------- evaluation
+def test_eval_on_ray_gives_the_records_of_two_workers(episodes_file, tmp_path):  # noqa: F811
+    opts = {"num_nodes": 4}
+    evaluate("random-nodes", episodes_file, tmp_path / "two", options=opts, workers=2, progress=False,
+             max_steps=MAX_STEPS)
+    s = evaluate("random-nodes", episodes_file, tmp_path / "ray", options=opts, ray=LOCAL, progress=False,
+                 max_steps=MAX_STEPS)
+    two = {r["id"]: _stable(r) for r in load_records(tmp_path / "two" / "episodes.jsonl")}
+    on_ray = {r["id"]: _stable(r) for r in load_records(tmp_path / "ray" / "episodes.jsonl")}
+    assert on_ray == two and len(two) == 3 and s["complete"] and s["n_errors"] == 0
+    assert all(r["node_recall"] is not None for r in on_ray.values())
+    assert _stable(_summary(tmp_path / "ray")) == _stable(_summary(tmp_path / "two"))
+    assert json.loads((tmp_path / "ray" / "config.json").read_text()) == json.loads(
+        (tmp_path / "two" / "config.json").read_text())
+
+
+def test_eval_resumes_after_the_driver_stops_half_way(episodes_file, tmp_path, monkeypatch):  # noqa: F811
+    out = tmp_path / "stopped"
+    written = []
+    real = runner._dump
+
+    def stop_after_one(rec):
+        if written:
+            raise KeyboardInterrupt  # as a Ctrl-C while the second record comes in
+        written.append(rec)
+        return real(rec)
+
+    monkeypatch.setattr(runner, "_dump", stop_after_one)
+    with pytest.raises(KeyboardInterrupt):
+        evaluate("fbe", episodes_file, out, ray=LOCAL, progress=False, max_steps=MAX_STEPS)
+    monkeypatch.setattr(runner, "_dump", real)
+    assert len(load_records(out / "episodes.jsonl")) == 1 and not _summary(out)["complete"]
+    again = evaluate("fbe", episodes_file, out, ray=LOCAL, progress=False, max_steps=MAX_STEPS)
+    local = evaluate("fbe", episodes_file, tmp_path / "local", progress=False, max_steps=MAX_STEPS)
+    assert sorted(r["id"] for r in load_records(out / "episodes.jsonl")) == ["e0", "e1", "e2"]
+    assert _stable(again) == _stable(local)
+
+
+@pytest.mark.slow
+def test_eval_task_killed_with_its_actor_is_retried_or_recorded(episodes_file, tmp_path):  # noqa: F811
+    with ActorKiller() as k:
+        s = evaluate("fbe", episodes_file, tmp_path / "retried", ray=LOCAL, progress=False, max_steps=MAX_STEPS)
+    assert len(k.killed) == 1 and s["complete"] and s["n"] == 3 and s["n_errors"] == 0
+    local = evaluate("fbe", episodes_file, tmp_path / "local", progress=False, max_steps=MAX_STEPS)
+    assert _stable(s) == _stable(local)
+    # no retries left: the lost episode is a recorded failure, never dropped
+    with ActorKiller() as k:
+        s = evaluate("fbe", episodes_file, tmp_path / "lost", ray=RayConfig(max_retries=0), progress=False,
+                     max_steps=MAX_STEPS)
+    assert len(k.killed) == 1 and s["complete"] and s["n"] == 3 and s["n_errors"] == 1
+    [bad] = [r for r in load_records(tmp_path / "lost" / "episodes.jsonl") if r["error"]]
+    assert bad["error"].startswith("TaskLost: episode ") and "tries: 1" in bad["error"]
+    assert not bad["success"] and bad["spl"] == 0 and bad["dts"] > 0 and bad["steps"] == 0
+
+
+@pytest.mark.slow
+def test_dipp_model_reaches_the_actors_through_the_object_store(episodes_file, tmp_path):  # noqa: F811
+    kw = {"limit": 2, "progress": False, "max_steps": 12}
+    evaluate("dipp-hier", episodes_file, tmp_path / "one", **kw)
+    s = evaluate("dipp-hier", episodes_file, tmp_path / "ray", ray=LOCAL, **kw)
+    assert s["n_errors"] == 0
+    one = {r["id"]: _stable(r) for r in load_records(tmp_path / "one" / "episodes.jsonl")}
+    assert {r["id"]: _stable(r) for r in load_records(tmp_path / "ray" / "episodes.jsonl")} == one
+
+
+# ------------------------------------------------------------------------------------------ dataset
+def test_dataset_on_ray_gives_the_shards_of_one_process(built, scenes_dir, tmp_path):  # noqa: F811
+    res = build_dataset(scenes_dir, tmp_path / "ray", SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
+    assert shard_hashes(res.manifest) == shard_hashes(built.manifest) and res.manifest["complete"]
+    assert res.built == len(shard_hashes(built.manifest)) and read_manifest(tmp_path / "ray") == res.manifest
+    shared = build_dataset(scenes_dir, tmp_path / "shared", SAMPLES, seed=SEED, cfg=TINY, progress=False,
+                           ray=RayConfig(shared_fs=True))
+    assert shard_hashes(shared.manifest) == shard_hashes(built.manifest)
+
+
+def test_dataset_on_ray_resumes_after_the_driver_stops(built, scenes_dir, tmp_path):  # noqa: F811
+    out = tmp_path / "stopped"
+
+    def stop(k: int) -> None:
+        if k == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL, after_shard=stop)
+    assert sum(s["shards_done"] for s in read_manifest(out)["splits"].values()) == 2
+    res = build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
+    assert res.reused == 2 and shard_hashes(res.manifest) == shard_hashes(built.manifest)
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*.npz")) == sorted(shard_hashes(built.manifest))
+
+
+@pytest.mark.slow
+def test_dataset_shard_lost_every_try_stops_the_build_and_a_rerun_resumes(built, scenes_dir, tmp_path):  # noqa: F811
+    out = tmp_path / "lost"
+    with ActorKiller() as k, pytest.raises(DatasetError, match=r"shard (train|val)/shard-\d{5}\.npz .*tries: 1"):
+        build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=RayConfig(max_retries=0))
+    assert len(k.killed) == 1 and not read_manifest(out)["complete"]
+    with ActorKiller() as k:  # one more loss, retried this time
+        res = build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
+    assert len(k.killed) == 1
+    assert res.manifest["complete"] and shard_hashes(res.manifest) == shard_hashes(built.manifest)
