@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 from typer.testing import CliRunner
 
 from dipp.cli import app
@@ -49,3 +50,20 @@ def test_dataset_build_show_and_rerun(tmp_path):
     assert r.exit_code == 0, r.output
     r = runner.invoke(app, ["dataset", "build", "--scenes", str(scenes), "--out", str(ds), "--samples", "24"])
     assert r.exit_code == 0 and "reused" in r.output  # a rerun builds nothing new
+
+
+def test_bare_ray_is_a_local_ray_and_without_ray_installed_one_line_says_how(tmp_path, monkeypatch, capsys):
+    from dipp.cli import RAY_LOCAL, bare_ray, main
+
+    assert bare_ray(["eval", "--ray"]) == ["eval", "--ray", RAY_LOCAL]
+    assert bare_ray(["eval", "--ray", "--agent", "fbe"]) == ["eval", "--ray", RAY_LOCAL, "--agent", "fbe"]
+    assert bare_ray(["eval", "--ray", "auto", "--ray-shared-fs"]) == ["eval", "--ray", "auto", "--ray-shared-fs"]
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    monkeypatch.setattr(sys, "argv", ["dipp", "dataset", "build", "--scenes", str(tmp_path), "--out",
+                                      str(tmp_path / "ds"), "--samples", "4", "--ray"])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "error: --ray needs Ray, which is not installed here: pip install -e '.[ray]'"
+    assert not (tmp_path / "ds").exists()  # refused before any work

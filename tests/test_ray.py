@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -118,17 +117,6 @@ def test_files_reach_the_actors_through_the_object_store(tmp_path):
         assert data == b"mesh" and names == (["house.objects.json", "house.ply"] if not shared else
                                              ["house.objects.json", "house.ply", "other.ply"])
         assert (folder == str(tmp_path.resolve())) == shared  # a private copy unless the filesystem is shared
-
-
-def test_without_ray_the_option_says_how_to_install_it(monkeypatch):
-    from dipp.cli import ray_config
-    from dipp.distributed.ray_pool import RayUnavailable
-
-    monkeypatch.setitem(sys.modules, "ray", None)  # as if not installed
-    with pytest.raises(RayUnavailable, match=r"pip install -e '\.\[ray\]'") as e:
-        ray_config("local", None, False)
-    assert "\n" not in str(e.value)
-    assert ray_config(None, 2, False) is None
 
 
 # -------------------------------------------------------------------------------------- evaluation
