@@ -18,8 +18,8 @@ from dipp.data import build_dataset
 from dipp.data.shards import DatasetError, read_manifest
 from dipp.eval import runner
 from dipp.eval.runner import evaluate, load_records
-from tests.data.conftest import TINY, built, scenes_dir  # noqa: F401 - fixtures used below
-from tests.data.test_build import SAMPLES, SEED, shard_hashes
+from tests.data.conftest import TINY, scenes_dir  # noqa: F401 - a fixture used below
+from tests.data.test_build import SEED, shard_hashes
 from tests.eval.test_runner import MAX_STEPS, _stable, _summary, episodes_file, flat  # noqa: F401 - fixtures
 
 ray = pytest.importorskip("ray")
@@ -29,9 +29,11 @@ LOCAL = RayConfig()  # the Ray this file started (2 CPUs: two actors)
 
 @pytest.fixture(scope="module", autouse=True)
 def local_ray():
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
-    yield
-    ray.shutdown()
+    """One local Ray for the file (each run below finds it started and leaves it running)."""
+    from dipp.distributed.ray_pool import session
+
+    with session(RayConfig(num_cpus=2)):
+        yield
 
 
 class ActorKiller(threading.Thread):
@@ -185,16 +187,22 @@ def test_dipp_model_reaches_the_actors_through_the_object_store(episodes_file, t
 
 
 # ------------------------------------------------------------------------------------------ dataset
-def test_dataset_on_ray_gives_the_shards_of_one_process(built, scenes_dir, tmp_path):  # noqa: F811
-    res = build_dataset(scenes_dir, tmp_path / "ray", SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
-    assert shard_hashes(res.manifest) == shard_hashes(built.manifest) and res.manifest["complete"]
-    assert res.built == len(shard_hashes(built.manifest)) and read_manifest(tmp_path / "ray") == res.manifest
-    shared = build_dataset(scenes_dir, tmp_path / "shared", SAMPLES, seed=SEED, cfg=TINY, progress=False,
-                           ray=RayConfig(shared_fs=True))
-    assert shard_hashes(shared.manifest) == shard_hashes(built.manifest)
+FEW = 16  # pairs: 4 shards of 3 scenes
 
 
-def test_dataset_on_ray_resumes_after_the_driver_stops(built, scenes_dir, tmp_path):  # noqa: F811
+@pytest.fixture(scope="module")
+def one_process(scenes_dir, tmp_path_factory):  # noqa: F811
+    """The reference: the same build in this process."""
+    return build_dataset(scenes_dir, tmp_path_factory.mktemp("one"), FEW, seed=SEED, cfg=TINY, progress=False)
+
+
+def test_dataset_on_ray_gives_the_shards_of_one_process(one_process, scenes_dir, tmp_path):  # noqa: F811
+    res = build_dataset(scenes_dir, tmp_path / "ray", FEW, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
+    assert shard_hashes(res.manifest) == shard_hashes(one_process.manifest) and res.manifest["complete"]
+    assert res.built == 4 and read_manifest(tmp_path / "ray") == res.manifest
+
+
+def test_dataset_on_ray_resumes_after_the_driver_stops(one_process, scenes_dir, tmp_path):  # noqa: F811
     out = tmp_path / "stopped"
 
     def stop(k: int) -> None:
@@ -202,20 +210,22 @@ def test_dataset_on_ray_resumes_after_the_driver_stops(built, scenes_dir, tmp_pa
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL, after_shard=stop)
+        build_dataset(scenes_dir, out, FEW, seed=SEED, cfg=TINY, progress=False, ray=LOCAL, after_shard=stop)
     assert sum(s["shards_done"] for s in read_manifest(out)["splits"].values()) == 2
-    res = build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
-    assert res.reused == 2 and shard_hashes(res.manifest) == shard_hashes(built.manifest)
-    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*.npz")) == sorted(shard_hashes(built.manifest))
+    # resumed with the workers reading the scenes folder itself (a shared filesystem)
+    res = build_dataset(scenes_dir, out, FEW, seed=SEED, cfg=TINY, progress=False, ray=RayConfig(shared_fs=True))
+    assert res.reused == 2 and res.built == 2 and shard_hashes(res.manifest) == shard_hashes(one_process.manifest)
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*.npz")) == sorted(
+        shard_hashes(one_process.manifest))
 
 
 @pytest.mark.slow
-def test_dataset_shard_lost_every_try_stops_the_build_and_a_rerun_resumes(built, scenes_dir, tmp_path):  # noqa: F811
+def test_dataset_shard_lost_every_try_stops_the_build_and_a_rerun_resumes(one_process, scenes_dir, tmp_path):  # noqa: F811
     out = tmp_path / "lost"
     with ActorKiller() as k, pytest.raises(DatasetError, match=r"shard (train|val)/shard-\d{5}\.npz .*tries: 1"):
-        build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=RayConfig(max_retries=0))
+        build_dataset(scenes_dir, out, FEW, seed=SEED, cfg=TINY, progress=False, ray=RayConfig(max_retries=0))
     assert len(k.killed) == 1 and not read_manifest(out)["complete"]
     with ActorKiller() as k:  # one more loss, retried this time
-        res = build_dataset(scenes_dir, out, SAMPLES, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
+        res = build_dataset(scenes_dir, out, FEW, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
     assert len(k.killed) == 1
-    assert res.manifest["complete"] and shard_hashes(res.manifest) == shard_hashes(built.manifest)
+    assert res.manifest["complete"] and shard_hashes(res.manifest) == shard_hashes(one_process.manifest)

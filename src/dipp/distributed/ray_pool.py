@@ -203,7 +203,9 @@ def session(cfg: RayConfig) -> Iterator[Session]:
     started = not ray.is_initialized()
     if started:
         if cfg.address is None:
-            ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False, logging_level="WARNING")
+            # workers at this process's priority, as local worker processes run (Ray's default is nice 15)
+            ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False, logging_level="WARNING",
+                     _system_config={"worker_niceness": 0})
         else:
             ray.init(address=cfg.address, logging_level="WARNING")
     try:
