@@ -37,22 +37,28 @@ def local_ray():
 
 
 class ActorKiller(threading.Thread):
-    """Kills (SIGKILL) the first Ray worker process seen running a task, `times` times."""
+    """Kills (SIGKILL) the first worker process of this file's Ray (its raylet is a child of this
+    process) seen running a task, `times` times."""
 
     def __init__(self, times: int = 1):
         super().__init__(daemon=True)
         self.times, self.killed, self.stop = times, [], threading.Event()
 
     @staticmethod
-    def busy() -> list[int]:
+    def parent(pid: int | str) -> int:
+        return int((Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[1])
+
+    @classmethod
+    def busy(cls) -> list[int]:
         pids = []
         for d in Path("/proc").iterdir():
             try:
                 title = (d / "cmdline").read_bytes().replace(b"\0", b" ")
-            except OSError:
+                if d.name.isdigit() and title.startswith(b"ray::DippWorker.run") and (
+                        cls.parent(cls.parent(d.name)) == os.getpid()):
+                    pids.append(int(d.name))
+            except (OSError, ValueError, IndexError):
                 continue
-            if d.name.isdigit() and title.startswith(b"ray::DippWorker.run"):
-                pids.append(int(d.name))
         return pids
 
     def run(self) -> None:
