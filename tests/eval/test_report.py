@@ -5,7 +5,8 @@ import pytest
 from typer.testing import CliRunner
 
 from dipp.cli import app, main
-from dipp.eval.report import build_report, claims, classify, load_run, load_sampling
+from dipp.eval.report import build_report, claims, classify, load_run
+from dipp.eval.report_model import load_sampling
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

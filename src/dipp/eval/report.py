@@ -8,10 +8,8 @@ a pure function of the loaded records, so the tables are easy to test without ru
 
 from __future__ import annotations
 
-import io
 import json
 import math
-import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import date
@@ -23,7 +21,6 @@ import numpy as np
 from dipp.categories import GOAL_CATEGORIES
 from dipp.config import PlannerConfig
 from dipp.eval.metrics import bootstrap_ci
-from dipp.fileio import atomic_write_bytes
 
 # ---------------------------------------------------------------------------- the paper's numbers
 #: Table I (Gibson ObjectNav val): (SR, SPL, DTS). The paper has no oracle row.
@@ -66,7 +63,6 @@ CURRICULUM_NAMES = {"stage1+2": "Stage 1 + Stage 2", "stage2-only": "Only Stage 
 MAIN_ALPHA = 0.5
 _EPS = 1e-9
 _METRICS = ("sr", "spl", "dts", "node_recall")
-_SAMPLER_COLOURS = {"ddpm": "tab:blue", "ddim": "tab:orange", "dpm++": "tab:green"}
 
 
 # --------------------------------------------------------------------------------------- records
@@ -133,7 +129,7 @@ class RunRecord:
         return None if v is None or not math.isfinite(v) else float(v)
 
 
-def _number(obj: dict, key: str, where: str, optional: bool = False) -> float | None:
+def number_field(obj: dict, key: str, where: str, optional: bool = False) -> float | None:
     v = obj.get(key)
     if v is None:
         if optional:
@@ -147,7 +143,7 @@ def _number(obj: dict, key: str, where: str, optional: bool = False) -> float | 
     return v
 
 
-def _read_json(path: Path) -> Any:
+def load_json(path: Path) -> Any:
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as e:
@@ -171,7 +167,7 @@ def _ci(raw: Any, where: str) -> dict[str, tuple[float, float]]:
 
 
 def _load_summary(path: Path) -> RunRecord:
-    s = _read_json(path)
+    s = load_json(path)
     where = str(path)
     if not isinstance(s, dict):
         raise ValueError(f"{where}: expected a JSON object")
@@ -181,7 +177,7 @@ def _load_summary(path: Path) -> RunRecord:
     settings = s.get("settings") or {}
     if not isinstance(settings, dict):
         raise ValueError(f"{where}: 'settings' must be an object")
-    n = _number(s, "n", where)
+    n = number_field(s, "n", where)
     per_cat: dict[str, CategoryStats] = {}
     raw_cat = s.get("per_category") or {}
     if not isinstance(raw_cat, dict):
@@ -190,17 +186,17 @@ def _load_summary(path: Path) -> RunRecord:
         cw = f"{where}: per_category.{cat}"
         if not isinstance(c, dict):
             raise ValueError(f"{cw}: expected an object")
-        per_cat[str(cat)] = CategoryStats(sr=_number(c, "sr", cw), spl=_number(c, "spl", cw),  # type: ignore[arg-type]
-                                          dts=_number(c, "dts", cw),  # type: ignore[arg-type]
-                                          node_recall=_number(c, "node_recall", cw, optional=True),
-                                          n=int(_number(c, "n", cw)))  # type: ignore[arg-type]
+        per_cat[str(cat)] = CategoryStats(sr=number_field(c, "sr", cw), spl=number_field(c, "spl", cw),  # type: ignore[arg-type]
+                                          dts=number_field(c, "dts", cw),  # type: ignore[arg-type]
+                                          node_recall=number_field(c, "node_recall", cw, optional=True),
+                                          n=int(number_field(c, "n", cw)))  # type: ignore[arg-type]
     n_total = next((s[k] for k in ("n_total", "n_planned", "n_episodes", "total") if isinstance(s.get(k), int)), None)
     complete = s.get("complete", True)
     return RunRecord(path=path.parent, agent=agent, settings=settings,
-                     sr=_number(s, "sr", where), spl=_number(s, "spl", where),  # type: ignore[arg-type]
-                     dts=_number(s, "dts", where),  # type: ignore[arg-type]
-                     node_recall=_number(s, "node_recall", where, optional=True), n=int(n),  # type: ignore[arg-type]
-                     n_errors=int(_number(s, "n_errors", where, optional=True) or 0),
+                     sr=number_field(s, "sr", where), spl=number_field(s, "spl", where),  # type: ignore[arg-type]
+                     dts=number_field(s, "dts", where),  # type: ignore[arg-type]
+                     node_recall=number_field(s, "node_recall", where, optional=True), n=int(n),  # type: ignore[arg-type]
+                     n_errors=int(number_field(s, "n_errors", where, optional=True) or 0),
                      complete=bool(complete) if complete is not None else None, n_total=n_total,
                      ci=_ci(s.get("ci"), where), per_category=per_cat, source="summary.json")
 
@@ -236,8 +232,8 @@ def _recompute(path: Path, seed: int) -> RunRecord:
         if "success" not in ep:
             raise ValueError(f"{where}: missing 'success'")
         rows.append({"category": str(ep.get("category", "?")), "sr": float(bool(ep["success"])),
-                     "spl": _number(ep, "spl", where), "dts": _number(ep, "dts", where),
-                     "node_recall": _number(ep, "node_recall", where, optional=True)})
+                     "spl": number_field(ep, "spl", where), "dts": number_field(ep, "dts", where),
+                     "node_recall": number_field(ep, "node_recall", where, optional=True)})
     agent = agent or settings.get("agent")
     if not isinstance(agent, str):
         raise ValueError(f"{path}: no 'agent' in any episode")
@@ -356,7 +352,7 @@ def fmt_n(run: RunRecord) -> str:
     return s
 
 
-def _table(header: Sequence[str], rows: Iterable[Sequence[str]], align: str | None = None) -> list[str]:
+def markdown_table(header: Sequence[str], rows: Iterable[Sequence[str]], align: str | None = None) -> list[str]:
     align = align or "l" + "r" * (len(header) - 1)
     sep = ["---:" if a == "r" else "---" for a in align]
     return ["| " + " | ".join(header) + " |", "| " + " | ".join(sep) + " |",
@@ -397,7 +393,7 @@ def table1(c: Classified) -> list[str]:
     rows += _rows("FBE", c.fbe, PAPER_TABLE1["fbe"])
     rows += _rows(METHOD_NAMES["dipp-regress"], c.regress, None)  # not in the paper
     rows += _rows("Oracle potential", c.oracle, None)
-    return [title, "", *_table(["Method", *_METRIC_HEADER], rows, "llrrrrrrr")]
+    return [title, "", *markdown_table(["Method", *_METRIC_HEADER], rows, "llrrrrrrr")]
 
 
 def table2(c: Classified) -> list[str]:
@@ -409,7 +405,7 @@ def table2(c: Classified) -> list[str]:
     for a in sorted(set(c.fusion_by_alpha) | set(PAPER_TABLE2)):
         paper = next((v for k, v in PAPER_TABLE2.items() if abs(k - a) < _EPS), None)
         rows += _rows(f"{a:.1f}", c.fusion_by_alpha.get(a, []), paper)
-    return [title, "", *_table(["α", *_METRIC_HEADER], rows, "llrrrrrrr")]
+    return [title, "", *markdown_table(["α", *_METRIC_HEADER], rows, "llrrrrrrr")]
 
 
 def table3(c: Classified) -> list[str]:
@@ -421,7 +417,7 @@ def table3(c: Classified) -> list[str]:
     rows: list[list[str]] = []
     for k in keys:
         rows += _rows(CURRICULUM_NAMES.get(k, k), c.fusion_by_curriculum.get(k, []), PAPER_TABLE3.get(k))
-    return [title, "", *_table(["Training", *_METRIC_HEADER], rows, "llrrrrrrr")]
+    return [title, "", *markdown_table(["Training", *_METRIC_HEADER], rows, "llrrrrrrr")]
 
 
 def table_node_recall(c: Classified) -> list[str]:
@@ -437,7 +433,7 @@ def table_node_recall(c: Classified) -> list[str]:
         rows += [[label, f"`{r.name}`", fmt_ci(r, "node_recall"), fmt_n(r), paper] for r in runs]
         if not runs:
             rows.append([label, "not run", "—", "—", paper])
-    return [title, "", *_table(["Method", "Run", "Node Recall", "n", "paper"], rows, "llrrr")]
+    return [title, "", *markdown_table(["Method", "Run", "Node Recall", "n", "paper"], rows, "llrrr")]
 
 
 def table_per_category(c: Classified) -> list[str]:
@@ -460,7 +456,7 @@ def table_per_category(c: Classified) -> list[str]:
             row += ["—", "—", "0"] if s is None else [fmt(s.sr), fmt(s.spl), str(s.n)]
         rows.append(row)
     note = "Runs: " + ", ".join(f"{label} `{r.name}`" for label, r in present)
-    return [title, "", note, "", *_table(header, rows)]
+    return [title, "", note, "", *markdown_table(header, rows)]
 
 
 # --------------------------------------------------------------------------------------- claims
@@ -596,208 +592,7 @@ def claims_section(c: Classified) -> list[str]:
     met = sum(x.met is True for x in cl)
     checked = sum(x.met is not None for x in cl)
     return ["## Claims", "", f"{met} of {checked} checked claims met ({len(cl) - checked} not checked: runs missing).",
-            "", *_table(["Claim", "Ours", "Result", "95 % CIs"], rows, "llll")]
-
-
-# ------------------------------------------------------------------------------------- sampling
-@dataclass(frozen=True)
-class SamplingRow:
-    sampler: str
-    steps: int
-    s_per_decision: float
-    node_recall: float
-    extra: dict[str, float | None]
-
-
-def load_sampling(path: Path) -> tuple[str, list[SamplingRow]]:
-    """Read a bench_sampling.py --out JSON: (label, rows)."""
-    path = Path(path)
-    d = _read_json(path)
-    if not isinstance(d, dict) or not isinstance(d.get("rows"), list) or not d["rows"]:
-        raise ValueError(f"{path}: expected an object with a non-empty 'rows' list")
-    rows = []
-    for i, r in enumerate(d["rows"]):
-        where = f"{path}: rows[{i}]"
-        if not isinstance(r, dict) or not isinstance(r.get("sampler"), str):
-            raise ValueError(f"{where}: missing 'sampler'")
-        s = _number(r, "s_per_decision", where)
-        if s is None or s <= 0:
-            raise ValueError(f"{where}: s_per_decision must be > 0")
-        extra = {k: _number(r, k, where, optional=True) for k in
-                 ("precision", "peaks_per_map", "gt_nodes_per_map", "nr_vs_ddpm500", "speedup_vs_ddpm500")}
-        rows.append(SamplingRow(r["sampler"], int(_number(r, "steps", where)), s,  # type: ignore[arg-type]
-                                _number(r, "node_recall", where), extra))  # type: ignore[arg-type]
-    return str(d.get("label", path.stem)), rows
-
-
-def sampling_figure(rows: Sequence[SamplingRow], out: Path, label: str = "") -> Path:
-    """Fig. 4 analog: Node Recall against seconds per decision (log x), a colour per sampler."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
-    samplers = list(dict.fromkeys(r.sampler for r in rows))
-    for i, name in enumerate(samplers):
-        rs = sorted((r for r in rows if r.sampler == name), key=lambda r: r.steps)
-        colour = _SAMPLER_COLOURS.get(name, f"C{(i + 3) % 10}")
-        ax.plot([r.s_per_decision for r in rs], [r.node_recall for r in rs], "-o", color=colour, label=name,
-                lw=0.8, ms=6)
-        for r in rs:
-            ax.annotate(f"{r.sampler} {r.steps}", (r.s_per_decision, r.node_recall), textcoords="offset points",
-                        xytext=(4, 4), fontsize=7)
-    ax.set_xscale("log")
-    ax.margins(x=0.2, y=0.1)  # room for the labels at the edges
-    ax.set_xlabel("seconds per decision (log)")
-    ax.set_ylabel("Node Recall (1.5 m)")
-    ax.set_title("Sampler trade-off" + (f" ({label})" if label else ""))
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(out, buf.getvalue())
-    return out
-
-
-def sampling_section(path: Path, figure_dir: Path | None, report_dir: Path | None) -> list[str]:
-    label, rows = load_sampling(path)
-    lines = [f"## Sampling: seconds per decision and Node Recall (Fig. 4 analog; {label})", "",
-             f"From `{path}`.", ""]
-    trows = [[r.sampler, str(r.steps), fmt(r.s_per_decision), fmt(r.node_recall), fmt(r.extra["precision"]),
-              fmt(r.extra["peaks_per_map"], 1), fmt(r.extra["gt_nodes_per_map"], 1), fmt(r.extra["nr_vs_ddpm500"]),
-              fmt(r.extra["speedup_vs_ddpm500"], 1)] for r in rows]
-    lines += _table(["sampler", "steps", "s / decision", "Node Recall", "precision", "peaks / map", "GT nodes / map",
-                     "NR / DDPM-500", "speed-up vs DDPM-500"], trows)
-    if figure_dir is None:
-        lines += ["", "(No figure: give a figure folder, `--figures DIR` or `--out FILE`.)"]
-    else:
-        png = sampling_figure(rows, Path(figure_dir) / "sampler_tradeoff.png", label)
-        link = os.path.relpath(png, report_dir) if report_dir is not None else str(png)
-        lines += ["", f"![Node Recall against seconds per decision]({Path(link).as_posix()})"]
-    return lines
-
-
-# -------------------------------------------------------------------------------- model quality
-#: What the shipped diffusion checkpoint is meant to reach on the val split of an unseen-house
-#: dataset (docs/model-recipe.md): the goal guess where the goal is not yet seen, the fields' fit,
-#: the node peaks, and the time of one decision on one core.
-QUALITY_OFF_MAP_HIT = 0.25
-QUALITY_OFF_MAP_VS_CHANCE = 4.0
-QUALITY_CORR = 0.85
-QUALITY_NODE_RECALL = 0.75
-QUALITY_NODE_PRECISION = 0.6
-QUALITY_SECONDS = 0.5
-_QUALITY_FIGURES = ("goal_hit", "goal_hit_on_map", "goal_hit_off_map", "corr_topo", "corr_nav", "node_recall",
-                    "node_precision", "peaks_per_map", "seconds_per_decision")
-
-
-@dataclass(frozen=True)
-class QualityRecord:
-    path: Path
-    figures: dict[str, float | None]
-    references: dict[str, dict[str, float | None]]  # chance, hand_rule
-    setting: dict[str, Any]
-    pairs: int
-    on_map_fraction: float | None
-
-    @property
-    def kind(self) -> str:
-        return str(self.setting.get("kind") or "diffusion")
-
-    @property
-    def label(self) -> str:
-        ck = Path(str(self.setting.get("checkpoint") or self.path.stem))
-        name = ck.parent.parent.name if ck.parent.name == "checkpoints" else ck.name
-        if self.kind == "regression":
-            return f"`{name}` (regression, one pass)"
-        how = [f"{self.setting.get('sampler')} {self.setting.get('steps')}", f"w {self.setting.get('guidance')}"]
-        if (self.setting.get("samples") or 1) > 1:
-            how.append(f"mean of {self.setting['samples']}")
-        return f"`{name}` ({', '.join(how)})"
-
-
-def load_quality(path: Path) -> QualityRecord:
-    """Read a ``dipp model quality --out`` JSON."""
-    path = Path(path)
-    d = _read_json(path)
-    if not isinstance(d, dict) or not isinstance(d.get("references"), dict) or not isinstance(d.get("setting"), dict):
-        raise ValueError(f"{path}: not a 'dipp model quality' file (needs 'references' and 'setting')")
-    figures = {k: _number(d, k, str(path), optional=True) for k in _QUALITY_FIGURES}
-    refs = {}
-    for name in ("chance", "hand_rule"):
-        r = d["references"].get(name)
-        if not isinstance(r, dict):
-            raise ValueError(f"{path}: references: missing {name!r}")
-        refs[name] = {k: _number(r, k, f"{path}: references.{name}", optional=True)
-                      for k in ("goal_hit", "goal_hit_on_map", "goal_hit_off_map")}
-    pairs = _number(d, "pairs", str(path))
-    return QualityRecord(path, figures, refs, d["setting"], int(pairs or 0),  # type: ignore[arg-type]
-                         _number(d, "on_map_fraction", str(path), optional=True))
-
-
-def quality_checks(q: QualityRecord) -> list[Claim]:
-    """The shipped-model targets on one quality file (met / not met, with the numbers)."""
-    f, chance = q.figures, q.references["chance"]
-    hand = q.references["hand_rule"]
-
-    def at_least(text: str, v: float | None, target: float | None) -> Claim:
-        if v is None or target is None:
-            return Claim(text, None, "not measured", "")
-        return Claim(text, v >= target, f"{v:.3f} vs {target:.3f}", "")
-
-    off, off_chance = f["goal_hit_off_map"], chance["goal_hit_off_map"]
-    out = [at_least(f"goal hit off the map >= {QUALITY_OFF_MAP_HIT}", off, QUALITY_OFF_MAP_HIT),
-           at_least(f"goal hit off the map >= {QUALITY_OFF_MAP_VS_CHANCE:g}x its chance", off,
-                    None if off_chance is None else QUALITY_OFF_MAP_VS_CHANCE * off_chance),
-           at_least("goal hit on the map >= the hand rule's", f["goal_hit_on_map"], hand["goal_hit_on_map"]),
-           at_least(f"U_topo correlation >= {QUALITY_CORR}", f["corr_topo"], QUALITY_CORR),
-           at_least(f"U_nav correlation >= {QUALITY_CORR}", f["corr_nav"], QUALITY_CORR)]
-    nr, prec = f["node_recall"], f["node_precision"]
-    if nr is None or prec is None:
-        out.append(Claim("Node Recall / precision", None, "not measured", ""))
-    else:
-        out.append(Claim(f"Node Recall >= {QUALITY_NODE_RECALL} at precision >= {QUALITY_NODE_PRECISION}",
-                         nr >= QUALITY_NODE_RECALL and prec >= QUALITY_NODE_PRECISION, f"{nr:.3f} at {prec:.3f}", ""))
-    sec = f["seconds_per_decision"]
-    out.append(Claim(f"one decision <= {QUALITY_SECONDS} s", None if sec is None else sec <= QUALITY_SECONDS,
-                     "not measured" if sec is None else f"{sec:.3f} s", ""))
-    return out
-
-
-def quality_section(paths: Sequence[Path]) -> list[str]:
-    """Goal guess and field fit of each model on val pairs, beside chance and the hand rule."""
-    records = [load_quality(p) for p in paths]
-    lines = ["## Model quality (`dipp model quality`, val pairs of unseen houses)", "",
-             "Goal hit: the argmax of Û_nav within 0.5 m of the success zone; on / off: whether the goal is "
-             "already on the partial map. References on the same pairs: chance (a random traversable cell) and "
-             "the hand rule (the seen free cell near the goal's marks with the most clearance; random off the "
-             "map).", ""]
-    header = ["model", "data", "pairs", "goal hit", "on map", "off map", "corr topo", "corr nav", "NR", "precision",
-              "s / decision"]
-    rows, seen_refs = [], set()
-    for q in records:
-        f = q.figures
-        data = f"`{Path(str(q.setting.get('data', '?'))).name}`"
-        rows.append([q.label, data, str(q.pairs), fmt(f["goal_hit"]), fmt(f["goal_hit_on_map"]),
-                     fmt(f["goal_hit_off_map"]), fmt(f["corr_topo"]), fmt(f["corr_nav"]), fmt(f["node_recall"]),
-                     fmt(f["node_precision"]), fmt(f["seconds_per_decision"])])
-        key = (data, q.pairs)
-        if key not in seen_refs:  # the references depend only on the pairs
-            seen_refs.add(key)
-            for name in ("chance", "hand_rule"):
-                r = q.references[name]
-                rows.append([name.replace("_", " "), data, str(q.pairs), fmt(r["goal_hit"]), fmt(r["goal_hit_on_map"]),
-                             fmt(r["goal_hit_off_map"]), "", "", "", "", ""])
-    lines += _table(header, rows, "llr" + "r" * (len(header) - 3))
-    for q in records:
-        if q.kind != "diffusion":
-            continue
-        lines += ["", f"Targets for {q.label} on `{Path(str(q.setting.get('data', '?'))).name}`:", ""]
-        lines += [f"- {c.text}: **{c.verdict}** ({c.ours})" for c in quality_checks(q)]
-    return lines
+            "", *markdown_table(["Claim", "Ours", "Result", "95 % CIs"], rows, "llll")]
 
 
 # ---------------------------------------------------------------------------------------- report
@@ -818,7 +613,7 @@ def _settings_note(r: RunRecord) -> str:
 def header(runs: Sequence[RunRecord], today: str, c: Classified) -> list[str]:
     lines = ["# DIPP evaluation report", "", f"Date: {today}. Runs read: {len(runs)}.", ""]
     rows = [[f"`{r.path}`", r.agent, fmt_n(r), _settings_note(r) or "—"] for r in runs]
-    lines += _table(["Folder", "Agent", "n", "Settings"], rows, "llrl")
+    lines += markdown_table(["Folder", "Agent", "n", "Settings"], rows, "llrl")
     if c.other:
         lines += ["", "Not in any table (unknown agent): " + ", ".join(f"`{r.name}` ({r.agent})" for r in c.other)]
     lines += ["", "Ours: mean [95 % bootstrap CI]. Paper: Gibson ObjectNav val (the paper's Tables I–III, Sec. V); "
@@ -829,6 +624,8 @@ def header(runs: Sequence[RunRecord], today: str, c: Classified) -> list[str]:
 def render(runs: Sequence[RunRecord], today: str, sampling: Path | None = None, figure_dir: Path | None = None,
            report_dir: Path | None = None, quality: Sequence[Path] = ()) -> str:
     """The markdown for loaded runs (pure, except the sampling and quality files and the figure)."""
+    from dipp.eval.report_model import quality_section, sampling_section
+
     c = classify(runs)
     sections = [header(runs, today, c), table1(c), table2(c), table3(c), table_node_recall(c),
                 table_per_category(c), claims_section(c)]
