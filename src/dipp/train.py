@@ -52,90 +52,14 @@ from dipp.model.checkpoint import (
 )
 from dipp.model.ema import EMA
 from dipp.model.inference import predict_fields
+from dipp.model.losses import LossOutput, model_loss
+from dipp.model.presets import PRESETS, apply_overrides, build_model, preset_configs, scale_epochs
 from dipp.model.regressor import PotentialRegressor
 from dipp.model.sampling import make_scheduler
 from dipp.model.topodiff import TopoDiff, resize_field, resize_map
 from dipp.seeding import derive_seed
 
 log = logging.getLogger("dipp.train")
-
-
-# ----------------------------------------------------------------------------------- configuration
-PRESETS = ("paper", "cpu", "cpu-paper", "cpu-concat", "regress-cpu")
-
-
-def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionConfig, TrainConfig]:
-    """Model, diffusion and training configs of a preset:
-
-    - ``paper``: the paper's layout at GPU size (Sec. IV-C, V-C);
-    - ``cpu-paper``: the paper's layout at a 2-core CPU's size (the map reaches the UNet through the
-      ResNet vector and cross-attention only; epsilon prediction);
-    - ``cpu``: the CPU recipe (docs/model-recipe.md): map and goal planes stacked onto the UNet input,
-      x0 prediction, 48 x 48;
-    - ``cpu-concat``: cpu-paper with the map stacked onto the UNet input (the first side experiment);
-    - ``regress-cpu``: the regression twin (dipp.model.regressor) on the Stage-2 objective.
-    """
-    if name == "paper":
-        return ModelConfig.paper(), DiffusionConfig(), TrainConfig.paper()
-    if name == "cpu":
-        return ModelConfig.cpu(), DiffusionConfig.cpu(), TrainConfig.cpu()
-    if name == "cpu-paper":
-        return ModelConfig.cpu_paper(), DiffusionConfig(), TrainConfig.cpu()
-    if name == "cpu-concat":
-        return dataclasses.replace(ModelConfig.cpu_paper(), map_concat=True), DiffusionConfig(), TrainConfig.cpu()
-    if name == "regress-cpu":
-        return RegressorConfig(), DiffusionConfig(), TrainConfig.regression_cpu()
-    raise ValueError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
-
-
-def apply_overrides(configs: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """``SECTION.FIELD=VALUE`` overrides (``--set``) applied to {"model": .., "diffusion": .., "train": ..}
-    configs; VALUE is read as JSON (``true``, ``3e-4``, ``[32, 64]``, ``"sample"``) or else as a string;
-    nested fields take more dots (``train.stage2.epochs=3``). An unknown section or field is an error."""
-    out = dict(configs)
-    for item in overrides:
-        key, sep, text = item.partition("=")
-        path = key.strip().split(".")
-        if not sep or len(path) < 2 or path[0] not in out:
-            raise ValueError(f"--set {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {', '.join(out)}")
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
-        out[path[0]] = _replace_path(out[path[0]], path[1:], value, item)
-    return out
-
-
-def _replace_path(cfg: Any, path: list[str], value: Any, item: str) -> Any:
-    names = {f.name for f in dataclasses.fields(cfg)}
-    if path[0] not in names:
-        raise ValueError(f"--set {item!r}: {type(cfg).__name__} has no field {path[0]!r}")
-    if len(path) > 1:
-        value = _replace_path(getattr(cfg, path[0]), path[1:], value, item)
-    elif isinstance(value, list):
-        value = tuple(value)
-    try:
-        return dataclasses.replace(cfg, **{path[0]: value})
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"--set {item!r}: {e}") from None
-
-
-def build_model(model_cfg: ModelConfig | RegressorConfig, diffusion_cfg: DiffusionConfig) -> torch.nn.Module:
-    """A fresh model of the config's kind: Topo-Diff, or the regression twin for a RegressorConfig."""
-    if isinstance(model_cfg, RegressorConfig):
-        return PotentialRegressor(model_cfg)
-    return TopoDiff(model_cfg, diffusion_cfg)
-
-
-def scale_epochs(cfg: TrainConfig, factor: float) -> TrainConfig:
-    """Both stages' epochs times ``factor`` (at least 1 each), for short runs."""
-    if factor <= 0:
-        raise ValueError(f"epochs scale must be positive, got {factor}")
-
-    def scaled(s: StageConfig) -> StageConfig:
-        return dataclasses.replace(s, epochs=max(1, round(s.epochs * factor)))
-
-    return dataclasses.replace(cfg, stage1=scaled(cfg.stage1), stage2=scaled(cfg.stage2))
 
 
 # -------------------------------------------------------------------------------------------- data
@@ -196,114 +120,6 @@ def load_pairs(spec: str | Path, size: int, seed: int = 0, split: str = "train",
         raise RuntimeError(f"cannot load {spec}: dipp.data.dataset.PairDataset is not available ({e}); "
                            "use --data synthetic:N meanwhile") from None
     return PairDataset(path, split=split, augment=augment, seed=seed)
-
-
-# -------------------------------------------------------------------------------------------- loss
-@dataclass
-class LossOutput:
-    loss: torch.Tensor  # lambda_topo * L_topo + lambda_nav * L_nav (Eq. 5)
-    l_topo: torch.Tensor
-    l_nav: torch.Tensor  # always reported; it enters the loss only when lambda_nav > 0
-    x0: torch.Tensor  # the (masked) clean fields in [-1, 1] (diffusion) or [0, 1] (regression)
-    goal: torch.Tensor  # the goals fed to the model after dropout
-    pred: torch.Tensor  # what the network predicted: noise, x0 or v (diffusion), the fields (regression)
-    target: torch.Tensor  # what it was trained to predict
-    noise: torch.Tensor | None = None  # diffusion only
-    t: torch.Tensor | None = None  # diffusion only
-
-
-Part = tuple[int, int]  # (this process's index, number of processes)
-
-
-def _draw(draw, b: int, part: Part) -> torch.Tensor:
-    """``draw(n)`` for the whole global batch (n = b x processes), this process's slice of it: every
-    process draws the same numbers, so the randomness of a sample depends on its place in the global
-    batch, not on how many processes share it (N processes train as one with N times the batch)."""
-    index, count = part
-    return draw(b * count)[index * b:(index + 1) * b]
-
-
-def _stage_inputs(batch: dict[str, torch.Tensor], stage: StageConfig, generator: torch.Generator,
-                  null_goal: int, part: Part = (0, 1)) -> tuple[torch.Tensor, torch.Tensor]:
-    """The stage's (masked) target fields in [0, 1] and the goals after dropout."""
-    target, device = batch["target"], batch["target"].device
-    if stage.mask_nav:
-        target = target.clone()
-        target[:, 1] = 0.0  # Stage 1: the nav channel of x_0 is set to zero, a potential of 0 (Sec. IV-C-2a)
-    drop = _draw(lambda n: torch.rand(n, generator=generator), target.shape[0], part) < stage.goal_drop_prob
-    drop = drop.to(device)
-    return target, torch.where(drop, torch.full_like(batch["goal"], null_goal), batch["goal"])
-
-
-def _weighted_loss(pred: torch.Tensor, target: torch.Tensor, stage: StageConfig,
-                   weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-channel MSE (Eq. 5), each sample weighted by ``weights`` (B,) when given."""
-    per = ((pred - target) ** 2).mean(dim=(2, 3))  # (B, 2)
-    if weights is not None:
-        per = per * weights[:, None]
-    l_topo, l_nav = per[:, 0].mean(), per[:, 1].mean()
-    # a zero weight drops the term, so its gradient is exactly zero (and a NaN there cannot leak in)
-    terms = [w * lo for w, lo in ((stage.lambda_topo, l_topo), (stage.lambda_nav, l_nav)) if w != 0]
-    if not terms:
-        raise ValueError("lambda_topo and lambda_nav are both zero: nothing to train")
-    return sum(terms), l_topo, l_nav  # type: ignore[return-value]
-
-
-def min_snr_weights(noise_scheduler: Any, t: torch.Tensor, gamma: float, prediction_type: str) -> torch.Tensor:
-    """Min-SNR-gamma weights (B,) for the given prediction type, relative to its plain MSE: the
-    x0-MSE weight min(SNR, gamma) expressed for an epsilon (/ SNR) or v (/ (SNR + 1)) loss."""
-    ac = noise_scheduler.alphas_cumprod.to(t.device)[t].float()
-    snr = ac / (1 - ac)
-    w = torch.clamp(snr, max=gamma)
-    if prediction_type == "epsilon":
-        return w / snr
-    if prediction_type == "v_prediction":
-        return w / (snr + 1)
-    return w
-
-
-def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
-                 generator: torch.Generator, null_goal: int, snr_gamma: float | None = None,
-                 part: Part = (0, 1)) -> LossOutput:
-    """Per-channel MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout: on the noise
-    (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted. All
-    random draws come from ``generator`` (CPU) so they do not depend on the device; ``part``: this
-    batch is slice (index, of count) of a global batch drawn alike on every process."""
-    target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
-    device = target.device
-    x0 = target * 2 - 1  # the model works on fields in [-1, 1]
-    b = x0.shape[0]
-    noise = _draw(lambda n: torch.randn((n, *x0.shape[1:]), generator=generator), b, part)
-    noise = noise.to(device=device, dtype=x0.dtype)
-    steps = noise_scheduler.config.num_train_timesteps
-    t = _draw(lambda n: torch.randint(0, steps, (n,), generator=generator), b, part).to(device)
-    x_t = noise_scheduler.add_noise(x0, noise, t)
-    pred = model(x_t, t, batch["map"], goal).float()
-    kind = noise_scheduler.config.prediction_type
-    goal_of = {"epsilon": noise, "sample": x0}
-    aim = goal_of[kind] if kind in goal_of else noise_scheduler.get_velocity(x0, noise, t)
-    weights = min_snr_weights(noise_scheduler, t, snr_gamma, kind) if snr_gamma else None
-    loss, l_topo, l_nav = _weighted_loss(pred, aim, stage, weights)
-    return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
-
-
-def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
-                    generator: torch.Generator, null_goal: int, part: Part = (0, 1)) -> LossOutput:
-    """The regression twin's loss: per-channel MSE of the predicted fields (Eq. 5's weights), with the
-    same stage masking and goal dropout as the diffusion model."""
-    target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
-    pred = model(batch["map"], goal).float()
-    loss, l_topo, l_nav = _weighted_loss(pred, target, stage)
-    return LossOutput(loss, l_topo, l_nav, target, goal, pred, target)
-
-
-def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
-               noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None,
-               part: Part = (0, 1)) -> LossOutput:
-    """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper)."""
-    if isinstance(net, PotentialRegressor):
-        return regression_loss(model, batch, stage, generator, net.null_goal, part)
-    return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part)
 
 
 # ------------------------------------------------------------------------------------------- train
@@ -485,38 +301,41 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
     return result
 
 
-def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir: Path, model_cfg: ModelConfig,
-                 diffusion_cfg: DiffusionConfig, cfg: TrainConfig, init: str, resume: bool, max_steps: int | None,
-                 progress: bool, accelerator: Any, prev_step: int, extend: Path | None = None,
-                 deadline: float | None = None) -> TrainResult:
-    stage_cfg = cfg.stage1 if s == 1 else cfg.stage2
-    main = accelerator.is_main_process
-    configs = build_model(model_cfg, diffusion_cfg).config_dict() | {"train": to_dict(cfg)}
-    torch.manual_seed(derive_seed(cfg.seed, s, 0))  # the same initial weights on every process
-    model = build_model(model_cfg, diffusion_cfg)
+@dataclass
+class _Start:
+    """Where a stage starts: the checkpoint it resumes (with its train state), or fresh weights."""
 
+    position: _Position
+    resume_from: Path | None = None  # the checkpoint resumed (its optimizer, EMA, RNG and data position)
+    state: dict[str, Any] | None = None
+    last_good: Path | None = None  # the newest checkpoint a divergence would fall back to
+    # which curriculum the weights went through, for reports (Table III): a Stage-2 run started from
+    # Stage-1 weights is "stage1+2", one from random weights "stage2-only"
+    curriculum: str = "stage1"
+    init_from: str | None = None
+    seconds_before: float = 0.0  # training time of the weights this stage starts from (resumes and Stage 1)
+
+
+def _stage_start(s: int, model: Any, run_dir: Path, model_cfg: ModelConfig | RegressorConfig,
+                 diffusion_cfg: DiffusionConfig, cfg: TrainConfig, init: str, resume: bool, prev_step: int,
+                 extend: Path | None, main: bool) -> _Start:
+    """Find where stage ``s`` starts and load those weights into ``model``."""
     periodic = [p for p in periodic_checkpoints(run_dir) if p.name.startswith(f"stage{s}-")]
     resume_from = periodic[-1] if resume and periodic else None
     if extend is not None:  # a finished stage given more epochs: from its final, or a newer periodic one
         newer = [p for p in periodic if read_config(p).get("step", 0) > read_config(extend).get("step", 0)]
         resume_from = newer[-1] if newer else extend
-    t_call = time.perf_counter()
-    state, st = None, _Position(step=prev_step)
-    seconds_before = 0.0  # training time of the weights this stage starts from (resumes and Stage 1)
-    last_good: Path | None = resume_from
-    # which curriculum the weights went through, for reports (Table III): a Stage-2 run started from
-    # Stage-1 weights is "stage1+2", one from random weights "stage2-only"
-    curriculum = "stage1" if s == 1 else "stage2-only" if init == "none" else "stage1+2"
-    init_from = None
+    start = _Start(_Position(step=prev_step), resume_from, last_good=resume_from,
+                   curriculum="stage1" if s == 1 else "stage2-only" if init == "none" else "stage1+2")
     if resume_from is not None:
         model.load_weights_file(resume_from, MODEL_WEIGHTS)
-        state = load_train_state(resume_from)
-        st = _Position(state["epoch"], state["batch_in_epoch"], state["step"], state["stage_step"])
-        curriculum = read_config(resume_from).get("curriculum", curriculum)
-        seconds_before = float(read_config(resume_from).get("train_seconds", 0.0))
-        init_from = read_config(resume_from).get("init")
-        stored = read_config(resume_from).get("train", {})
-        changed = config_differences(stored, to_dict(cfg), "train.")
+        raw = read_config(resume_from)
+        start.state = st = load_train_state(resume_from)
+        start.position = _Position(st["epoch"], st["batch_in_epoch"], st["step"], st["stage_step"])
+        start.curriculum = raw.get("curriculum", start.curriculum)
+        start.seconds_before = float(raw.get("train_seconds", 0.0))
+        start.init_from = raw.get("init")
+        changed = config_differences(raw.get("train", {}), to_dict(cfg), "train.")
         if changed and main:
             log.warning("resuming %s with a changed training config: %s", resume_from, "; ".join(changed))
     elif s == 2 and init != "none":
@@ -526,142 +345,194 @@ def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir:
                                   "--stage 1 first, pass --init PATH, or --init none for 'Only Stage 2'")
         raw = _check_compatible(src, model_cfg, diffusion_cfg)
         model.load_weights_file(src, MODEL_WEIGHTS, raw)  # live weights: fine-tuning continues training
-        st.step = int(raw.get("step", 0)) if init == "auto" else 0
-        seconds_before = float(raw.get("train_seconds", 0.0))
-        last_good = src
-        init_from = str(src)
+        start.position.step = int(raw.get("step", 0)) if init == "auto" else 0
+        start.seconds_before = float(raw.get("train_seconds", 0.0))
+        start.last_good, start.init_from = src, str(src)
         if raw.get("stage") == 2:  # continuing a Stage-2 model: it keeps its own curriculum
-            curriculum = raw.get("curriculum", curriculum)
+            start.curriculum = raw.get("curriculum", start.curriculum)
+    return start
 
-    sampler = EpochSampler(len(train_data), derive_seed(cfg.seed, s))
-    nproc = accelerator.num_processes
-    loader = DataLoader(train_data, batch_size=cfg.batch_size, sampler=sampler, num_workers=cfg.num_workers,
-                        collate_fn=PairCollator(model_cfg.input_size, model_cfg.map_channels),
-                        drop_last=len(train_data) >= cfg.batch_size * nproc, pin_memory=torch.cuda.is_available())
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.learning_rate, betas=tuple(cfg.adam_betas),
-                                  weight_decay=cfg.weight_decay)
-    model, optimizer, loader = accelerator.prepare(model, optimizer, loader)
-    net: TopoDiff | PotentialRegressor = accelerator.unwrap_model(model)
-    ema = EMA(net, cfg.ema_decay, cfg.ema_warmup)
-    if state is not None:
-        optimizer.load_state_dict(state["optimizer"])
-        ema.load_state_dict(state["ema"], load_weights(resume_from, EMA_WEIGHTS, read_config(resume_from)))
-        if "scaler" in state and accelerator.scaler is not None:
-            accelerator.scaler.load_state_dict(state["scaler"])
+
+class _StageRun:
+    """One stage's training loop and what it needs: data, optimizer, EMA, logging and checkpoints."""
+
+    def __init__(self, s: int, model: Any, start: _Start, train_data: Dataset, val_data: Dataset | None,
+                 run_dir: Path, model_cfg: ModelConfig | RegressorConfig, diffusion_cfg: DiffusionConfig,
+                 cfg: TrainConfig, accelerator: Any):
+        self.s, self.start, self.run_dir, self.cfg, self.accelerator = s, start, run_dir, cfg, accelerator
+        self.model_cfg, self.val_data = model_cfg, val_data
+        self.stage_cfg = cfg.stage1 if s == 1 else cfg.stage2
+        self.main = accelerator.is_main_process
+        self.nproc = accelerator.num_processes
+        self.configs = model.config_dict() | {"train": to_dict(cfg)}
+        self.t_call = time.perf_counter()
+        self.sampler = EpochSampler(len(train_data), derive_seed(cfg.seed, s))
+        loader = DataLoader(train_data, batch_size=cfg.batch_size, sampler=self.sampler,
+                            num_workers=cfg.num_workers, collate_fn=PairCollator(model_cfg.input_size,
+                                                                                 model_cfg.map_channels),
+                            drop_last=len(train_data) >= cfg.batch_size * self.nproc,
+                            pin_memory=torch.cuda.is_available())
+        optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.learning_rate, betas=tuple(cfg.adam_betas),
+                                      weight_decay=cfg.weight_decay)
+        self.model, self.optimizer, self.loader = accelerator.prepare(model, optimizer, loader)
+        self.net: TopoDiff | PotentialRegressor = accelerator.unwrap_model(self.model)
+        self.ema = EMA(self.net, cfg.ema_decay, cfg.ema_warmup)
+        self.noise_scheduler = make_scheduler("ddpm", diffusion_cfg)
+        self.steps_per_epoch = len(self.loader)
+        self.st = start.position
+        if start.state is not None:
+            self._restore(start.state)
+        self.writer = None
+        if self.main:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(run_dir / "tb"), purge_step=self.st.step + 1 if start.resume_from else None)
+        show = val_data if val_data is not None and len(val_data) else train_data
+        self.log_batch = PairCollator(model_cfg.input_size, model_cfg.map_channels)(
+            [show[i] for i in range(min(cfg.num_log_samples, len(show)))])
+
+    def _restore(self, state: dict[str, Any]) -> None:
+        """The resumed checkpoint's optimizer, EMA, RNG and place in the epoch (in this launch's steps)."""
+        src, st, per_step = self.start.resume_from, self.st, self.cfg.batch_size * self.nproc
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.ema.load_state_dict(state["ema"], load_weights(src, EMA_WEIGHTS, read_config(src)))
+        if "scaler" in state and self.accelerator.scaler is not None:
+            self.accelerator.scaler.load_state_dict(state["scaler"])
         _set_rng_state(state["rng"])
-    noise_scheduler = make_scheduler("ddpm", diffusion_cfg)
-    steps_per_epoch = len(loader)
-    if state is not None:
-        st.batch_in_epoch = _batches_done(state, cfg.batch_size * nproc)
-        if st.batch_in_epoch >= steps_per_epoch:  # the whole epoch was seen by the other launch
+        st.batch_in_epoch = _batches_done(state, per_step)
+        if st.batch_in_epoch >= self.steps_per_epoch:  # the whole epoch was seen by the other launch
             st.epoch, st.batch_in_epoch = st.epoch + 1, 0
-        samples = state.get("samples_per_step", cfg.batch_size * nproc)
-        if samples == cfg.batch_size * nproc and state.get("steps_per_epoch") != steps_per_epoch and main:
-            log.warning("the data changed since %s: %s batches per epoch, now %s", resume_from,
-                        state.get("steps_per_epoch"), steps_per_epoch)
+        same_batch = state.get("samples_per_step", per_step) == per_step
+        if same_batch and state.get("steps_per_epoch") != self.steps_per_epoch and self.main:
+            log.warning("the data changed since %s: %s batches per epoch, now %s", src,
+                        state.get("steps_per_epoch"), self.steps_per_epoch)
 
-    writer = None
-    if main:
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(run_dir / "tb"), purge_step=st.step + 1 if resume_from else None)
-    show = val_data if val_data is not None and len(val_data) else train_data
-    log_batch = PairCollator(model_cfg.input_size, model_cfg.map_channels)(
-        [show[i] for i in range(min(cfg.num_log_samples, len(show)))])
-
-    def save(path: Path, complete: bool) -> Path:
-        if main:
-            train_state = {"optimizer": optimizer.state_dict(), "ema": ema.state_dict(), "stage": s,
+    def save(self, path: Path, complete: bool) -> Path:
+        st, cfg = self.st, self.cfg
+        if self.main:
+            train_state = {"optimizer": self.optimizer.state_dict(), "ema": self.ema.state_dict(), "stage": self.s,
                            "epoch": st.epoch, "batch_in_epoch": st.batch_in_epoch, "step": st.step,
-                           "stage_step": st.stage_step, "steps_per_epoch": steps_per_epoch, "complete": complete,
-                           "processes": nproc, "samples_per_step": cfg.batch_size * nproc,
+                           "stage_step": st.stage_step, "steps_per_epoch": self.steps_per_epoch, "complete": complete,
+                           "processes": self.nproc, "samples_per_step": cfg.batch_size * self.nproc,
                            "rng": _rng_state()}
-            if accelerator.scaler is not None:
-                train_state["scaler"] = accelerator.scaler.state_dict()
-            write_checkpoint(path, config={**configs, "stage": s, "step": st.step, "epoch": st.epoch,
-                                           "curriculum": curriculum, "init": init_from,
-                                           "train_seconds": round(seconds_before + time.perf_counter() - t_call, 1),
-                                           "dipp_version": dipp.__version__},
-                             model_state=net.state_dict(), ema_state=ema.shadow, train_state=train_state)
-            others = [p for p in periodic_checkpoints(run_dir) if p != path]  # oldest first
+            if self.accelerator.scaler is not None:
+                train_state["scaler"] = self.accelerator.scaler.state_dict()
+            seconds = self.start.seconds_before + time.perf_counter() - self.t_call
+            write_checkpoint(path, config={**self.configs, "stage": self.s, "step": st.step, "epoch": st.epoch,
+                                           "curriculum": self.start.curriculum, "init": self.start.init_from,
+                                           "train_seconds": round(seconds, 1), "dipp_version": dipp.__version__},
+                             model_state=self.net.state_dict(), ema_state=self.ema.shadow, train_state=train_state)
+            others = [p for p in periodic_checkpoints(self.run_dir) if p != path]  # oldest first
             for old in others[:max(len(others) - (cfg.keep_checkpoints - 1), 0)]:
                 shutil.rmtree(old, ignore_errors=True)
-        accelerator.wait_for_everyone()
+        self.accelerator.wait_for_everyone()
         return path
 
-    def log_eval() -> None:
-        if main:
-            with ema.applied(net):
-                _log_images(writer, net, log_batch, cfg, s, st.step)
-                if val_data is not None and len(val_data):
-                    writer.add_scalar(f"stage{s}/val_loss_ema", _val_loss(net, val_data, stage_cfg, noise_scheduler,
-                                                                          cfg, model_cfg, accelerator.device), st.step)
-        accelerator.wait_for_everyone()
+    def log_eval(self) -> None:
+        """Sampled fields of the EMA weights and the val loss, to TensorBoard."""
+        if self.main:
+            with self.ema.applied(self.net):
+                _log_images(self.writer, self.net, self.log_batch, self.cfg, self.s, self.st.step)
+                if self.val_data is not None and len(self.val_data):
+                    loss = _val_loss(self.net, self.val_data, self.stage_cfg, self.noise_scheduler, self.cfg,
+                                     self.model_cfg, self.accelerator.device)
+                    self.writer.add_scalar(f"stage{self.s}/val_loss_ema", loss, self.st.step)
+        self.accelerator.wait_for_everyone()
 
-    steps_this_call = 0
-    ckpt: Path | None = resume_from
-    bar = tqdm(total=stage_cfg.epochs * steps_per_epoch, initial=st.epoch * steps_per_epoch + st.batch_in_epoch,
-               disable=not (progress and main), dynamic_ncols=True)
-    try:
-        while st.epoch < stage_cfg.epochs:
-            sampler.use_epoch(st.epoch)
-            batches = accelerator.skip_first_batches(loader, st.batch_in_epoch) if st.batch_in_epoch else loader
-            bar.set_description(f"stage {s} epoch {st.epoch + 1}/{stage_cfg.epochs}")
-            for batch in batches:
-                gen = torch.Generator().manual_seed(derive_seed(cfg.seed, s, st.step))  # the same on every process
-                model.train()
-                out = model_loss(model, net, batch, stage_cfg, noise_scheduler, gen, cfg.snr_gamma,
-                                 (accelerator.process_index, nproc))
-                finite = torch.isfinite(out.loss.detach()).float().reshape(1)
-                if nproc > 1:  # every process must take the same decision, or the others hang
-                    finite = accelerator.gather(finite)
-                if not bool(finite.min() > 0):
-                    where = f"stage {s}, epoch {st.epoch + 1}, step {st.step + 1}"
-                    kept = f"the last good checkpoint is {last_good}" if last_good else "no checkpoint was written yet"
-                    raise TrainingDiverged(f"non-finite loss ({out.loss.item()}) at {where}: training stopped "
-                                           f"before the update; {kept}")
-                accelerator.backward(out.loss)
-                if accelerator.sync_gradients and cfg.grad_clip_norm:
-                    accelerator.clip_grad_norm_(model.parameters(), cfg.grad_clip_norm)
-                optimizer.step()
-                optimizer.zero_grad(set_to_none=True)
-                ema.update(net)
-                st.step += 1
-                st.stage_step += 1
-                st.batch_in_epoch += 1
-                steps_this_call += 1
-                if st.batch_in_epoch == steps_per_epoch:
-                    st.epoch, st.batch_in_epoch = st.epoch + 1, 0
-                bar.update(1)
-                if st.step % cfg.log_every_steps == 0:
-                    parts = torch.stack([out.loss.detach(), out.l_topo.detach(), out.l_nav.detach()])
-                    parts = accelerator.reduce(parts, "mean") if nproc > 1 else parts
-                    bar.set_postfix(loss=f"{parts[0].item():.4f}")
-                    if writer is not None:
-                        for name, v in zip(("loss", "L_topo", "L_nav"), parts.tolist(), strict=True):
-                            writer.add_scalar(f"stage{s}/{name}", v, st.step)
-                        writer.add_scalar(f"stage{s}/ema_decay", ema.current_decay(), st.step)
-                if cfg.sample_every_steps and st.step % cfg.sample_every_steps == 0:
-                    log_eval()
-                stop = max_steps is not None and steps_this_call >= max_steps
-                if deadline is not None and not stop:
-                    late = torch.tensor([float(time.monotonic() >= deadline)])
-                    stop = bool((accelerator.gather(late) if nproc > 1 else late).max() > 0)  # all stop together
-                if (cfg.checkpoint_every_steps and st.step % cfg.checkpoint_every_steps == 0) or stop:
-                    if st.epoch < stage_cfg.epochs:  # the stage's last step is saved as the final below
-                        ckpt = last_good = save(run_dir / "checkpoints" / f"stage{s}-step{st.step:08d}", False)
-                if stop and st.epoch < stage_cfg.epochs:
-                    return TrainResult(run_dir, ckpt, s, st.step, False, steps_this_call)
-        log_eval()
-        ckpt = save(stage_final(run_dir, s), True)
-        if main:
-            log.info("stage %d complete at step %d: %s", s, st.step, ckpt)
-    finally:
-        bar.close()
-        if writer is not None:
-            writer.close()
-        accelerator.free_memory()  # drop accelerate's references to this stage's model and optimizer
-    return TrainResult(run_dir, ckpt, s, st.step, True, steps_this_call)
+    def update(self, batch: dict[str, torch.Tensor]) -> LossOutput:
+        """One optimizer step on ``batch``; refused (TrainingDiverged) before a non-finite loss updates."""
+        st, cfg, acc = self.st, self.cfg, self.accelerator
+        gen = torch.Generator().manual_seed(derive_seed(cfg.seed, self.s, st.step))  # the same on every process
+        self.model.train()
+        out = model_loss(self.model, self.net, batch, self.stage_cfg, self.noise_scheduler, gen, cfg.snr_gamma,
+                         (acc.process_index, self.nproc))
+        finite = torch.isfinite(out.loss.detach()).float().reshape(1)
+        if self.nproc > 1:  # every process must take the same decision, or the others hang
+            finite = acc.gather(finite)
+        if not bool(finite.min() > 0):
+            where = f"stage {self.s}, epoch {st.epoch + 1}, step {st.step + 1}"
+            good = self.start.last_good
+            kept = f"the last good checkpoint is {good}" if good else "no checkpoint was written yet"
+            raise TrainingDiverged(f"non-finite loss ({out.loss.item()}) at {where}: training stopped "
+                                   f"before the update; {kept}")
+        acc.backward(out.loss)
+        if acc.sync_gradients and cfg.grad_clip_norm:
+            acc.clip_grad_norm_(self.model.parameters(), cfg.grad_clip_norm)
+        self.optimizer.step()
+        self.optimizer.zero_grad(set_to_none=True)
+        self.ema.update(self.net)
+        st.step += 1
+        st.stage_step += 1
+        st.batch_in_epoch += 1
+        if st.batch_in_epoch == self.steps_per_epoch:
+            st.epoch, st.batch_in_epoch = st.epoch + 1, 0
+        return out
+
+    def log_losses(self, out: LossOutput, bar: Any) -> None:
+        parts = torch.stack([out.loss.detach(), out.l_topo.detach(), out.l_nav.detach()])
+        parts = self.accelerator.reduce(parts, "mean") if self.nproc > 1 else parts
+        bar.set_postfix(loss=f"{parts[0].item():.4f}")
+        if self.writer is not None:
+            for name, v in zip(("loss", "L_topo", "L_nav"), parts.tolist(), strict=True):
+                self.writer.add_scalar(f"stage{self.s}/{name}", v, self.st.step)
+            self.writer.add_scalar(f"stage{self.s}/ema_decay", self.ema.current_decay(), self.st.step)
+
+    def out_of_budget(self, steps_this_call: int, max_steps: int | None, deadline: float | None) -> bool:
+        if max_steps is not None and steps_this_call >= max_steps:
+            return True
+        if deadline is None:
+            return False
+        late = torch.tensor([float(time.monotonic() >= deadline)])
+        return bool((self.accelerator.gather(late) if self.nproc > 1 else late).max() > 0)  # all stop together
+
+    def run(self, max_steps: int | None, deadline: float | None, progress: bool) -> TrainResult:
+        s, st, cfg, epochs = self.s, self.st, self.cfg, self.stage_cfg.epochs
+        steps_this_call, ckpt = 0, self.start.resume_from
+        bar = tqdm(total=epochs * self.steps_per_epoch, initial=st.epoch * self.steps_per_epoch + st.batch_in_epoch,
+                   disable=not (progress and self.main), dynamic_ncols=True)
+        try:
+            while st.epoch < epochs:
+                self.sampler.use_epoch(st.epoch)
+                batches = (self.accelerator.skip_first_batches(self.loader, st.batch_in_epoch)
+                           if st.batch_in_epoch else self.loader)
+                bar.set_description(f"stage {s} epoch {st.epoch + 1}/{epochs}")
+                for batch in batches:
+                    out = self.update(batch)
+                    steps_this_call += 1
+                    bar.update(1)
+                    if st.step % cfg.log_every_steps == 0:
+                        self.log_losses(out, bar)
+                    if cfg.sample_every_steps and st.step % cfg.sample_every_steps == 0:
+                        self.log_eval()
+                    stop = self.out_of_budget(steps_this_call, max_steps, deadline)
+                    periodic = cfg.checkpoint_every_steps and st.step % cfg.checkpoint_every_steps == 0
+                    if (periodic or stop) and st.epoch < epochs:  # the stage's last step is saved as the final
+                        ckpt = self.start.last_good = self.save(
+                            self.run_dir / "checkpoints" / f"stage{s}-step{st.step:08d}", False)
+                    if stop and st.epoch < epochs:
+                        return TrainResult(self.run_dir, ckpt, s, st.step, False, steps_this_call)
+            self.log_eval()
+            ckpt = self.save(stage_final(self.run_dir, s), True)
+            if self.main:
+                log.info("stage %d complete at step %d: %s", s, st.step, ckpt)
+        finally:
+            bar.close()
+            if self.writer is not None:
+                self.writer.close()
+            self.accelerator.free_memory()  # drop accelerate's references to this stage's model and optimizer
+        return TrainResult(self.run_dir, ckpt, s, st.step, True, steps_this_call)
+
+
+def _train_stage(s: int, train_data: Dataset, val_data: Dataset | None, run_dir: Path, model_cfg: ModelConfig,
+                 diffusion_cfg: DiffusionConfig, cfg: TrainConfig, init: str, resume: bool, max_steps: int | None,
+                 progress: bool, accelerator: Any, prev_step: int, extend: Path | None = None,
+                 deadline: float | None = None) -> TrainResult:
+    torch.manual_seed(derive_seed(cfg.seed, s, 0))  # the same initial weights on every process
+    model = build_model(model_cfg, diffusion_cfg)
+    start = _stage_start(s, model, run_dir, model_cfg, diffusion_cfg, cfg, init, resume, prev_step, extend,
+                         accelerator.is_main_process)
+    return _StageRun(s, model, start, train_data, val_data, run_dir, model_cfg, diffusion_cfg, cfg,
+                     accelerator).run(max_steps, deadline, progress)
 
 
 def _batches_done(state: dict[str, Any], samples_per_step: int) -> int:

@@ -13,8 +13,9 @@ from dipp.config import RegressorConfig, StageConfig
 from dipp.model import CheckpointError, SyntheticPairs, TopoDiff
 from dipp.model.checkpoint import read_config
 from dipp.model.inference import load_model, model_kind, predict_fields
+from dipp.model.losses import regression_loss
 from dipp.model.regressor import PotentialRegressor
-from dipp.train import PairCollator, regression_loss, train_command
+from dipp.train import PairCollator, train_command
 
 from .conftest import TINY
 
@@ -78,7 +79,7 @@ def test_regression_loss_masks_stage1_nav_and_trains():
 
 
 def test_dipp_train_trains_the_twin_with_the_curriculum_and_resumes(tmp_path):
-    from dipp.train import apply_overrides, preset_configs
+    from dipp.model.presets import apply_overrides, preset_configs
 
     model_cfg, _, _ = preset_configs("regress-cpu")
     assert isinstance(model_cfg, RegressorConfig) and model_cfg.input_size == 48

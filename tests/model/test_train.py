@@ -11,7 +11,8 @@ from torch.utils.data import Dataset
 from dipp.config import DiffusionConfig, StageConfig
 from dipp.model import CheckpointError, SyntheticPairs, TopoDiff, make_scheduler, sample
 from dipp.model.checkpoint import file_sha256, load_train_state, periodic_checkpoints, read_config
-from dipp.train import PairCollator, TrainingDiverged, compute_loss, load_pairs, train, train_command
+from dipp.model.losses import compute_loss
+from dipp.train import PairCollator, TrainingDiverged, load_pairs, train, train_command
 
 from .conftest import TINY, TINY_TRAIN
 
@@ -230,7 +231,7 @@ def test_the_loss_aims_at_what_the_scheduler_says_the_network_predicts(tiny_mode
 
 
 def test_min_snr_weights_cap_the_x0_weight_at_gamma():
-    from dipp.train import min_snr_weights
+    from dipp.model.losses import min_snr_weights
 
     sched = make_scheduler("ddpm", DiffusionConfig())
     t = torch.tensor([0, 100, 500, 999])
@@ -253,7 +254,7 @@ def test_min_snr_weights_cap_the_x0_weight_at_gamma():
 
 
 def test_set_overrides_change_one_field_and_refuse_unknown_ones():
-    from dipp.train import apply_overrides, preset_configs
+    from dipp.model.presets import apply_overrides, preset_configs
 
     model, diffusion, train_cfg = preset_configs("cpu-paper")
     out = apply_overrides({"model": model, "diffusion": diffusion, "train": train_cfg},

@@ -1,0 +1,120 @@
+"""The training losses of both model kinds (paper Sec. IV-C, Eq. 2 and 5): per-channel MSE with the
+curriculum stage's masking and goal dropout, on the noise, x0 or v for Topo-Diff (optionally
+min-SNR weighted), on the fields for the regression twin."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+
+from dipp.config import StageConfig
+from dipp.model.regressor import PotentialRegressor
+
+
+@dataclass
+class LossOutput:
+    loss: torch.Tensor  # lambda_topo * L_topo + lambda_nav * L_nav (Eq. 5)
+    l_topo: torch.Tensor
+    l_nav: torch.Tensor  # always reported; it enters the loss only when lambda_nav > 0
+    x0: torch.Tensor  # the (masked) clean fields in [-1, 1] (diffusion) or [0, 1] (regression)
+    goal: torch.Tensor  # the goals fed to the model after dropout
+    pred: torch.Tensor  # what the network predicted: noise, x0 or v (diffusion), the fields (regression)
+    target: torch.Tensor  # what it was trained to predict
+    noise: torch.Tensor | None = None  # diffusion only
+    t: torch.Tensor | None = None  # diffusion only
+
+
+Part = tuple[int, int]  # (this process's index, number of processes)
+
+
+def _draw(draw, b: int, part: Part) -> torch.Tensor:
+    """``draw(n)`` for the whole global batch (n = b x processes), this process's slice of it: every
+    process draws the same numbers, so the randomness of a sample depends on its place in the global
+    batch, not on how many processes share it (N processes train as one with N times the batch)."""
+    index, count = part
+    return draw(b * count)[index * b:(index + 1) * b]
+
+
+def _stage_inputs(batch: dict[str, torch.Tensor], stage: StageConfig, generator: torch.Generator,
+                  null_goal: int, part: Part = (0, 1)) -> tuple[torch.Tensor, torch.Tensor]:
+    """The stage's (masked) target fields in [0, 1] and the goals after dropout."""
+    target, device = batch["target"], batch["target"].device
+    if stage.mask_nav:
+        target = target.clone()
+        target[:, 1] = 0.0  # Stage 1: the nav channel of x_0 is set to zero, a potential of 0 (Sec. IV-C-2a)
+    drop = _draw(lambda n: torch.rand(n, generator=generator), target.shape[0], part) < stage.goal_drop_prob
+    drop = drop.to(device)
+    return target, torch.where(drop, torch.full_like(batch["goal"], null_goal), batch["goal"])
+
+
+def _weighted_loss(pred: torch.Tensor, target: torch.Tensor, stage: StageConfig,
+                   weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-channel MSE (Eq. 5), each sample weighted by ``weights`` (B,) when given."""
+    per = ((pred - target) ** 2).mean(dim=(2, 3))  # (B, 2)
+    if weights is not None:
+        per = per * weights[:, None]
+    l_topo, l_nav = per[:, 0].mean(), per[:, 1].mean()
+    # a zero weight drops the term, so its gradient is exactly zero (and a NaN there cannot leak in)
+    terms = [w * lo for w, lo in ((stage.lambda_topo, l_topo), (stage.lambda_nav, l_nav)) if w != 0]
+    if not terms:
+        raise ValueError("lambda_topo and lambda_nav are both zero: nothing to train")
+    return sum(terms), l_topo, l_nav  # type: ignore[return-value]
+
+
+def min_snr_weights(noise_scheduler: Any, t: torch.Tensor, gamma: float, prediction_type: str) -> torch.Tensor:
+    """Min-SNR-gamma weights (B,) for the given prediction type, relative to its plain MSE: the
+    x0-MSE weight min(SNR, gamma) expressed for an epsilon (/ SNR) or v (/ (SNR + 1)) loss."""
+    ac = noise_scheduler.alphas_cumprod.to(t.device)[t].float()
+    snr = ac / (1 - ac)
+    w = torch.clamp(snr, max=gamma)
+    if prediction_type == "epsilon":
+        return w / snr
+    if prediction_type == "v_prediction":
+        return w / (snr + 1)
+    return w
+
+
+def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
+                 generator: torch.Generator, null_goal: int, snr_gamma: float | None = None,
+                 part: Part = (0, 1)) -> LossOutput:
+    """Per-channel MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout: on the noise
+    (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted. All
+    random draws come from ``generator`` (CPU) so they do not depend on the device; ``part``: this
+    batch is slice (index, of count) of a global batch drawn alike on every process."""
+    target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
+    device = target.device
+    x0 = target * 2 - 1  # the model works on fields in [-1, 1]
+    b = x0.shape[0]
+    noise = _draw(lambda n: torch.randn((n, *x0.shape[1:]), generator=generator), b, part)
+    noise = noise.to(device=device, dtype=x0.dtype)
+    steps = noise_scheduler.config.num_train_timesteps
+    t = _draw(lambda n: torch.randint(0, steps, (n,), generator=generator), b, part).to(device)
+    x_t = noise_scheduler.add_noise(x0, noise, t)
+    pred = model(x_t, t, batch["map"], goal).float()
+    kind = noise_scheduler.config.prediction_type
+    goal_of = {"epsilon": noise, "sample": x0}
+    aim = goal_of[kind] if kind in goal_of else noise_scheduler.get_velocity(x0, noise, t)
+    weights = min_snr_weights(noise_scheduler, t, snr_gamma, kind) if snr_gamma else None
+    loss, l_topo, l_nav = _weighted_loss(pred, aim, stage, weights)
+    return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
+
+
+def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
+                    generator: torch.Generator, null_goal: int, part: Part = (0, 1)) -> LossOutput:
+    """The regression twin's loss: per-channel MSE of the predicted fields (Eq. 5's weights), with the
+    same stage masking and goal dropout as the diffusion model."""
+    target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
+    pred = model(batch["map"], goal).float()
+    loss, l_topo, l_nav = _weighted_loss(pred, target, stage)
+    return LossOutput(loss, l_topo, l_nav, target, goal, pred, target)
+
+
+def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
+               noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None,
+               part: Part = (0, 1)) -> LossOutput:
+    """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper)."""
+    if isinstance(net, PotentialRegressor):
+        return regression_loss(model, batch, stage, generator, net.null_goal, part)
+    return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part)

@@ -1,0 +1,91 @@
+"""Named recipes (``dipp train --preset``): the model, diffusion and training configs of each, the
+``--set SECTION.FIELD=VALUE`` changes to them, and a fresh model of a config's kind."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+
+from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, StageConfig, TrainConfig
+from dipp.model.regressor import PotentialRegressor
+from dipp.model.topodiff import TopoDiff
+
+PRESETS = ("paper", "cpu", "cpu-paper", "cpu-concat", "regress-cpu")
+
+
+def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionConfig, TrainConfig]:
+    """Model, diffusion and training configs of a preset:
+
+    - ``paper``: the paper's layout at GPU size (Sec. IV-C, V-C);
+    - ``cpu-paper``: the paper's layout at a 2-core CPU's size (the map reaches the UNet through the
+      ResNet vector and cross-attention only; epsilon prediction);
+    - ``cpu``: the CPU recipe (docs/model-recipe.md): map and goal planes stacked onto the UNet input,
+      x0 prediction, 48 x 48;
+    - ``cpu-concat``: cpu-paper with the map stacked onto the UNet input (the first side experiment);
+    - ``regress-cpu``: the regression twin (dipp.model.regressor) on the Stage-2 objective.
+    """
+    if name == "paper":
+        return ModelConfig.paper(), DiffusionConfig(), TrainConfig.paper()
+    if name == "cpu":
+        return ModelConfig.cpu(), DiffusionConfig.cpu(), TrainConfig.cpu()
+    if name == "cpu-paper":
+        return ModelConfig.cpu_paper(), DiffusionConfig(), TrainConfig.cpu()
+    if name == "cpu-concat":
+        return dataclasses.replace(ModelConfig.cpu_paper(), map_concat=True), DiffusionConfig(), TrainConfig.cpu()
+    if name == "regress-cpu":
+        return RegressorConfig(), DiffusionConfig(), TrainConfig.regression_cpu()
+    raise ValueError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
+
+
+def apply_overrides(configs: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """``SECTION.FIELD=VALUE`` overrides (``--set``) applied to {"model": .., "diffusion": .., "train": ..}
+    configs; VALUE is read as JSON (``true``, ``3e-4``, ``[32, 64]``, ``"sample"``) or else as a string;
+    nested fields take more dots (``train.stage2.epochs=3``). An unknown section or field is an error."""
+    out = dict(configs)
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        path = key.strip().split(".")
+        if not sep or len(path) < 2 or path[0] not in out:
+            raise ValueError(f"--set {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {', '.join(out)}")
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError:
+            value = text
+        out[path[0]] = _replace_path(out[path[0]], path[1:], value, item)
+    return out
+
+
+def _replace_path(cfg: Any, path: list[str], value: Any, item: str) -> Any:
+    names = {f.name for f in dataclasses.fields(cfg)}
+    if path[0] not in names:
+        raise ValueError(f"--set {item!r}: {type(cfg).__name__} has no field {path[0]!r}")
+    if len(path) > 1:
+        value = _replace_path(getattr(cfg, path[0]), path[1:], value, item)
+    elif isinstance(value, list):
+        value = tuple(value)
+    try:
+        return dataclasses.replace(cfg, **{path[0]: value})
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"--set {item!r}: {e}") from None
+
+
+def build_model(model_cfg: ModelConfig | RegressorConfig, diffusion_cfg: DiffusionConfig) -> torch.nn.Module:
+    """A fresh model of the config's kind: Topo-Diff, or the regression twin for a RegressorConfig."""
+    if isinstance(model_cfg, RegressorConfig):
+        return PotentialRegressor(model_cfg)
+    return TopoDiff(model_cfg, diffusion_cfg)
+
+
+def scale_epochs(cfg: TrainConfig, factor: float) -> TrainConfig:
+    """Both stages' epochs times ``factor`` (at least 1 each), for short runs."""
+    if factor <= 0:
+        raise ValueError(f"epochs scale must be positive, got {factor}")
+
+    def scaled(s: StageConfig) -> StageConfig:
+        return dataclasses.replace(s, epochs=max(1, round(s.epochs * factor)))
+
+    return dataclasses.replace(cfg, stage1=scaled(cfg.stage1), stage2=scaled(cfg.stage2))
