@@ -56,102 +56,137 @@ def border_pieces(a: PlacedRoom, b: PlacedRoom) -> list[Piece]:
     return max(chains, key=lambda c: sum(p[3] - p[2] for p in c))
 
 
-def connect_rooms(rng: np.random.Generator, rooms: list[PlacedRoom], cfg: ProcgenConfig) -> list[PlannedDoor] | None:
-    n = len(rooms)
-    pieces: dict[tuple[int, int], list[Piece]] = {}
-    for i in range(n):
-        for j in range(i + 1, n):
-            p = border_pieces(rooms[i], rooms[j])
-            if p:
-                pieces[(i, j)] = p
-    types = [r.spec.type for r in rooms]
-    margin = cfg.door_corner_margin
-    doors: list[PlannedDoor] = []
+DOOR_WIDTHS = {"private": (0.8, 0.95), "bath": (0.8, 0.9), "hall": (0.9, 1.3), "wide": (0.9, 1.6)}  # m
 
+
+class _Doors:
+    """The doors of one plan as they are added: each pair of touching rooms gets at most one."""
+
+    def __init__(self, rng: np.random.Generator, rooms: list[PlacedRoom], cfg: ProcgenConfig):
+        self.rng, self.rooms, self.cfg = rng, rooms, cfg
+        self.n = len(rooms)
+        self.types = [r.spec.type for r in rooms]
+        self.pieces: dict[tuple[int, int], list[Piece]] = {}
+        for i in range(self.n):
+            for j in range(i + 1, self.n):
+                p = border_pieces(rooms[i], rooms[j])
+                if p:
+                    self.pieces[(i, j)] = p
+        self.doors: list[PlannedDoor] = []
+
+    @staticmethod
     def key(i: int, j: int) -> tuple[int, int]:
         return (min(i, j), max(i, j))
 
-    def longest(i: int, j: int) -> float:
-        return max(p[3] - p[2] for p in pieces[key(i, j)]) * U if key(i, j) in pieces else 0.0
+    def longest(self, i: int, j: int) -> float:
+        k = self.key(i, j)
+        return max(p[3] - p[2] for p in self.pieces[k]) * U if k in self.pieces else 0.0
 
-    def add(i: int, j: int, kind: str) -> bool:
-        k = key(i, j)
-        if k not in pieces or any(d.rooms == k for d in doors):
+    def add(self, i: int, j: int, kind: str) -> bool:
+        """A door of ``kind`` (a DOOR_WIDTHS key, or "open": the whole common border) between i and j."""
+        k, cfg, rng = self.key(i, j), self.cfg, self.rng
+        if k not in self.pieces or any(d.rooms == k for d in self.doors):
             return False
-        ps = pieces[k]
+        ps = self.pieces[k]
         axis, coord, lo, hi = max(ps, key=lambda p: p[3] - p[2])
-        length = (hi - lo) * U
+        length, margin = (hi - lo) * U, cfg.door_corner_margin
         if kind == "open":
             if len(ps) != 1 or length < cfg.min_door_width + 2 * margin:
                 return False
-            doors.append(PlannedDoor(k, axis, coord, lo * U, hi * U, True))
+            self.doors.append(PlannedDoor(k, axis, coord, lo * U, hi * U, True))
             return True
-        wr = {"private": (0.8, 0.95), "bath": (0.8, 0.9), "hall": (0.9, 1.3), "wide": (0.9, 1.6)}[kind]
-        width = min(max(cfg.min_door_width, uniform(rng, *wr)), length - 2 * margin)
+        width = min(max(cfg.min_door_width, uniform(rng, *DOOR_WIDTHS[kind])), length - 2 * margin)
         width = math.floor(width * 100 + 1e-6) / 100  # whole cm, never wider than the wall allows
         if width < cfg.min_door_width:
             return False
         a, b = lo * U + margin + width / 2, hi * U - margin - width / 2
         b = max(a, b)
         r = rng.random()  # doors sit near one end of their wall more often than not
-        c = a if r < 0.3 else b if r < 0.6 else uniform(rng, a, b)
-        c = round(c, 2)
-        doors.append(PlannedDoor(k, axis, coord, c - width / 2, c + width / 2, False))
+        c = round(a if r < 0.3 else b if r < 0.6 else uniform(rng, a, b), 2)
+        self.doors.append(PlannedDoor(k, axis, coord, c - width / 2, c + width / 2, False))
         return True
 
-    pub = [i for i in range(n) if types[i] in PUBLIC]
-    halls = [i for i in range(n) if types[i] == "hallway"]
-    priv = [i for i in range(n) if types[i] in PRIVATE]
-    for a in pub:
-        for b in pub:
-            if a < b and key(a, b) in pieces:
-                if rng.random() < OPEN_PLAN_P.get(frozenset((types[a], types[b])), 0.3) and add(a, b, "open"):
-                    continue
-                if rng.random() < 0.5:
-                    add(a, b, "wide")
-    for h in halls:
-        cands = sorted((p for p in pub if key(h, p) in pieces),
-                       key=lambda p: (HALL_TO.index(types[p]), -longest(h, p)))
-        for p in cands:
-            if longest(h, p) <= 2.0 and rng.random() < 0.4 and add(h, p, "open"):
-                break
-            if add(h, p, "hall"):
-                break
-        else:  # a hallway that does not open onto the public zone is no spine: redraw the plan
-            return None
-        for p in cands:
-            if types[p] != "living_room" and rng.random() < 0.25:
-                add(h, p, "hall")
-    master = next((i for i in priv if rooms[i].spec.role == "master"), None)
-    for i in priv:
-        kind = "bath" if types[i] == "bathroom" else "private"
-        if rooms[i].spec.role == "ensuite" and master is not None and add(i, master, kind):
-            continue
-        for t in OPENS_ONTO[types[i]]:
-            cands = sorted((j for j in range(n) if types[j] == t and j != i), key=lambda j: -longest(i, j))
-            if any(add(i, j, kind) for j in cands):
-                break
-    # Join what is still apart: any pair the rules allow, starting from the living room's component.
-    while True:
-        comp = _components(n, [d.rooms for d in doors])
-        if len(set(comp)) == 1:
-            break
+    def join_public(self) -> None:
+        """Touching public rooms: open-plan, else with p 0.5 a wide door."""
+        pub = [i for i in range(self.n) if self.types[i] in PUBLIC]
+        for a in pub:
+            for b in pub:
+                if a < b and self.key(a, b) in self.pieces:
+                    p_open = OPEN_PLAN_P.get(frozenset((self.types[a], self.types[b])), 0.3)
+                    if self.rng.random() < p_open and self.add(a, b, "open"):
+                        continue
+                    if self.rng.random() < 0.5:
+                        self.add(a, b, "wide")
 
-        added = False
-        for (i, j) in pieces:
-            if comp[i] != comp[j] and (comp[i] == comp[0] or comp[j] == comp[0]) and _may_join(types[i], types[j]):
-                kind = "bath" if "bathroom" in (types[i], types[j]) else "private"
-                if add(i, j, kind):
-                    added = True
+    def open_hallways(self) -> bool:
+        """Each hallway onto the public zone (False: one cannot, the plan is redrawn), maybe a second door."""
+        pub = [i for i in range(self.n) if self.types[i] in PUBLIC]
+        for h in (i for i in range(self.n) if self.types[i] == "hallway"):
+            cands = sorted((p for p in pub if self.key(h, p) in self.pieces),
+                           key=lambda p: (HALL_TO.index(self.types[p]), -self.longest(h, p)))
+            for p in cands:
+                if self.longest(h, p) <= 2.0 and self.rng.random() < 0.4 and self.add(h, p, "open"):
                     break
-        if not added:
-            return None
-    if cfg.loop_door_p > 0:  # second ways between rooms: loops through the house
-        for (i, j) in sorted(pieces):
-            if (_may_join(types[i], types[j]) and "bathroom" not in (types[i], types[j])
-                    and not any(d.rooms == (i, j) for d in doors) and rng.random() < cfg.loop_door_p):
-                add(i, j, "private")
-    return doors
+                if self.add(h, p, "hall"):
+                    break
+            else:  # a hallway that does not open onto the public zone is no spine
+                return False
+            for p in cands:
+                if self.types[p] != "living_room" and self.rng.random() < 0.25:
+                    self.add(h, p, "hall")
+        return True
+
+    def open_private(self) -> None:
+        """Private rooms onto their preferred neighbour (an ensuite onto its master bedroom)."""
+        priv = [i for i in range(self.n) if self.types[i] in PRIVATE]
+        master = next((i for i in priv if self.rooms[i].spec.role == "master"), None)
+        for i in priv:
+            kind = "bath" if self.types[i] == "bathroom" else "private"
+            if self.rooms[i].spec.role == "ensuite" and master is not None and self.add(i, master, kind):
+                continue
+            for t in OPENS_ONTO[self.types[i]]:
+                cands = sorted((j for j in range(self.n) if self.types[j] == t and j != i),
+                               key=lambda j: -self.longest(i, j))
+                if any(self.add(i, j, kind) for j in cands):
+                    break
+
+    def join_components(self) -> bool:
+        """Join what is still apart: any pair the rules allow, from the living room's component."""
+        types = self.types
+        while True:
+            comp = _components(self.n, [d.rooms for d in self.doors])
+            if len(set(comp)) == 1:
+                return True
+            added = False
+            for (i, j) in self.pieces:
+                if comp[i] != comp[j] and comp[0] in (comp[i], comp[j]) and _may_join(types[i], types[j]):
+                    if self.add(i, j, "bath" if "bathroom" in (types[i], types[j]) else "private"):
+                        added = True
+                        break
+            if not added:
+                return False
+
+    def add_loops(self) -> None:
+        """Second ways between rooms (loops through the house), with p ``loop_door_p`` per pair."""
+        for (i, j) in sorted(self.pieces):
+            a, b = self.types[i], self.types[j]
+            if (_may_join(a, b) and "bathroom" not in (a, b) and not any(d.rooms == (i, j) for d in self.doors)
+                    and self.rng.random() < self.cfg.loop_door_p):
+                self.add(i, j, "private")
+
+
+def connect_rooms(rng: np.random.Generator, rooms: list[PlacedRoom], cfg: ProcgenConfig) -> list[PlannedDoor] | None:
+    """The plan's doors (docs/houses.md), or None when the rules cannot connect every room."""
+    d = _Doors(rng, rooms, cfg)
+    d.join_public()
+    if not d.open_hallways():
+        return None
+    d.open_private()
+    if not d.join_components():
+        return None
+    if cfg.loop_door_p > 0:
+        d.add_loops()
+    return d.doors
 
 
 def _may_join(a: str, b: str) -> bool:
