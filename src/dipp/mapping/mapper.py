@@ -290,6 +290,28 @@ def _camera(height: int, width: int, sensor: SensorConfig, resolution: float, ob
                    fwd.astype(np.float32).ravel(), left.astype(np.float32).ravel())
 
 
+@dataclass
+class _Frame:
+    """One update's projection, shared by its marking steps: per-environment pose terms in cell units
+    (shaped to broadcast over (B, H, W)) and every pixel's map cell."""
+
+    cam: _Camera
+    n: int  # map side, cells
+    hw: int  # cells per channel
+    itype: type  # index dtype of the flat map
+    cos: np.ndarray
+    sin: np.ndarray
+    off_c: np.ndarray
+    off_r: np.ndarray
+    base: np.ndarray  # flat offset of each environment's map
+    all_inside: bool  # no point can fall off the map (the bounds tests are skipped)
+    colf: np.ndarray  # (B, H, W) float cell coordinates of every pixel's point
+    rowf: np.ndarray
+    col: np.ndarray
+    row: np.ndarray
+    cell: np.ndarray  # (B, H, W) flat index of that cell in the map's first channel
+
+
 class SemanticMapper:
     """Builds and holds the semantic maps of ``batch_size`` environments.
 
@@ -446,12 +468,65 @@ class SemanticMapper:
               env_idx: list[int]) -> list[tuple[int, int, int, int] | None]:
         """Mark one observation per environment; returns, per row, the cell box (r0, r1, c0, c1) of its
         obstacle points where they added obstacle cells, or None (no new cell: no pocket can close)."""
+        fr = self._project(depth, poses, env_idx)
+        hw, itype = fr.hw, fr.itype
+        band_lo, band_hi = (np.float32(v) for v in self.band)
+        z = np.float32(self.sensor.camera_height) - depth * fr.cam.yn  # world height
+        # Measured distances only: not clipped at min_depth, not 0.
+        valid = depth > np.float32(self.sensor.min_depth) * np.float32(1 + 1e-6)
+        low = z <= band_hi
+        hit_px = valid & (depth < np.float32(self.sensor.max_depth) * np.float32(1 - 1e-6))  # a hit
+        if not fr.all_inside:
+            inside = (fr.col >= 0) & (fr.col < fr.n) & (fr.row >= 0) & (fr.row < fr.n)
+            dropped = hit_px & ~inside
+            if dropped.any():
+                per_env = dropped.reshape(len(env_idx), -1).sum(axis=1)
+                for k, b in enumerate(env_idx):
+                    self._maps[b].dropped_points += int(per_env[k])  # type: ignore[union-attr]
+            hit_px &= inside
+        cell = fr.cell
+        flat = self._data.reshape(-1)
+        flat[cell[hit_px] + itype(CH_EXPLORED * hw)] = 1
+        floor_idx = cell[hit_px & (z < band_lo)]
+        if len(env_idx) == 1:  # cell = env * C * hw + row * n + col; the floor grids are env * hw + row * n + col
+            floor_idx -= itype(env_idx[0] * (NUM_MAP_CHANNELS - 1) * hw)
+        else:
+            per_env = itype(NUM_MAP_CHANNELS * hw)
+            floor_idx = (floor_idx // per_env) * itype(hw) + floor_idx % per_env
+        self._floor.reshape(-1)[floor_idx] = 1
+        in_band = hit_px & (z >= band_lo) & low
+        boxes, before = self._obstacle_boxes(fr, in_band, env_idx)
+        flat[cell[in_band] + itype(CH_OBSTACLE * hw)] = 1
+        if self.cfg.obstacle_depth > 0:
+            self._mark_behind(flat, fr, depth, z, in_band)
+        if self.cfg.obstacle_bridge > 0:
+            for axis in (1, 2):  # neighbours in a column, then in a row
+                idx = self._bridge(fr.colf, fr.rowf, in_band, fr.base, axis, itype)
+                flat[idx + itype(CH_OBSTACLE * hw)] = 1
+                flat[idx + itype(CH_EXPLORED * hw)] = 1
+        if semantic is not None:
+            self._mark_categories(flat, fr, semantic, in_band)
+        if self.cfg.carve_free_space:
+            rng = depth * fr.cam.col_scale  # horizontal range of every pixel's point
+            rng[~(valid & low)] = 0
+            col_range = rng.max(axis=1)  # (B, W) farthest end of a ray that stays in the band
+            ray_range = np.minimum(col_range[:, fr.cam.ray_lo], col_range[:, fr.cam.ray_hi])  # (B, R)
+            for k in range(len(env_idx)):  # per environment: scalars beat per-sample gathers here
+                self._carve(flat, fr.cam, ray_range[k], float(fr.cos[k, 0, 0]), float(fr.sin[k, 0, 0]),
+                            float(fr.off_c[k, 0, 0]), float(fr.off_r[k, 0, 0]), int(fr.base[k, 0, 0]),
+                            fr.all_inside, itype)
+        for k, box in enumerate(boxes):
+            if box is not None and before[k] == np.count_nonzero(
+                    self._data[env_idx[k], CH_OBSTACLE, box[0]:box[1], box[2]:box[3]]):
+                boxes[k] = None  # nothing new: no pocket can have closed
+        return boxes
+
+    def _project(self, depth: np.ndarray, poses: np.ndarray, env_idx: list[int]) -> _Frame:
+        """Every pixel's map cell for this update (each point pushed POINT_PUSH cells on along its ray)."""
         nb, h, w = depth.shape
         cam = self._camera_for(h, w)
         n = self.grid.map_size_cells
-        hw = n * n
         res = self.grid.resolution
-        band_lo, band_hi = (np.float32(v) for v in self.band)
         origins = np.array([self._maps[b].spec.origin for b in env_idx])  # type: ignore[union-attr]
         # Per-environment scalars in cell units, shaped to broadcast over (B, H, W).
         cos = (np.cos(poses[:, 2]) / res).astype(np.float32).reshape(nb, 1, 1)
@@ -459,19 +534,12 @@ class SemanticMapper:
         off_c = ((poses[:, 0] - origins[:, 0]) / res).astype(np.float32).reshape(nb, 1, 1)
         off_r = ((poses[:, 1] - origins[:, 1]) / res).astype(np.float32).reshape(nb, 1, 1)
         itype = np.int32 if self._data.size < 2**31 else np.int64
-        base = (np.asarray(env_idx, dtype=itype) * itype(NUM_MAP_CHANNELS * hw)).reshape(nb, 1, 1)
+        base = (np.asarray(env_idx, dtype=itype) * itype(NUM_MAP_CHANNELS * n * n)).reshape(nb, 1, 1)
         # Every point lies within max_range of its camera: when all cameras are that far from the
         # map's edges, no point can fall outside and the bounds test is skipped.
         reach = (cam.max_range + self.cfg.obstacle_depth) / res + 2
         all_inside = bool(np.all((off_c > reach) & (off_c < n - reach) & (off_r > reach) & (off_r < n - reach)))
-
-        z = np.float32(self.sensor.camera_height) - depth * cam.yn  # world height
-        # Measured distances only: not clipped at min_depth, not 0.
-        valid = depth > np.float32(self.sensor.min_depth) * np.float32(1 + 1e-6)
-        low = z <= band_hi
-        hit_px = valid & (depth < np.float32(self.sensor.max_depth) * np.float32(1 - 1e-6))  # a hit
-        # World cell of every pixel: forward = depth, left = -xs, rotated by yaw, shifted to the agent
-        # (each point pushed POINT_PUSH cells on along its ray).
+        # World cell of every pixel: forward = depth, left = -xs, rotated by yaw, shifted to the agent.
         pushed = depth + cam.push
         xs = pushed * cam.xn
         colf = cos * pushed
@@ -482,101 +550,77 @@ class SemanticMapper:
         rowf += off_r
         col = np.floor(colf).astype(itype)
         row = np.floor(rowf).astype(itype)
-        if not all_inside:
-            inside = (col >= 0) & (col < n) & (row >= 0) & (row < n)
-            dropped = hit_px & ~inside
-            if dropped.any():
-                per_env = dropped.reshape(nb, -1).sum(axis=1)
-                for k, b in enumerate(env_idx):
-                    self._maps[b].dropped_points += int(per_env[k])  # type: ignore[union-attr]
-            hit_px &= inside
-        cell = row
-        cell *= n
+        cell = row * n
         cell += col
         cell += base
-        flat = self._data.reshape(-1)
-        flat[cell[hit_px] + itype(CH_EXPLORED * hw)] = 1
-        floor_idx = cell[hit_px & (z < band_lo)]
-        if nb == 1:  # cell = env * C * hw + row * n + col; the floor grids are env * hw + row * n + col
-            floor_idx -= itype(env_idx[0] * (NUM_MAP_CHANNELS - 1) * hw)
-        else:
-            per_env = itype(NUM_MAP_CHANNELS * hw)
-            floor_idx = (floor_idx // per_env) * itype(hw) + floor_idx % per_env
-        self._floor.reshape(-1)[floor_idx] = 1
-        in_band = hit_px & (z >= band_lo) & low
-        # Each environment's box of obstacle points (and of the solid behind them), and how many obstacle
-        # cells it holds before this update: a pocket can only close where one is added.
-        boxes: list[tuple[int, int, int, int] | None] = [None] * nb
-        before = [0] * nb
-        grow = 2 + math.ceil(self.cfg.obstacle_depth / res)
-        for k in range(nb):
+        return _Frame(cam, n, n * n, itype, cos, sin, off_c, off_r, base, all_inside, colf, rowf, col, row, cell)
+
+    def _obstacle_boxes(self, fr: _Frame, in_band: np.ndarray, env_idx: list[int]
+                        ) -> tuple[list[tuple[int, int, int, int] | None], list[int]]:
+        """Each environment's box of obstacle points (and of the solid behind them), and how many obstacle
+        cells it holds before this update: a pocket can only close where one is added."""
+        boxes: list[tuple[int, int, int, int] | None] = [None] * len(env_idx)
+        before = [0] * len(env_idx)
+        grow = 2 + math.ceil(self.cfg.obstacle_depth / self.grid.resolution)
+        n = fr.n
+        for k in range(len(env_idx)):
             sel = in_band[k]
             if sel.any():
-                rr, cc = rowf[k][sel], colf[k][sel]
+                rr, cc = fr.rowf[k][sel], fr.colf[k][sel]
                 box = (max(math.floor(rr.min()) - grow, 0), min(math.floor(rr.max()) + grow + 1, n),
                        max(math.floor(cc.min()) - grow, 0), min(math.floor(cc.max()) + grow + 1, n))
                 boxes[k] = box
                 before[k] = np.count_nonzero(self._data[env_idx[k], CH_OBSTACLE, box[0]:box[1], box[2]:box[3]])
-        flat[cell[in_band] + itype(CH_OBSTACLE * hw)] = 1
-        if self.cfg.obstacle_depth > 0:  # the solid behind each obstacle point (module doc)
-            # Only points of steep surfaces (faces, not the tops of furniture: behind a top's far edge
-            # there is air): a pixel and the one below it in band, whose points differ more in height
-            # than in horizontal range. (The lower one's cell behind is the same or the next pair's.)
-            face = np.zeros_like(in_band)
-            pair = face[:, :-1]
-            np.logical_and(in_band[:, 1:], in_band[:, :-1], out=pair)
-            d_range = np.diff(depth * cam.col_scale, axis=1)
-            d_height = np.diff(z, axis=1)
-            pair &= np.abs(d_range, out=d_range) < np.abs(d_height, out=d_height)
-            # One pixel per cell of each image column suffices: a face's pixels in one column share
-            # their range, so all of them that share a cell share the cell behind it too.
-            face[:, 1:] &= ~face[:, :-1] | (cell[:, 1:] != cell[:, :-1])
-            px = np.flatnonzero(face)
-            # The offset to the cell behind depends on the environment and the image column only.
-            k, j = px // (h * w), px % w
-            dcol = (cos * cam.deep + sin * (cam.deep * cam.xn)).reshape(nb, w)
-            drow = (sin * cam.deep - cos * (cam.deep * cam.xn)).reshape(nb, w)
-            cf = colf.reshape(-1)[px]
-            cf += dcol[k, j]
-            rf = rowf.reshape(-1)[px]
-            rf += drow[k, j]
-            c2 = np.floor(cf).astype(itype)
-            idx = np.floor(rf).astype(itype)
-            if not all_inside:
-                ok = (c2 >= 0) & (c2 < n) & (idx >= 0) & (idx < n)
-                c2, idx, k = c2[ok], idx[ok], k[ok]
-            idx *= itype(n)
-            idx += c2
-            idx += base.reshape(-1)[k]
-            flat[idx + itype(CH_OBSTACLE * hw)] = 1
-            flat[idx + itype(CH_EXPLORED * hw)] = 1
-        if self.cfg.obstacle_bridge > 0:
-            for axis in (1, 2):  # neighbours in a column, then in a row
-                idx = self._bridge(colf, rowf, in_band, base, axis, itype)
-                flat[idx + itype(CH_OBSTACLE * hw)] = 1
-                flat[idx + itype(CH_EXPLORED * hw)] = 1
-        if semantic is not None:
-            cat_px = in_band & (semantic >= 0)
-            if cat_px.any():
-                idx = cell[cat_px] + (semantic[cat_px].astype(itype) + itype(CH_FIRST_CATEGORY)) * itype(hw)
-                if self.grid.category_min_points > 1:
-                    uniq, counts = np.unique(idx, return_counts=True)
-                    idx = uniq[counts >= self.grid.category_min_points]
-                flat[idx] = 1
+        return boxes, before
 
-        if self.cfg.carve_free_space:
-            rng = depth * cam.col_scale  # horizontal range of every pixel's point
-            rng[~(valid & low)] = 0
-            col_range = rng.max(axis=1)  # (B, W) farthest end of a ray that stays in the band
-            ray_range = np.minimum(col_range[:, cam.ray_lo], col_range[:, cam.ray_hi])  # (B, R)
-            for k in range(nb):  # per environment: scalars beat per-sample gathers here
-                self._carve(flat, cam, ray_range[k], float(cos[k, 0, 0]), float(sin[k, 0, 0]),
-                            float(off_c[k, 0, 0]), float(off_r[k, 0, 0]), int(base[k, 0, 0]), all_inside, itype)
-        for k, box in enumerate(boxes):
-            if box is not None and before[k] == np.count_nonzero(
-                    self._data[env_idx[k], CH_OBSTACLE, box[0]:box[1], box[2]:box[3]]):
-                boxes[k] = None  # nothing new: no pocket can have closed
-        return boxes
+    def _mark_behind(self, flat: np.ndarray, fr: _Frame, depth: np.ndarray, z: np.ndarray,
+                     in_band: np.ndarray) -> None:
+        """The solid behind each obstacle point (module doc): obstacle and explored one cell further on.
+
+        Only points of steep surfaces (faces, not the tops of furniture: behind a top's far edge there
+        is air): a pixel and the one below it in band, whose points differ more in height than in
+        horizontal range. (The lower one's cell behind is the same or the next pair's.)"""
+        nb, h, w = depth.shape
+        cam, itype, n, hw = fr.cam, fr.itype, fr.n, fr.hw
+        face = np.zeros_like(in_band)
+        pair = face[:, :-1]
+        np.logical_and(in_band[:, 1:], in_band[:, :-1], out=pair)
+        d_range = np.diff(depth * cam.col_scale, axis=1)
+        d_height = np.diff(z, axis=1)
+        pair &= np.abs(d_range, out=d_range) < np.abs(d_height, out=d_height)
+        # One pixel per cell of each image column suffices: a face's pixels in one column share
+        # their range, so all of them that share a cell share the cell behind it too.
+        face[:, 1:] &= ~face[:, :-1] | (fr.cell[:, 1:] != fr.cell[:, :-1])
+        px = np.flatnonzero(face)
+        # The offset to the cell behind depends on the environment and the image column only.
+        k, j = px // (h * w), px % w
+        dcol = (fr.cos * cam.deep + fr.sin * (cam.deep * cam.xn)).reshape(nb, w)
+        drow = (fr.sin * cam.deep - fr.cos * (cam.deep * cam.xn)).reshape(nb, w)
+        cf = fr.colf.reshape(-1)[px]
+        cf += dcol[k, j]
+        rf = fr.rowf.reshape(-1)[px]
+        rf += drow[k, j]
+        c2 = np.floor(cf).astype(itype)
+        idx = np.floor(rf).astype(itype)
+        if not fr.all_inside:
+            ok = (c2 >= 0) & (c2 < n) & (idx >= 0) & (idx < n)
+            c2, idx, k = c2[ok], idx[ok], k[ok]
+        idx *= itype(n)
+        idx += c2
+        idx += fr.base.reshape(-1)[k]
+        flat[idx + itype(CH_OBSTACLE * hw)] = 1
+        flat[idx + itype(CH_EXPLORED * hw)] = 1
+
+    def _mark_categories(self, flat: np.ndarray, fr: _Frame, semantic: np.ndarray, in_band: np.ndarray) -> None:
+        """Category cells of the labelled obstacle points (at least ``category_min_points`` in a cell)."""
+        cat_px = in_band & (semantic >= 0)
+        if cat_px.any():
+            itype = fr.itype
+            idx = fr.cell[cat_px] + (semantic[cat_px].astype(itype) + itype(CH_FIRST_CATEGORY)) * itype(fr.hw)
+            if self.grid.category_min_points > 1:
+                uniq, counts = np.unique(idx, return_counts=True)
+                idx = uniq[counts >= self.grid.category_min_points]
+            flat[idx] = 1
 
     def _bridge(self, colf, rowf, ok, base, axis: int, itype) -> np.ndarray:
         """Map cells between neighbouring pixels (along ``axis`` of (B, H, W)) whose points are both
