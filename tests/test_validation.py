@@ -245,11 +245,15 @@ def _edited(src: Path, dst: Path, edit) -> Path:
     return dst
 
 
+SHIPPED_INPUT_SIZE = json.loads((Path(__file__).resolve().parents[1] / "src/dipp/assets/checkpoints/topodiff-cpu"
+                                 / "config.json").read_text())["model"]["input_size"]
+
+
 @pytest.mark.parametrize("edit,field", [
     (lambda c: c["model"].update(attention_heads=0), "model.attention_heads: must be >= 1"),
     (lambda c: c["model"].update(norm_num_groups=0), "model.norm_num_groups: must be >= 1"),
     (lambda c: c["model"].update(input_size=64), "model.input_size: 64 here, but the weights in ema.safetensors "
-                                                 "were trained with 32"),
+                                                 f"were trained with {SHIPPED_INPUT_SIZE}"),
     (lambda c: c["model"].update(block_out_channels=[32, 64, 128]), "model.block_out_channels: (32, 64, 128) here"),
     (lambda c: c["model"].update(context_hidden_dim=100_000), "model.context_hidden_dim: 100000 here"),
     (lambda c: c["diffusion"].update(prediction_type="x"),
@@ -271,9 +275,9 @@ def test_a_valid_checkpoint_passes_and_records_its_config(checkpoint):
 
     from dipp.model.checkpoint import WEIGHTS_CONFIG_KEY, check_weights
 
-    assert check_weights(checkpoint)["model"]["input_size"] == 32
+    assert check_weights(checkpoint)["model"]["input_size"] == SHIPPED_INPUT_SIZE
     with safe_open(str(checkpoint / "ema.safetensors"), "pt") as f:
-        assert json.loads(f.metadata()[WEIGHTS_CONFIG_KEY])["input_size"] == 32
+        assert json.loads(f.metadata()[WEIGHTS_CONFIG_KEY])["input_size"] == SHIPPED_INPUT_SIZE
 
 
 # ------------------------------------------------------------------------------------ datasets

@@ -131,8 +131,8 @@ def test_an_edited_input_size_on_the_shipped_checkpoint_is_caught(tmp_path):
 
     copy = tmp_path / "shipped"
     shutil.copytree(SHIPPED_CHECKPOINT, copy)
-    assert check_weights(copy)["model"]["input_size"] == 32
     cfg = json.loads((copy / "config.json").read_text())
+    assert check_weights(copy)["model"]["input_size"] == cfg["model"]["input_size"] == 48
     cfg["model"]["input_size"] = 64
     (copy / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError, match="model.input_size"):
