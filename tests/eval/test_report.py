@@ -249,3 +249,15 @@ def test_cli_report_reads_quality_files(tmp_path, full):
     r = CliRunner().invoke(app, ["report", str(full[0]), "--quality", str(q)])
     assert r.exit_code == 0, r.output
     assert "## Model quality" in r.output
+
+
+def test_a_stage2_only_model_is_the_main_one_when_the_hierarchical_runs_use_it(tmp_path):
+    s2 = {"curriculum": "stage2-only", "checkpoint": "new"}
+    dirs = [write_run(tmp_path, "hier", "dipp-hier", 0.95, 0.55, 0.2, nr=0.4, **s2),
+            write_run(tmp_path, "fus", "dipp-fusion", 0.97, 0.56, 0.1, alpha=0.5, **s2),
+            write_run(tmp_path, "old", "dipp-fusion", 0.90, 0.50, 0.3, alpha=0.5, checkpoint="old"),
+            write_run(tmp_path, "fbe", "fbe", 0.95, 0.51, 0.15)]
+    md = build_report(dirs, today="2025-01-02")
+    assert "`fus`" in line_of(md, "DIPP (fusion, α 0.5)", "0.748")  # Table I: the hierarchical runs' model
+    assert "`old`" not in md.split("## Table I")[1].split("## Table II")[0]
+    assert "missing: hier" not in line_of(md, "SPL: every DIPP planner > FBE")

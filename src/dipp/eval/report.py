@@ -121,7 +121,8 @@ class RunRecord:
 
     @property
     def main_model(self) -> bool:
-        """Stage 1+2 model (or unknown curriculum): the model of Tables I and II."""
+        """Stage 1+2 model (or unknown curriculum): the model of Tables I and II when no hierarchical
+        run names one (see ``classify``)."""
         return self.curriculum != "stage2-only"
 
     def value(self, metric: str) -> float | None:
@@ -286,7 +287,7 @@ class Classified:
 
     @property
     def fusion(self) -> list[RunRecord]:
-        """Table I's fusion row: alpha 0.5, Stage 1+2 model."""
+        """Table I's fusion row: alpha 0.5, the hierarchical runs' model."""
         return self.fusion_by_alpha.get(MAIN_ALPHA, [])
 
 
@@ -297,8 +298,24 @@ def curriculum_key(run: RunRecord) -> str:
     return f"checkpoint {run.settings.get('checkpoint') or '?'}"
 
 
+def _main_model(hier: Sequence[RunRecord]):
+    """The model of Tables I and II: the hierarchical run the claims are checked on (a Stage 1+2 one
+    first) says it, so a fusion run on that model sits beside it whatever its curriculum."""
+    run = pick([r for r in hier if r.main_model] or list(hier))
+    if run is None:
+        return lambda r: r.main_model
+
+    def same(r: RunRecord) -> bool:
+        ck, main_ck = r.settings.get("checkpoint"), run.settings.get("checkpoint")
+        return r.curriculum == run.curriculum and (ck is None or main_ck is None or ck == main_ck)
+
+    return same
+
+
 def classify(runs: Iterable[RunRecord]) -> Classified:
     """Sort runs by agent and settings into the tables' slots."""
+    runs = list(runs)
+    is_main = _main_model([r for r in runs if r.agent == "dipp-hier"])
     by_agent: dict[str, list[RunRecord]] = {}
     by_alpha: dict[float, list[RunRecord]] = {}
     by_curr: dict[str, list[RunRecord]] = {}
@@ -306,7 +323,7 @@ def classify(runs: Iterable[RunRecord]) -> Classified:
     for r in runs:
         if r.agent == "dipp-fusion":
             a = r.alpha
-            if a is not None and r.main_model:
+            if a is not None and is_main(r):
                 by_alpha.setdefault(round(a, 6), []).append(r)
             if a is not None and abs(a - MAIN_ALPHA) < _EPS:
                 by_curr.setdefault(curriculum_key(r), []).append(r)
@@ -560,7 +577,7 @@ def claim_at_least(text: str, name: str, run: RunRecord | None, metric: str, tar
 
 def claims(c: Classified) -> list[Claim]:
     """The paper's orderings and the issue's targets, checked on our numbers."""
-    hier = pick([r for r in c.hier if r.main_model])
+    hier = pick([r for r in c.hier if r.main_model] or c.hier)
     fusion = pick(c.fusion)
     alpha0 = pick(c.fusion_by_alpha.get(0.0, []))
     fbe = pick(c.fbe)
