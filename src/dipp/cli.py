@@ -310,6 +310,10 @@ def eval_command(
     guidance: Annotated[float | None, typer.Option(help="DIPP: classifier-free guidance scale")] = None,
     samples: Annotated[int | None, typer.Option(min=1, help="DIPP: samples averaged per decision")] = None,
     alpha: Annotated[float | None, typer.Option(min=0.0, max=1.0, help="dipp-fusion: weight of U_topo")] = None,
+    mode: Annotated[str | None, typer.Option(help="oracle-potential: the planner, hier or fusion")] = None,
+    paper_planner: Annotated[bool, typer.Option(
+        "--paper-planner", help="DIPP and oracle agents: the paper's planner (next node on the graph path, goal "
+                                "estimate always the argmax of U_nav), no shortcuts nor frontier fallback")] = False,
     workers: Annotated[int, typer.Option(min=1, help="worker processes (one thread each)")] = 1,
     limit: Annotated[int | None, typer.Option(min=1, help="only the first N episodes of the file")] = None,
     per_category: Annotated[int | None, typer.Option(
@@ -331,8 +335,11 @@ def eval_command(
 
     if num_nodes is not None and node_counts_from is not None:
         raise ValueError("give one of --num-nodes and --node-counts-from, not both")
+    if mode is not None and agent != "oracle-potential":
+        raise ValueError(f"--mode is for oracle-potential (dipp-hier and dipp-fusion name their mode), not {agent}")
     given = {"sampler": sampler, "steps": steps, "guidance": guidance, "samples": samples, "alpha": alpha,
-             "num_nodes": num_nodes,
+             "mode": mode, "num_nodes": num_nodes,
+             **({"shortcut": False, "frontier_fallback": False} if paper_planner else {}),
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
                  workers=workers, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,

@@ -612,10 +612,46 @@ class PlannerConfig:
     agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)
     collision_depth_m: float = 0.1  # a failed forward move closes to the agent's centre a strip this deep ...
     collision_width_m: float = 0.3  # ... and this wide, just ahead of where it got stuck (collision map)
+    # a cell the agent failed to enter this often stays closed when the collision map is cleared (a
+    # second failure there came after the first marks were forgotten, or from another approach)
+    collision_confirm_hits: int = 2
+    # Stalls and loops, shared by every map agent (dipp.agents.base; ours, docs/agents.md):
+    blocked_run_limit: int = 3  # this many forward moves in a row that do not move the agent: give the target up
+    goal_stall_steps: int = 40  # the goal on the map not approached (by 0.05 m) for this many steps: give it up ...
+    goal_retry_steps: int = 100  # ... and head for it again after this many steps (the map has changed by then)
+    goal_blocked_limit: int = 12  # blocked forwards on one approach to the goal that give it up too
+    same_target_m: float = 0.5  # targets closer than this are one target (progress, oscillation)
+    oscillation_returns: int = 2  # a target chosen again this often with one other in between (A B A B): give it up
+    # Exploration that degrades to frontiers (ours, docs/agents.md). U_nav (Eq. 4) falls by 1/cutoff_nav
+    # per metre from the goal, so round a true peak the mean over the cells within
+    # nav_contrast_radius_m lies about (2/3 of the radius) / cutoff_nav below it (0.2 for 3 m and 10 m).
+    # A peak standing less than nav_confidence_m / cutoff_nav (half that) above its surroundings is too
+    # flat to tell one room from the next: the goal estimate is then the nearest frontier, as FBE's.
+    frontier_fallback: bool = True  # False: always the argmax of U_nav (the paper's rule)
+    nav_contrast_radius_m: float = 3.0  # the peak's surroundings (about a room's half-width)
+    nav_confidence_m: float = 1.0  # the peak must stand this many metres of U_nav's slope above them
+    nav_floor: float = 0.05  # cells below this are outside the house (U_nav is 0 off the traversable space)
+    # The hierarchical planner (Sec. IV-D-c) follows the graph path only as far as it helps: the goal
+    # estimate once it is reachable over known free space, else the farthest node of the path in a
+    # straight line over known free space (ours; False: the next node on the path, the paper's rule).
+    hier_shortcut: bool = True
 
     def __post_init__(self) -> None:
         if self.replan_every_steps < 1:
             raise ValueError(f"PlannerConfig.replan_every_steps must be >= 1, got {self.replan_every_steps}")
+        for name in ("blocked_run_limit", "goal_stall_steps", "goal_retry_steps", "goal_blocked_limit",
+                     "oscillation_returns"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"PlannerConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("nav_contrast_radius_m", "nav_confidence_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PlannerConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.nav_floor < 1.0:
+            raise ValueError(f"PlannerConfig.nav_floor must be in [0, 1), got {self.nav_floor!r}")
+        if self.same_target_m < 0:
+            raise ValueError(f"PlannerConfig.same_target_m must be >= 0, got {self.same_target_m!r}")
+        if self.collision_confirm_hits < 1:
+            raise ValueError(f"PlannerConfig.collision_confirm_hits must be >= 1, got {self.collision_confirm_hits}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"PlannerConfig.alpha must be in [0, 1], got {self.alpha}")
         for name in ("subgoal_reach_m", "lookahead_m", "turn_threshold_deg"):

@@ -14,6 +14,19 @@ tv on a cabinet is ringed by the cabinet's obstacle cells), while success is mea
 furniture; a goal pixel in view is joined to the camera by a free straight line at camera height,
 which no wall crosses, so its horizontal distance bounds the geodesic one from above.
 
+Stalls and loops are caught here for every agent (docs/agents.md; thresholds in PlannerConfig):
+- a forward move that does not move the agent (``collision_move_m``) is a blocked forward: the local
+  planner marks the place ahead in its collision map, which it routes round; ``blocked_run_limit``
+  of them in a row give the current target up (``give_up_target``) and the agent replans;
+- the goal on the map is tracked like any target: neither approached nor new ground covered for
+  ``goal_stall_steps`` steps (``_goal_stalled``), blocked as above, or blocked
+  ``goal_blocked_limit`` times on one approach, it is given up: the goal cells seen then, grown by ``GOAL_GIVE_UP_RADIUS_M``,
+  are ignored for ``goal_retry_steps`` steps, during which the agent explores;
+- ``note_target`` keeps the targets chosen in turn; a target chosen again with one other in between
+  ``oscillation_returns`` times running (A B A B) is an oscillation, and the subclass gives it up.
+``diagnostics()`` reports them: blocked forwards (total and longest run), replans by cause, targets
+given up, and the longest run of steps without progress towards the target of the moment.
+
 Time per stage (seconds) is kept for every step: ``mapping`` (the mapper update), ``local`` (the
 local planner), and whatever stages a subclass times with ``self.stage(name)``.
 """
@@ -31,11 +44,15 @@ import numpy as np
 
 from dipp.categories import GOAL_CATEGORIES, category_index
 from dipp.config import MapperConfig, PlannerConfig, SensorConfig, SimConfig
+from dipp.graph.candidates import dilate
 from dipp.mapping.mapper import SemanticMap, SemanticMapper
 from dipp.mapping.projection import camera_intrinsics
 from dipp.planning.fmm_local import MOVE_FORWARD, STOP, FMMLocalPlanner, LocalPlan
 from dipp.sim.episodes import Episode
 from dipp.sim.grid import GridSpec
+
+GOAL_GIVE_UP_RADIUS_M = 1.0  # a given-up goal on the map is ignored this far round its cells (the object as it grows)
+GOAL_PROGRESS_CELL_M = 0.25  # on the way to the goal, entering a square of this side not entered before is progress
 
 
 class Agent(Protocol):
@@ -115,6 +132,23 @@ class MapAgent:
         self.episode: Episode | None = None
         self.times = StageTimes()
         self.step_log: list[dict[str, float]] = []
+        self._reset_stall_state()
+
+    def _reset_stall_state(self) -> None:
+        """The stall and loop tracking of an episode (see the module docstring), all at zero."""
+        self._goal_best, self._goal_since = math.inf, 0  # progress towards the goal on the map
+        self._goal_blocked = 0  # blocked forwards on the way to it
+        self._goal_visited: set[tuple[int, int]] = set()  # the squares the agent has been in on the way
+        self._on_goal = False
+        self._goal_ignored: np.ndarray | None = None  # goal cells given up, and until which step
+        self._goal_ignored_until = 0
+        self.blocked_forwards = self.blocked_run = self.longest_blocked_run = 0
+        self._just_blocked = False
+        self.longest_no_progress = 0
+        self.replan_causes: dict[str, int] = {}
+        self.targets_given_up = 0
+        self._target_history: list[tuple[float, float]] = []
+        self.oscillations = 0
 
     # --------------------------------------------------------------------------------------- API
     def reset(self, episode: Episode) -> None:
@@ -127,6 +161,7 @@ class MapAgent:
         self.local = FMMLocalPlanner(self.cfg.planner, self.spec, self.cfg.sim.task)
         self.steps = 0
         self._best_d, self._since_progress = math.inf, 0  # progress towards the current target
+        self._reset_stall_state()
         self.last_action: int | None = None
         self.last_pose: np.ndarray | None = None
         self.trajectory: list[tuple[float, float]] = []
@@ -146,14 +181,28 @@ class MapAgent:
             smap = self.mapper.update(observation["depth"], observation["semantic"], pose)
         self.trajectory.append((float(pose[0]), float(pose[1])))
         self.after_mapping(smap, pose)
-        goal_cells = smap.category(self.goal_category).astype(bool)
+        blocked = self._just_blocked and self.blocked_run % self.cfg.planner.blocked_run_limit == 0
+        goal_cells = self._goal_cells(smap)
+        action = plan = None
         if goal_cells.any():
             # The goal is on the map: go to it and stop in its success zone (every agent alike).
+            if not self._on_goal:
+                self._goal_best, self._goal_since, self._goal_blocked = math.inf, 0, 0
+                self._goal_visited.clear()
+            self._goal_blocked += self._just_blocked
+            self._on_goal = True
             with self.stage("local"):
                 action, plan = self.local.plan(smap.data, pose, goal_cells, stop_allowed=True)
             if action == STOP:
                 self.stop_reason = "map"
-        else:
+            elif blocked or self._goal_stalled(plan, pose) or self._goal_blocked >= self.cfg.planner.goal_blocked_limit:
+                self._give_up_goal(smap, "goal_blocked" if blocked else "goal_no_progress")
+                action = plan = None
+                blocked = False  # the goal took the blame; the exploration target starts afresh
+        if action is None:
+            self._on_goal = False
+            if blocked:
+                self.give_up_target("blocked")
             target = self.choose_target(smap, pose, observation)
             with self.stage("local"):
                 action, plan = self.local.plan(smap.data, pose, target)
@@ -168,16 +217,22 @@ class MapAgent:
         return int(action)
 
     def diagnostics(self) -> dict[str, Any]:
-        """steps, the node set for Node Recall (None: this agent places none), time per stage."""
+        """steps, the node set for Node Recall (None: this agent places none), time per stage, and
+        the stall and loop counts (see the module docstring)."""
         return {"agent": self.name, "steps": self.steps, "nodes": None, "num_nodes": 0,
-                "stop_reason": self.stop_reason, "timing": self.times.summary()}
+                "stop_reason": self.stop_reason, "timing": self.times.summary(),
+                "blocked_forwards": self.blocked_forwards, "longest_blocked_run": self.longest_blocked_run,
+                "replan_causes": dict(sorted(self.replan_causes.items())),
+                "targets_given_up": self.targets_given_up, "oscillations": self.oscillations,
+                "longest_no_progress": self.longest_no_progress}
 
     # ------------------------------------------------------------------ progress towards a target
-    def restart_progress_if_new(self, old, new, same_target_m: float = 0.5) -> None:
-        """A target more than ``same_target_m`` from the old one starts its progress count afresh;
-        re-choosing (nearly) the same one continues it, so a target the agent cannot reach is found
-        out even when it is re-chosen more often than the stall limit."""
-        if new is None or old is None or math.hypot(new[0] - old[0], new[1] - old[1]) > same_target_m:
+    def restart_progress_if_new(self, old, new, same_target_m: float | None = None) -> None:
+        """A target more than ``same_target_m`` (default PlannerConfig.same_target_m) from the old one
+        starts its progress count afresh; re-choosing (nearly) the same one continues it, so a target
+        the agent cannot reach is found out even when it is re-chosen more often than the stall limit."""
+        same = self.cfg.planner.same_target_m if same_target_m is None else same_target_m
+        if new is None or old is None or math.hypot(new[0] - old[0], new[1] - old[1]) > same:
             self._best_d, self._since_progress = math.inf, 0
 
     def note_progress(self, distance: float, min_gain_m: float = 0.05) -> int:
@@ -186,7 +241,44 @@ class MapAgent:
             self._best_d, self._since_progress = distance, 0
         else:
             self._since_progress += 1
+            self.longest_no_progress = max(self.longest_no_progress, self._since_progress)
         return self._since_progress
+
+    def count_replan(self, cause: str) -> None:
+        """Count a change of target by its cause (reported in the diagnostics)."""
+        self.replan_causes[cause] = self.replan_causes.get(cause, 0) + 1
+
+    def note_given_up(self, cause: str) -> None:
+        """Count a target given up (and the replan it causes)."""
+        self.targets_given_up += 1
+        self.count_replan(cause)
+
+    def note_target(self, xy) -> bool:
+        """Record a newly chosen target; True when the agent oscillates: the last
+        2 x ``oscillation_returns`` distinct targets alternate between two places (A B A B). The
+        history is then cleared, so the subclass gives the target up once."""
+        if xy is None:
+            return False
+        xy = (float(xy[0]), float(xy[1]))
+        same = self.cfg.planner.same_target_m
+        h = self._target_history
+        if h and math.hypot(xy[0] - h[-1][0], xy[1] - h[-1][1]) <= same:
+            return False  # the same target again: no change of mind
+        h.append(xy)
+        del h[:-16]
+        k = 2 * self.cfg.planner.oscillation_returns
+        if len(h) < k:
+            return False
+        last = h[-k:]
+
+        def near(p, q) -> bool:
+            return math.hypot(p[0] - q[0], p[1] - q[1]) <= same
+
+        if not all(near(last[i], last[k - 2 + i % 2]) for i in range(k)):
+            return False
+        h.clear()
+        self.oscillations += 1
+        return True
 
     # ---------------------------------------------------------------------------------- for subclasses
     def on_reset(self) -> None:
@@ -201,6 +293,10 @@ class MapAgent:
 
     def after_plan(self, plan: LocalPlan) -> None:
         pass
+
+    def give_up_target(self, cause: str) -> None:
+        """Drop the current exploration target (the forward moves towards it were blocked, ``cause``
+        "blocked"): a subclass marks it given up and chooses another on this step's choose_target."""
 
     @contextmanager
     def stage(self, name: str) -> Iterator[None]:
@@ -222,11 +318,62 @@ class MapAgent:
         return d <= reach
 
     def _detect_collision(self, pose: np.ndarray) -> None:
+        self._just_blocked = False
         if self.last_action == MOVE_FORWARD and self.last_pose is not None:
             moved = math.hypot(pose[0] - self.last_pose[0], pose[1] - self.last_pose[1])
             if moved < self.cfg.collision_move_m:
                 assert self.local is not None
                 self.local.record_collision(pose)
+                self.blocked_forwards += 1
+                self.blocked_run += 1
+                self.longest_blocked_run = max(self.longest_blocked_run, self.blocked_run)
+                self._just_blocked = True
+            else:
+                self.blocked_run = 0
+
+    def _goal_cells(self, smap: SemanticMap) -> np.ndarray:
+        """The goal category's map cells, less those given up (until it is time to retry them)."""
+        cells = smap.category(self.goal_category).astype(bool)
+        if self._goal_ignored is not None:
+            if self.steps >= self._goal_ignored_until:
+                self._goal_ignored = None
+            else:
+                cells &= ~self._goal_ignored
+        return cells
+
+    def retry_given_up_goal(self) -> bool:
+        """Head for a given-up goal on the map again now (for an agent with nothing left to explore);
+        False when none is given up."""
+        if self._goal_ignored is None:
+            return False
+        self._goal_ignored = None
+        return True
+
+    def _goal_stalled(self, plan: LocalPlan, pose: np.ndarray) -> bool:
+        """Progress towards the goal on the map: True when for ``goal_stall_steps`` steps it has been
+        neither approached (by 0.05 m) nor has the agent entered a GOAL_PROGRESS_CELL_M square it had
+        not been in on this approach: sliding along an obstacle the mapper cannot see does not
+        shorten the distance until the agent is past it, but it covers new ground; walking up and
+        down in front of it does not."""
+        d = plan.distance_to_goal
+        cell = (int(math.floor(pose[0] / GOAL_PROGRESS_CELL_M)), int(math.floor(pose[1] / GOAL_PROGRESS_CELL_M)))
+        new_ground = cell not in self._goal_visited
+        self._goal_visited.add(cell)
+        if d < self._goal_best - 0.05 or new_ground:
+            self._goal_best, self._goal_since = min(d, self._goal_best), 0
+        else:
+            self._goal_since += 1
+            self.longest_no_progress = max(self.longest_no_progress, self._goal_since)
+        return self._goal_since >= self.cfg.planner.goal_stall_steps
+
+    def _give_up_goal(self, smap: SemanticMap, cause: str) -> None:
+        cells = smap.category(self.goal_category).astype(bool)
+        grown = dilate(cells, GOAL_GIVE_UP_RADIUS_M, self.spec.resolution)
+        self._goal_ignored = grown if self._goal_ignored is None else self._goal_ignored | grown
+        self._goal_ignored_until = self.steps + self.cfg.planner.goal_retry_steps
+        self._goal_best, self._goal_since, self._goal_blocked = math.inf, 0, 0
+        self._goal_visited.clear()
+        self.note_given_up(cause)
 
 
 def _stopped(plan: LocalPlan) -> LocalPlan:

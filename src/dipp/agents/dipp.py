@@ -15,6 +15,11 @@ subgoal is reached, or when the local planner cannot make progress towards it) r
 4. the waypoint: mode "hier" (the paper's main system): the goal location from Û_nav, then the
    next node on the graph path towards it (``HierarchicalPlanner``); mode "fusion" (Table II's
    reactive ablation): the argmax of (1 - alpha) Û_nav + alpha Û_topo (``ReactivePlanner``).
+   With ``shortcut`` (PlannerConfig.hier_shortcut) the hierarchical agent drives to the goal
+   estimate once it is reachable over known free space, and otherwise to the farthest node of the
+   path ahead that it sees over known free space; without it, the paper's next node. With
+   ``frontier_fallback``, a Û_nav whose peak stands too little above its surroundings
+   (``peak_contrast``) gives way to the nearest frontier, in both modes (docs/agents.md).
    Between replanning steps only the mapper and the local planner run, so the potential source
    is called only when replanning.
 
@@ -42,8 +47,10 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
+from scipy import ndimage
 
 from dipp.agents.base import AgentConfig, MapAgent
+from dipp.agents.fbe import FRONTIER_REACH_MARGIN_M, MIN_FRONTIER_CELLS, nearest_frontier
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import GraphConfig, ModelConfig, PotentialsConfig
 from dipp.graph.candidates import Traversability, extract_candidates
@@ -51,7 +58,9 @@ from dipp.graph.topograph import TopoGraph
 from dipp.mapping.mapper import SemanticMap
 from dipp.mapping.window import STEP_CELLS, MapWindow
 from dipp.planning.fmm_local import LocalPlan
-from dipp.planning.hierarchical import HierarchicalPlanner, goal_location, should_replan
+from dipp.graph.astar import coarse_spec, pairs_clear
+from dipp.planning.hierarchical import (GoalEstimate, HierarchicalPlanner, nav_estimate, peak_contrast,
+                                        should_replan)
 from dipp.planning.reactive import ReactivePlanner
 from dipp.seeding import derive_seed
 from dipp.sim.episodes import Episode
@@ -60,7 +69,6 @@ from dipp.sim.grid import GridSpec, transfer
 
 MODES = ("hier", "fusion")
 PLAN_MARGIN_M = 3.0  # on a map larger than the model's window, the planners' box reaches this beyond the mapped part
-SAME_TARGET_M = 0.5  # a new target this close to the old one continues its progress tracking
 
 
 # ------------------------------------------------------------------------------------ potentials
@@ -106,8 +114,6 @@ def goal_distance_map(trav: Traversability, goal_xy, factor: int) -> tuple[GridS
     blocks that are not entirely blocked (optimistic: unknown space is passable, and a door that
     leaves some free cells stays open; a dilated wall always fills a whole block across). Returns the
     coarse GridSpec and the distances (inf where unreachable)."""
-    from dipp.graph.astar import coarse_spec
-
     spec = coarse_spec(trav.spec, factor)
     passable = trav.block_fraction("blocked", factor) < 1.0 - 1e-6
     src = np.zeros(spec.shape, dtype=bool)
@@ -304,7 +310,8 @@ class DippAgent(MapAgent):
     def __init__(self, potentials: PotentialSource, mode: str = "hier", cfg: AgentConfig | None = None,
                  graph_cfg: GraphConfig | None = None, graph_dir: str | Path | None = None,
                  alpha: float | None = None, unexplored_only: bool = True, explored_fraction: float = 0.5,
-                 give_up_radius_m: float = 1.0, stall_steps: int = 30, name: str | None = None):
+                 give_up_radius_m: float = 1.0, stall_steps: int = 30, shortcut: bool | None = None,
+                 frontier_fallback: bool | None = None, name: str | None = None):
         if mode not in MODES:
             raise ValueError(f"DippAgent: mode must be one of {MODES}, got {mode!r}")
         if not 0.0 < explored_fraction <= 1.0:
@@ -322,6 +329,9 @@ class DippAgent(MapAgent):
             raise ValueError(f"DippAgent: alpha must be in [0, 1], got {self.alpha}")
         self.unexplored_only, self.explored_fraction = unexplored_only, explored_fraction
         self.give_up_radius_m, self.stall_steps = give_up_radius_m, stall_steps
+        # None: PlannerConfig's; both False is the paper's planner (Table I as published)
+        self.shortcut = self.cfg.planner.hier_shortcut if shortcut is None else bool(shortcut)
+        self.frontier_fallback = self.cfg.planner.frontier_fallback if frontier_fallback is None else bool(frontier_fallback)
         self.hier = HierarchicalPlanner(self.cfg.planner)
         self.reactive = ReactivePlanner(self.cfg.planner)
         self.graph = TopoGraph(self.graph_cfg)
@@ -343,6 +353,8 @@ class DippAgent(MapAgent):
         self.given_up: list[tuple[float, float]] = []
         self._reached = False
         self._replan_now = False
+        self._replan_cause = "initial"
+        self.estimate_sources: dict[str, int] = {}  # goal estimates by source: "potential", "frontier"
 
     def graph_path(self) -> Path | None:
         """The scene's graph file under ``graph_dir`` (None without one)."""
@@ -367,6 +379,8 @@ class DippAgent(MapAgent):
         self.since_replan += 1
         if self._replan_now or should_replan(self.since_replan, self._reached, self.cfg.planner,
                                              has_subgoal=self.target is not None):
+            if not self._replan_now:
+                self.count_replan("initial" if self.target is None else "reached" if self._reached else "cadence")
             self.replan(smap, pose)
         assert self.target is not None
         return self.target
@@ -396,29 +410,93 @@ class DippAgent(MapAgent):
             self.last_update = self.graph.update(cands, trav)
         with self.stage("planning"):
             allowed = self._allowed(smap, pots.spec)
+            frontier = self._frontier_estimate(smap, pose, pots, allowed)
             if self.mode == "hier":
-                u_nav = np.where(allowed, pots.u_nav, -np.inf)
-                goal = goal_location(smap.data, self.spec, self.goal_category, pose[:2], u_nav, pots.spec)
+                # the goal is never on the map here (MapAgent goes to it then), or it was given up
+                goal = frontier or nav_estimate(np.where(allowed, pots.u_nav, -np.inf), pots.spec, pose[:2])
                 sub = self.hier.plan(self.graph, pose[:2], goal, trav)
                 self.goal_estimate = goal.xy
-                node = self._node_ahead(sub, trav, pose[:2]) if sub.kind == "node" else None
-                if node is None:
-                    self._set_target(goal.xy, "goal")
-                else:
-                    self._set_target(self.graph.position(node), "node")
+                xy, kind = self._hier_target(sub, trav, pose[:2], pots.spec.resolution)
+                self._set_target(xy, kind)
             else:
                 # masked cells score -1, below any allowed cell of the [0, 1] fields
                 u_nav = np.where(allowed, pots.u_nav, -1.0)
                 u_topo = np.where(allowed, pots.u_topo, -1.0)
                 sub = self.reactive.plan(u_nav, u_topo, pots.spec, pose[:2], trav, self.alpha)
-                self.goal_estimate = sub.xy
-                self._set_target(sub.xy, "waypoint")
+                self.goal_estimate = sub.xy if frontier is None else frontier.xy
+                self._set_target(self.goal_estimate, "waypoint")
             self.subgoal = sub
+            if self.note_target(self.target):  # A B A B: give this one up and choose again next step
+                self.give_up_target("oscillation")
         path = self.graph_path()
         if path is not None:
             with self.stage("persist"):
                 path.parent.mkdir(parents=True, exist_ok=True)
                 self.graph.save(path)
+
+    def _frontier_estimate(self, smap: SemanticMap, pose: np.ndarray, pots: Potentials,
+                           allowed: np.ndarray) -> GoalEstimate | None:
+        """The nearest frontier (FBE's rule, given-up places excluded) when ``frontier_fallback`` is on
+        and Û_nav's peak over the allowed cells is too flat to go by (docs/agents.md); else None."""
+        c = self.cfg.planner
+        source = "potential"
+        out = None
+        if self.frontier_fallback:
+            peak = nav_estimate(np.where(allowed, pots.u_nav, -np.inf), pots.spec, pose[:2]).xy
+            contrast = peak_contrast(pots.u_nav, pots.spec, peak, allowed, c.nav_contrast_radius_m, c.nav_floor)
+            if contrast < c.nav_confidence_m / self.potentials_cutoff_nav:
+                xy = nearest_frontier(smap, pose, self.cfg.sim.task.agent_radius,
+                                      min_distance=c.subgoal_reach_m + FRONTIER_REACH_MARGIN_M,
+                                      min_cells=MIN_FRONTIER_CELLS, exclude=self.given_up,
+                                      exclude_radius=self.give_up_radius_m, clear_radius_m=c.agent_clear_radius_m)
+                if xy is not None:
+                    out, source = GoalEstimate(np.asarray(xy, dtype=float), "frontier"), "frontier"
+        self.estimate_sources[source] = self.estimate_sources.get(source, 0) + 1
+        return out
+
+    @property
+    def potentials_cutoff_nav(self) -> float:
+        """d_cutoff^nav of the fields (Eq. 4): metres per unit of Û_nav's slope."""
+        from dipp.config import PotentialsConfig
+
+        cfg = getattr(self.potentials, "potentials_cfg", None)
+        return (cfg or PotentialsConfig()).cutoff_nav
+
+    def _hier_target(self, sub, trav: Traversability, agent_xy: np.ndarray, field_res: float) -> tuple:
+        """The hierarchical agent's target for a Subgoal: (xy, "node" or "goal"). The paper's rule
+        (``shortcut`` off): the subgoal node, or a later one nearer the goal (``_node_ahead``).
+        With ``shortcut``: the goal estimate once it is reachable over known free space, else the
+        farthest node of the path from there on that the agent sees over known free space."""
+        goal_xy = sub.goal.xy
+        if self.shortcut and self._reachable_known(trav, agent_xy, goal_xy, field_res):
+            return goal_xy, "goal"
+        node = self._node_ahead(sub, trav, agent_xy) if sub.kind == "node" else None
+        if node is None:
+            return goal_xy, "goal"
+        if self.shortcut:
+            rest = list(sub.path[sub.path.index(node):])
+            xy = np.array([self.graph.position(n) for n in rest], dtype=float)
+            seen = pairs_clear(trav.free, trav.spec, np.repeat(np.asarray(agent_xy, float)[None], len(rest), 0), xy)
+            if seen.any():
+                node = rest[int(np.flatnonzero(seen)[-1])]
+        return self.graph.position(node), "node"
+
+    def _reachable_known(self, trav: Traversability, agent_xy, goal_xy, field_res: float) -> bool:
+        """Whether the goal estimate lies within one field cell (or the subgoal reach) of known free
+        space that the agent reaches over known free space (coarse blocks, as the graph's A*)."""
+        f = self.graph_cfg.astar_downsample
+        spec = coarse_spec(trav.spec, f)
+        passable = trav.block_fraction("free", f) > 0
+        xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
+        near_goal = np.hypot(xy[..., 0] - goal_xy[0], xy[..., 1] - goal_xy[1]) <= max(self.cfg.planner.subgoal_reach_m,
+                                                                                       field_res)
+        passable |= near_goal & (trav.block_fraction("blocked", f) < 1.0 - 1e-6)
+        a = spec.world_to_cell(np.asarray(agent_xy, dtype=float))
+        if not (spec.contains_cell(a) and near_goal.any()):
+            return False
+        passable[a[0], a[1]] = True
+        labels, _ = ndimage.label(passable, structure=np.ones((3, 3), dtype=bool))
+        return bool(labels[a[0], a[1]] and np.any(labels[near_goal] == labels[a[0], a[1]]))
 
     def _node_ahead(self, sub, trav: Traversability, agent_xy: np.ndarray) -> int | None:
         """The subgoal node, or a later one on the path, that is nearer the goal than the agent by
@@ -462,7 +540,6 @@ class DippAgent(MapAgent):
     def _on_map(self, u: np.ndarray, spec: GridSpec, box: GridSpec, box_offset) -> tuple[np.ndarray, GridSpec]:
         """A field on the model window's grid, resampled to the graph's work grid of the planning box
         (which holds the window, a whole number of work cells in), 0 outside the window."""
-        from dipp.graph.astar import coarse_spec
         from dipp.graph.candidates import resample_field
 
         f = self.graph_cfg.work_downsample
@@ -489,7 +566,7 @@ class DippAgent(MapAgent):
 
     def _set_target(self, xy, kind: str) -> None:
         new = (float(xy[0]), float(xy[1]))
-        self.restart_progress_if_new(self.target, new, SAME_TARGET_M)
+        self.restart_progress_if_new(self.target, new)
         self.target, self.target_kind = new, kind
 
     def after_plan(self, plan: LocalPlan) -> None:
@@ -503,12 +580,19 @@ class DippAgent(MapAgent):
                 self.given_up.append(self.target)
             return
         if failed:
-            if self.target_kind == "node" and self.goal_estimate is not None:
-                # a node it cannot get to: head for the goal estimate until the next replanning step
-                self._set_target(self.goal_estimate, "goal")
-            else:
-                self.given_up.append(self.target)
-                self._replan_now = True
+            self.give_up_target(plan.reason if plan.reason in ("unreachable", "at_goal") else "no_progress")
+
+    def give_up_target(self, cause: str) -> None:
+        """A node it cannot get to: head for the goal estimate until the next replanning step; the
+        goal estimate or a fusion waypoint: never again within ``give_up_radius_m``, and replan."""
+        if self.target is None:
+            return
+        self.note_given_up(cause)
+        if self.target_kind == "node" and self.goal_estimate is not None:
+            self._set_target(self.goal_estimate, "goal")
+        else:
+            self.given_up.append(self.target)
+            self._replan_now = True
 
     # ---------------------------------------------------------------------------------- reporting
     def diagnostics(self) -> dict[str, Any]:
@@ -523,6 +607,9 @@ class DippAgent(MapAgent):
             "edges": sorted([int(min(u, v)), int(max(u, v))] for u, v in self.graph.graph.edges),
             "num_edges": int(self.graph.num_edges),
             "given_up": len(self.given_up),
+            "estimate_sources": dict(sorted(self.estimate_sources.items())),
+            "shortcut": self.shortcut if self.mode == "hier" else None,
+            "frontier_fallback": self.frontier_fallback,
             "window_moves": self.window.moves,
             "alpha": self.alpha if self.mode == "fusion" else None,
             "potentials": self.potentials.settings(),

@@ -36,13 +36,15 @@ from dipp.sim.geodesic import geodesic_distance
 from dipp.sim.grid import GridSpec
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+MIN_FRONTIER_CELLS = 4  # smaller frontier groups are mapping specks (see the module docstring)
+FRONTIER_REACH_MARGIN_M = 0.25  # frontier cells nearer than the planner's reach plus this do not count
 
 
 class FrontierAgent(MapAgent):
     name = "fbe"
 
     def __init__(self, cfg: AgentConfig | None = None, retarget_every: int = 10, min_frontier_m: float | None = None,
-                 min_frontier_cells: int = 4, give_up_radius_m: float = 0.75, stall_steps: int = 30):
+                 min_frontier_cells: int = MIN_FRONTIER_CELLS, give_up_radius_m: float = 0.75, stall_steps: int = 30):
         super().__init__(cfg)
         if retarget_every < 1 or min_frontier_cells < 1 or stall_steps < 1:
             raise ValueError("FrontierAgent: retarget_every, min_frontier_cells and stall_steps must be >= 1")
@@ -50,7 +52,7 @@ class FrontierAgent(MapAgent):
             raise ValueError(f"FrontierAgent: give_up_radius_m must be >= 0, got {give_up_radius_m}")
         self.retarget_every = retarget_every  # the nearest frontier is re-chosen this often (steps)
         # frontier cells nearer than this (geodesic) do not count: beyond the planner's reach
-        self.min_frontier_m = (self.cfg.planner.subgoal_reach_m + 0.25 if min_frontier_m is None
+        self.min_frontier_m = (self.cfg.planner.subgoal_reach_m + FRONTIER_REACH_MARGIN_M if min_frontier_m is None
                                else float(min_frontier_m))
         self.min_frontier_cells = min_frontier_cells
         self.give_up_radius_m = give_up_radius_m  # frontier cells this close to a given-up target are skipped
@@ -64,9 +66,19 @@ class FrontierAgent(MapAgent):
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation):
         self.since_target += 1
         if self.target is None or self.since_target >= self.retarget_every:
+            if self.target is not None:
+                self.count_replan("cadence")  # a target given up was counted by its cause
             self._set_target(self.pick_frontier(smap, pose))
-        if self.target is None:  # nothing left to explore: look around
-            return (float(pose[0]) + np.cos(pose[2]), float(pose[1]) + np.sin(pose[2]))
+            if self.note_target(self.target):
+                # two frontiers chosen in turn (A B A B): give this one up, take the next nearest
+                self._give_up("oscillation")
+                self._set_target(self.pick_frontier(smap, pose))
+        if self.target is None:
+            # nothing left to explore: a goal given up on the map is tried again at once, else look
+            # around (a point to the side turns the agent on the spot; one ahead would drive it
+            # into whatever it faces)
+            self.retry_given_up_goal()
+            return (float(pose[0]) + np.cos(pose[2] + np.pi / 2), float(pose[1]) + np.sin(pose[2] + np.pi / 2))
         return self.target
 
     def pick_frontier(self, smap: SemanticMap, pose: np.ndarray) -> tuple[float, float] | None:
@@ -89,10 +101,22 @@ class FrontierAgent(MapAgent):
         since_progress = self.note_progress(plan.distance_to_goal)
         # reached, unreachable, no heading makes progress, or no progress for a while: give it up,
         # so the frontier there is not chosen again (a reached one that remains is unobservable)
-        if (plan.reached or plan.reason in ("unreachable", "at_goal")
-                or since_progress >= self.stall_steps):
-            self.given_up.append(self.target)
-            self._set_target(None)
+        if plan.reached:
+            self._give_up("reached")
+        elif plan.reason in ("unreachable", "at_goal"):
+            self._give_up(plan.reason)
+        elif since_progress >= self.stall_steps:
+            self._give_up("no_progress")
+
+    def give_up_target(self, cause: str) -> None:
+        if self.target is not None:
+            self._give_up(cause)
+
+    def _give_up(self, cause: str) -> None:
+        assert self.target is not None
+        self.given_up.append(self.target)
+        self.note_given_up(cause)
+        self._set_target(None)
 
 
 def nearest_frontier(smap: SemanticMap, pose: np.ndarray, agent_radius: float, min_distance: float = 1.0,

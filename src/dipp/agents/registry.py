@@ -22,7 +22,8 @@ Options per name (anything else is refused with the list of what is accepted):
 - dipp-hier, dipp-fusion, dipp-regress: ``sampler``, ``steps``, ``guidance``, ``seed``, ``device``,
   ``weights``, ``samples`` (for ``ModelPotentials``; the twin ignores the sampler's), and the
   ``DippAgent`` options ``graph_cfg``, ``graph_dir``, ``alpha``, ``unexplored_only``,
-  ``explored_fraction``, ``give_up_radius_m``, ``stall_steps``;
+  ``explored_fraction``, ``give_up_radius_m``, ``stall_steps``, ``shortcut``, ``frontier_fallback``
+  (both False: the paper's planner);
 - oracle-potential: ``mode`` ("hier" or "fusion"), ``model_cfg`` (the resolution the potentials are
   pooled to; default the checkpoint's config when ``checkpoint`` is given, else ModelConfig()),
   ``potentials_cfg``, and the DippAgent options;
@@ -48,7 +49,7 @@ MODEL_AGENTS = ("dipp-hier", "dipp-fusion", "dipp-regress")  # agents on a learn
 
 _MODEL_OPTIONS = ("sampler", "steps", "guidance", "seed", "device", "weights", "samples")
 _DIPP_OPTIONS = ("graph_cfg", "graph_dir", "alpha", "unexplored_only", "explored_fraction", "give_up_radius_m",
-                 "stall_steps")
+                 "stall_steps", "shortcut", "frontier_fallback")
 _FBE_OPTIONS = ("retarget_every", "min_frontier_m", "min_frontier_cells", "give_up_radius_m", "stall_steps")
 _NODE_OPTIONS = ("num_nodes", "node_counts", "seed") + _FBE_OPTIONS
 

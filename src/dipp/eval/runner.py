@@ -4,7 +4,11 @@ results (paper Sec. V).
 Output directory::
 
     config.json     agent, settings, the episode file and its sha256, dipp version (written at start)
-    episodes.jsonl  one line per finished episode, appended and flushed as each finishes
+    episodes.jsonl  one line per finished episode, appended and flushed as each finishes: metrics,
+                    steps, stop reason, replans, timing, and the map agents' stall diagnostics
+                    (DIAGNOSTIC_KEYS: blocked forwards, the longest run of them, target changes
+                    by cause, targets given up, oscillations, the longest run without progress,
+                    goal estimates by source)
     summary.json    SR, SPL, DTS, Node Recall, 95% bootstrap intervals, per category (atomic; rewritten
                     every few episodes and at the end)
 
@@ -61,6 +65,9 @@ EPISODES_NAME = "episodes.jsonl"
 SUMMARY_NAME = "summary.json"
 SUMMARY_EVERY = 5  # episodes between rewrites of summary.json during a run
 METRICS = ("sr", "spl", "dts", "node_recall")
+# what an agent's diagnostics add to each episode's record (dipp.agents.base; None where it has none)
+DIAGNOSTIC_KEYS = ("blocked_forwards", "longest_blocked_run", "replan_causes", "targets_given_up", "oscillations",
+                   "longest_no_progress", "estimate_sources")
 MODEL_KEYS = ("stage", "step", "epoch", "curriculum", "init")  # what a report needs to tell models apart
 
 _DIPP_AGENTS = MODEL_AGENTS
@@ -68,6 +75,7 @@ _SEEDED_AGENTS = (*MODEL_AGENTS, "random-nodes", "frontier-nodes")  # agents tha
 _CHECKPOINT_AGENTS = (*MODEL_AGENTS, "oracle-potential")
 # attributes of a made agent that are its effective settings (defaults included)
 _AGENT_ATTRS = ("mode", "alpha", "unexplored_only", "explored_fraction", "give_up_radius_m", "stall_steps",
+                "shortcut", "frontier_fallback",
                 "retarget_every", "min_frontier_m", "min_frontier_cells", "frontier_merge_m", "num_nodes")
 
 
@@ -335,6 +343,7 @@ def run_episode(job: _Job, ep, worker: _Worker) -> dict[str, Any]:
         "called_stop": bool(env.called_stop) if started else False, "stop_reason": diag.get("stop_reason"),
         "replans": diag.get("replans"), "seconds": round(time.perf_counter() - t0, 3), "error": error,
         "timing": diag.get("timing"), "agent": job.agent, "settings": None,  # filled by the parent
+        **{k: diag.get(k) for k in DIAGNOSTIC_KEYS},
     })
 
 

@@ -28,7 +28,10 @@ reports that a forward move collided (SemExp's collision map). The marks are pos
 centre, so unlike obstacles they are not dilated again: a mark never swallows the agent's own
 surroundings and shuts it in. Marks are evidence of one failed move, not of a wall: when the target
 can be reached only without them (a few marks in a narrow door seal it), the collision map is
-cleared.
+cleared, except for the cells the agent failed to enter ``collision_confirm_hits`` times: a place it
+ran into again after its marks were forgotten is no way through, and forgetting it once more would
+send the agent into it again and again (an obstacle the mapper cannot see, e.g. one below the
+obstacle band, stalls it there for the rest of the episode).
 
 Step 3's window is only a speed-up: when the target cannot be reached inside it (the way round
 leaves the window, e.g. through a door behind the agent) the whole map is planned on; only when the
@@ -79,12 +82,20 @@ class FMMLocalPlanner:
         self.spec = spec
         self.task = task or TaskConfig()
         self.collision_map = np.zeros(spec.shape, dtype=bool)
+        self.collision_hits = np.zeros(spec.shape, dtype=np.uint16)  # failed moves per cell, never forgotten
         self.collisions_cleared = 0  # times the collision map was dropped because it alone cut the agent off
 
     def reset(self) -> None:
         """Forget the collisions (a new episode)."""
         self.collision_map[:] = False
+        self.collision_hits[:] = 0
         self.collisions_cleared = 0
+
+    @property
+    def confirmed_collisions(self) -> np.ndarray:
+        """Cells the agent failed to enter at least ``collision_confirm_hits`` times (kept when the
+        collision map is cleared)."""
+        return self.collision_hits >= self.cfg.collision_confirm_hits
 
     # -------------------------------------------------------------------------------- collisions
     def record_collision(self, pose) -> None:
@@ -100,8 +111,10 @@ class FMMLocalPlanner:
         ux, uy = math.cos(yaw), math.sin(yaw)
         pts = np.stack([x + f * ux - s * uy, y + f * uy + s * ux], axis=-1).reshape(-1, 2)
         rc = self.spec.world_to_cell(pts)
-        rc = rc[self.spec.contains_cell(rc)]
+        rc = np.unique(rc[self.spec.contains_cell(rc)], axis=0)
         self.collision_map[rc[:, 0], rc[:, 1]] = True
+        hits = self.collision_hits[rc[:, 0], rc[:, 1]]
+        self.collision_hits[rc[:, 0], rc[:, 1]] = np.minimum(hits.astype(np.int64) + 1, np.iinfo(np.uint16).max)
 
     # ---------------------------------------------------------------------------------- planning
     def plan(self, semantic_map: np.ndarray, pose, goal, stop_allowed: bool = False) -> tuple[int, LocalPlan]:
@@ -145,9 +158,10 @@ class FMMLocalPlanner:
                 dist, trav, reason = full
         if reason != "goal" and self.collision_map.any():
             # Collision marks are where the centre failed to go once, not walls: a few of them in a
-            # narrow door can seal it for good. If they alone cut the agent off, forget them.
+            # narrow door can seal it for good. If they alone cut the agent off, forget them, all
+            # but the places it has failed at again and again (see the module docstring).
             marks = self.collision_map.copy()
-            self.collision_map[:] = False
+            self.collision_map[:] = self.confirmed_collisions
             retry = self._distance(obstacle, goal_cells, agent, window, zone, explored, reach_only=True)
             if retry[2] == "goal":
                 dist, trav, reason = retry

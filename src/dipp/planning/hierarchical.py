@@ -1,7 +1,9 @@
 """The hierarchical planner (paper Sec. IV-D-c) and what both waypoint planners share.
 
 ``goal_location``: the goal object on the map if it has been seen (its cell nearest the agent), else
-the argmax of Û_nav on its own grid (among equal maxima, the one nearest the agent).
+the argmax of Û_nav on its own grid (among equal maxima, the one nearest the agent; ``nav_estimate``).
+``peak_contrast``: how far that peak stands above its surroundings, the agents' measure of how much
+the field says (docs/agents.md).
 
 ``HierarchicalPlanner.plan``: the graph nodes nearest the agent and the goal (preferring nodes in
 straight sight, with no known obstacle on the line), A* over the graph, and the first node on the
@@ -65,12 +67,42 @@ def goal_location(semantic_map: np.ndarray, spec: GridSpec, goal_category: int, 
         return GoalEstimate(xy[int(np.argmin(np.hypot(*(xy - agent_xy).T)))], "seen")
     if u_nav is None or u_nav_spec is None:
         raise ValueError("goal_location: the goal is not on the map, so Û_nav and its GridSpec are needed")
+    return nav_estimate(u_nav, u_nav_spec, agent_xy, tie_tolerance)
+
+
+def nav_estimate(u_nav: np.ndarray, u_nav_spec: GridSpec, agent_xy, tie_tolerance: float = 1e-3) -> GoalEstimate:
+    """The argmax of Û_nav on its own grid (the centre of its best cell; among maxima within
+    ``tie_tolerance``, the one nearest the agent), whatever the map holds."""
     u = np.asarray(u_nav, dtype=np.float32)
     if u.shape != tuple(u_nav_spec.shape):
-        raise ValueError(f"goal_location: Û_nav of shape {u.shape} does not match its grid {u_nav_spec.shape}")
+        raise ValueError(f"nav_estimate: Û_nav of shape {u.shape} does not match its grid {u_nav_spec.shape}")
     # On Û_nav's own grid: bilinear resampling keeps the maxima at its cell centres, so the argmax
     # is the same without resampling 64 x 64 to 480 x 480.
-    return GoalEstimate(_nearest_of_best(u, u_nav_spec, agent_xy, tie_tolerance), "potential")
+    return GoalEstimate(_nearest_of_best(u, u_nav_spec, np.asarray(agent_xy, dtype=float), tie_tolerance),
+                        "potential")
+
+
+def peak_contrast(u_nav: np.ndarray, spec: GridSpec, peak_xy, allowed: np.ndarray | None = None,
+                  radius_m: float = 3.0, floor: float = 0.05) -> float:
+    """How far Û_nav's value at ``peak_xy`` stands above the mean of the cells around it: those
+    within ``radius_m``, in ``allowed`` (default all) and at least ``floor`` (cells below it lie
+    outside the house, where U_nav is 0, and would make any peak by a wall look sharp). 0 when no
+    other cell qualifies: a lone spike says nothing about where the goal is."""
+    u = np.asarray(u_nav, dtype=np.float64)
+    if u.shape != tuple(spec.shape):
+        raise ValueError(f"peak_contrast: Û_nav of shape {u.shape} does not match its grid {spec.shape}")
+    rc = spec.world_to_cell(np.asarray(peak_xy, dtype=float))
+    if not spec.contains_cell(rc):
+        raise ValueError(f"peak_contrast: the peak {tuple(np.round(peak_xy, 2))} is off the field's grid")
+    xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
+    near = np.hypot(xy[..., 0] - peak_xy[0], xy[..., 1] - peak_xy[1]) <= radius_m
+    near &= np.isfinite(u) & (u >= floor)
+    if allowed is not None:
+        near &= np.asarray(allowed, dtype=bool)
+    near[rc[0], rc[1]] = False
+    if not near.any():
+        return 0.0
+    return float(u[rc[0], rc[1]] - u[near].mean())
 
 
 def _nearest_of_best(u: np.ndarray, spec: GridSpec, agent_xy: np.ndarray, tol: float) -> np.ndarray:
