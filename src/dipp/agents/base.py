@@ -20,8 +20,9 @@ Stalls and loops are caught here for every agent (docs/agents.md; thresholds in 
   of them in a row give the current target up (``give_up_target``) and the agent replans;
 - the goal on the map is tracked like any target: neither approached nor new ground covered for
   ``goal_stall_steps`` steps (``_goal_stalled``), blocked as above, or blocked
-  ``goal_blocked_limit`` times on one approach, it is given up: the goal cells seen then, grown by ``GOAL_GIVE_UP_RADIUS_M``,
-  are ignored for ``goal_retry_steps`` steps, during which the agent explores;
+  ``goal_blocked_limit`` times on one approach, it is given up: the goal cells seen then, grown by
+  ``GOAL_GIVE_UP_RADIUS_M``, are ignored for ``goal_retry_steps`` steps, during which the agent
+  explores (FBE with nothing left to explore tries the goal again at once);
 - ``note_target`` keeps the targets chosen in turn; a target chosen again with one other in between
   ``oscillation_returns`` times running (A B A B) is an oscillation, and the subclass gives it up.
 ``diagnostics()`` reports them: blocked forwards (total and longest run), replans by cause, targets

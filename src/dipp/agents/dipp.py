@@ -53,14 +53,13 @@ from dipp.agents.base import AgentConfig, MapAgent
 from dipp.agents.fbe import FRONTIER_REACH_MARGIN_M, MIN_FRONTIER_CELLS, nearest_frontier
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import GraphConfig, ModelConfig, PotentialsConfig
+from dipp.graph.astar import coarse_spec, pairs_clear
 from dipp.graph.candidates import Traversability, extract_candidates
 from dipp.graph.topograph import TopoGraph
 from dipp.mapping.mapper import SemanticMap
 from dipp.mapping.window import STEP_CELLS, MapWindow
 from dipp.planning.fmm_local import LocalPlan
-from dipp.graph.astar import coarse_spec, pairs_clear
-from dipp.planning.hierarchical import (GoalEstimate, HierarchicalPlanner, nav_estimate, peak_contrast,
-                                        should_replan)
+from dipp.planning.hierarchical import GoalEstimate, HierarchicalPlanner, nav_estimate, peak_contrast, should_replan
 from dipp.planning.reactive import ReactivePlanner
 from dipp.seeding import derive_seed
 from dipp.sim.episodes import Episode
@@ -331,7 +330,8 @@ class DippAgent(MapAgent):
         self.give_up_radius_m, self.stall_steps = give_up_radius_m, stall_steps
         # None: PlannerConfig's; both False is the paper's planner (Table I as published)
         self.shortcut = self.cfg.planner.hier_shortcut if shortcut is None else bool(shortcut)
-        self.frontier_fallback = self.cfg.planner.frontier_fallback if frontier_fallback is None else bool(frontier_fallback)
+        self.frontier_fallback = (self.cfg.planner.frontier_fallback if frontier_fallback is None
+                                  else bool(frontier_fallback))
         self.hier = HierarchicalPlanner(self.cfg.planner)
         self.reactive = ReactivePlanner(self.cfg.planner)
         self.graph = TopoGraph(self.graph_cfg)
