@@ -139,3 +139,25 @@ def test_replanning_cadence():
         should_replan(-1, False, cfg)
     with pytest.raises(ValueError, match="replan_every_steps"):
         PlannerConfig(replan_every_steps=0)
+
+
+def test_peak_contrast_tells_a_true_peak_from_a_flat_field():
+    from dipp.planning.hierarchical import peak_contrast
+
+    spec = GridSpec((0.0, 0.0), 0.25, (64, 64))  # 16 m
+    xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
+    peak = spec.cell_to_world((32, 32))
+    d = np.hypot(xy[..., 0] - peak[0], xy[..., 1] - peak[1])
+    cone = np.clip(1.0 - d / 10.0, 0.0, 1.0)  # U_nav's shape round a goal (Eq. 4, cutoff 10 m)
+    c = peak_contrast(cone, spec, peak, radius_m=3.0)
+    assert c == pytest.approx(0.2, abs=0.02)  # 2/3 of the radius of slope: the docs' figure
+    flat = np.full(spec.shape, 0.4)
+    assert peak_contrast(flat, spec, peak) == pytest.approx(0.0)
+    # cells below the floor (outside the house) do not make a peak by a wall look sharp
+    walled = np.where(xy[..., 0] > peak[0] + 0.2, 0.0, 0.4)
+    walled[32, 32] = 0.42
+    assert peak_contrast(walled, spec, peak) == pytest.approx(0.02, abs=1e-6)
+    # nothing around it: a lone spike says nothing
+    spike = np.zeros(spec.shape)
+    spike[32, 32] = 1.0
+    assert peak_contrast(spike, spec, peak) == 0.0
