@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dipp.agents.registry import AgentError
-from dipp.eval.runner import evaluate, load_records, scene_nodes
+from dipp.eval.runner import DIAGNOSTIC_KEYS, evaluate, load_records, scene_nodes
 from dipp.sim.episodes import Episode, save_episodes
 from dipp.sim.world import load_world
 from tests.conftest import EXAMPLE_SCENE
@@ -75,6 +75,9 @@ def test_records_and_summary_have_the_right_keys(fbe_run, episodes_file):
         assert RECORD_KEYS <= set(r)
         assert r["error"] is None and r["agent"] == "fbe" and r["node_recall"] is None  # fbe places no nodes
         assert r["settings"]["agent"] == "fbe" and r["settings"]["max_steps"] == MAX_STEPS
+        # the stall diagnostics of every map agent (docs/agents.md); fbe makes no goal estimates
+        assert set(DIAGNOSTIC_KEYS) <= set(r) and r["estimate_sources"] is None
+        assert 0 <= r["longest_blocked_run"] <= r["blocked_forwards"] and isinstance(r["replan_causes"], dict)
     e0, e2 = recs[0], recs[2]
     assert e0["success"] and e0["dts"] == 0.0 and 0 < e0["spl"] <= 1 and e0["called_stop"]
     assert not e2["success"] and e2["steps"] == MAX_STEPS and e2["spl"] == 0 and e2["dts"] > 0
