@@ -369,6 +369,9 @@ def eval_command(
         help="apply the detector model and odometry noise the episode file records (val-v2 does)")] = True,
     ray: Annotated[str | None, typer.Option("--ray", metavar="[ADDRESS]", help=RAY_HELP)] = None,
     ray_shared_fs: Annotated[bool, typer.Option("--ray-shared-fs", help=RAY_FS_HELP)] = False,
+    video: Annotated[int, typer.Option(
+        min=0, metavar="K", help="then videos (Fig. 5 style) of the K worst episodes by SPL, in the result folder's "
+                                 "videos/")] = 0,
 ) -> None:
     """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs.
     One run writes into a folder at a time (a second is refused)."""
@@ -385,7 +388,7 @@ def eval_command(
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
                  workers=workers or 1, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
                  skip_invalid=skip_invalid, benchmark_noise=benchmark_noise,
-                 ray=ray_config(ray, workers, ray_shared_fs))
+                 ray=ray_config(ray, workers, ray_shared_fs), videos=video)
 
     def fmt(key: str) -> str:
         ci = s["ci"].get(key)

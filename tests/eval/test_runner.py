@@ -264,3 +264,32 @@ def test_val_v2_runs_with_its_detector_and_its_map_unless_told_not_to(tmp_path):
     # a run on the noise-free benchmark records none of it, as before
     v1 = evaluate("fbe", shipped("v1") / "demo.json.gz", tmp_path / "v1", limit=1, progress=False, max_steps=2)
     assert "perception" not in v1["settings"] and "map_size_cells" not in v1["settings"]
+
+
+def test_video_k_records_the_k_worst_episodes_as_evaluated(fbe_run, episodes_file, tmp_path):
+    from dipp.eval.videos import worst_episodes
+
+    out = tmp_path / "fbe"
+    shutil.copytree(fbe_run, out)
+    recs = load_records(out / "episodes.jsonl")
+    worst = worst_episodes(recs, 2)
+    assert [r["spl"] for r in worst] == sorted(r["spl"] for r in recs)[:2]
+    assert worst[0]["id"] == "e2"  # the couch episode runs out of steps: SPL 0
+    notes: list[str] = []
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr("builtins.print", lambda *a, **k: notes.append(" ".join(map(str, a))))
+    try:
+        evaluate("fbe", episodes_file, out, progress=True, max_steps=MAX_STEPS, videos=2)
+    finally:
+        monkey.undo()
+    folder = out / "videos"
+    clips = sorted(p.name for p in folder.iterdir() if p.suffix in (".mp4", ".gif"))
+    assert clips == sorted(f"{r['id']}{Path(clips[0]).suffix}" for r in worst)
+    assert all((folder / f"{r['id']}.png").stat().st_size > 0 for r in worst)
+    assert not [p for p in folder.iterdir() if p.name.startswith(".part-")]
+    assert not any("differs from its evaluation" in n for n in notes)  # the replay is the evaluated episode
+    index = (folder / "index.md").read_text()
+    assert all(f"| {r['id']} |" in index for r in worst)
+    stamp = (folder / clips[0]).stat().st_mtime_ns
+    evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS, videos=2)
+    assert (folder / clips[0]).stat().st_mtime_ns == stamp  # a rerun keeps what is there

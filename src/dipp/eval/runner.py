@@ -290,13 +290,29 @@ def agent_config(job: _Job):
     return AgentConfig(sim=replace(sim, grid=replace(sim.grid, map_size_cells=job.map_size_cells)))
 
 
+def episode_agent(job: _Job, ep, worker: _Worker):
+    """A fresh agent for episode ``ep``, the global generators seeded for it first (the same agent
+    in any worker, and in a recorded replay)."""
+    from dipp.agents.registry import make_agent
+
+    world = worker.world(ep.scene_path)
+    seed_episode(job.seed, ep.episode_id)
+    return make_agent(job.agent, cfg=agent_config(job), world=world, checkpoint=worker.checkpoint(), **job.options)
+
+
+def episode_env(job: _Job, world):
+    """The environment of the job's episodes in ``world``: its step limit, detector model and pose noise."""
+    from dipp.sim.env import ObjectNavEnv
+
+    cfg = replace(world.config, task=replace(world.config.task, max_steps=job.max_steps,
+                                             odometry_noise=job.odometry_noise or world.config.task.odometry_noise))
+    perception = None if job.perception is None else from_dict(PerceptionConfig, job.perception)
+    return ObjectNavEnv(world, cfg, seed=job.seed, perception=perception)
+
+
 def run_episode(job: _Job, ep, worker: _Worker) -> dict[str, Any]:
     """One episode, always a record: an exception in the agent (or the episode's scene) makes it a
     failure with ``error`` filled, measured where the agent stood."""
-
-    from dipp.agents.registry import make_agent
-    from dipp.sim.env import ObjectNavEnv
-
     t0 = time.perf_counter()
     env = agent = world = None
     diag: dict[str, Any] = {}
@@ -304,13 +320,8 @@ def run_episode(job: _Job, ep, worker: _Worker) -> dict[str, Any]:
     succeeded = False
     try:
         world = worker.world(ep.scene_path)
-        seed_episode(job.seed, ep.episode_id)
-        agent = make_agent(job.agent, cfg=agent_config(job), world=world, checkpoint=worker.checkpoint(),
-                           **job.options)
-        cfg = replace(world.config, task=replace(world.config.task, max_steps=job.max_steps,
-                                                 odometry_noise=job.odometry_noise or world.config.task.odometry_noise))
-        perception = None if job.perception is None else from_dict(PerceptionConfig, job.perception)
-        env = ObjectNavEnv(world, cfg, seed=job.seed, perception=perception)
+        agent = episode_agent(job, ep, worker)
+        env = episode_env(job, world)
         obs, info = env.reset(options={"episode": ep})
         agent.reset(ep)
         while True:
@@ -587,7 +598,8 @@ def _results(job: _Job, pending: list, workers: int, parent: _Worker,
 def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: str | Path | None = None,
              options: dict[str, Any] | None = None, workers: int = 1, limit: int | None = None, seed: int = 0,
              progress: bool = True, max_steps: int | None = None, per_category: int | None = None,
-             skip_invalid: bool = False, benchmark_noise: bool = True, ray=None) -> dict[str, Any]:
+             skip_invalid: bool = False, benchmark_noise: bool = True, ray=None,
+             videos: int = 0) -> dict[str, Any]:
     """Run ``agent`` (a name of dipp.agents.AGENT_NAMES) on the episodes of ``episodes`` (the first
     ``limit``), writing config.json, episodes.jsonl and summary.json under ``out`` (see the module
     docstring); returns the summary. ``options`` go to make_agent, except ``node_counts_from`` (an
@@ -599,6 +611,8 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     benchmark settings) are applied unless ``benchmark_noise`` is False, and the settings say which.
     ``ray`` (a dipp.config.RayConfig) runs the episodes on Ray actors instead of ``workers``
     processes: the same records, written here.
+    ``videos`` K > 0: then Fig. 5-style videos of the K worst episodes by SPL under ``out``/videos
+    (dipp.eval.videos).
     Resumes a folder holding the same evaluation; refuses one holding another, or one another process
     is writing.
 
@@ -774,4 +788,9 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
             results.close()  # stops the pool, also when the run is interrupted
             bar.close()
             summary = write_summary()  # what is on disk, also after an interruption
+        if videos:
+            from dipp.eval.videos import write_videos
+
+            write_videos(job, parent, planned, [done[e.episode_id] for e in planned if e.episode_id in done], out,
+                         videos, echo=(lambda m: print(m, file=sys.stderr)) if progress else (lambda m: None))
         return summary
