@@ -78,7 +78,8 @@ def scenes_generate(
     count: Annotated[int, typer.Option(min=1, help="number of houses")] = 10,
     seed: Annotated[int, typer.Option(help="seed; use different seeds for train and val")] = 0,
     preset: Annotated[str, typer.Option(help="house distribution: gibson (matched to Gibson's per-floor areas) "
-                                             "or v1 (val-v1's)")] = "gibson",
+                                             "v1 (val-v1's) or low-obstacles (gibson with more loops and low pieces "
+                                             "the mapper cannot see)")] = "gibson",
 ) -> None:
     """Generate procedural houses as dipp-scene/1 JSON files (resumable: existing files are kept)."""
     from dipp.config import ProcgenConfig

@@ -496,6 +496,9 @@ class ProcgenConfig:
     wings_p: float = 0.5  # a second private wing beyond the public zone (H, T, U footprints), >= 4 private rooms
     loop_door_p: float = 0.3  # per touching room pair left without a door: a second way round (loops)
     clutter: float = 1.0  # mean extra pieces per room (cabinets, shelves, boxes) that narrow its free space
+    # mean low pieces per room (footstools, floor cushions, toy boxes) under GridConfig.obstacle_min_height:
+    # they block the agent and the mapper never sees them (the agents' stall handling, docs/agents.md)
+    low_obstacles: float = 0.0
     chair_keeps_doors: bool = True  # a desk's chair also keeps out of door fronts (v1: only of other pieces)
 
     def __post_init__(self) -> None:
@@ -508,7 +511,7 @@ class ProcgenConfig:
                      "agent_radius", "max_layout_attempts", "max_furnish_attempts", "room_limit_scale"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ProcgenConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("door_corner_margin", "wall_gap", "furniture_density", "clutter"):
+        for name in ("door_corner_margin", "wall_gap", "furniture_density", "clutter", "low_obstacles"):
             if getattr(self, name) < 0:
                 raise ValueError(f"ProcgenConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("scale_tail_p", "wings_p", "loop_door_p"):
@@ -538,14 +541,20 @@ class ProcgenConfig:
                    chair_keeps_doors=False)
 
     @classmethod
+    def low_obstacles_preset(cls) -> ProcgenConfig:
+        """Gibson-sized houses with more loops (two ways between more rooms) and low pieces the mapper
+        cannot see: where an agent that stalls or wanders shows it."""
+        return cls(loop_door_p=0.8, low_obstacles=1.5)
+
+    @classmethod
     def preset(cls, name: str) -> ProcgenConfig:
-        """By name: "gibson" (the defaults) or "v1"."""
+        """By name: "gibson" (the defaults), "v1" or "low-obstacles"."""
         if name not in PROCGEN_PRESETS:
             raise ValueError(f"unknown house preset {name!r}; expected one of {', '.join(PROCGEN_PRESETS)}")
-        return cls() if name == "gibson" else cls.v1()
+        return {"gibson": cls, "v1": cls.v1, "low-obstacles": cls.low_obstacles_preset}[name]()
 
 
-PROCGEN_PRESETS = ("gibson", "v1")
+PROCGEN_PRESETS = ("gibson", "v1", "low-obstacles")
 
 
 # ----------------------------------------------------------------------------- graph and planning

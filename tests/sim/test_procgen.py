@@ -282,3 +282,18 @@ def test_gibson_houses_have_wings_loops_and_clutter():
     assert "wings" in layouts and loops >= 2 and max(extents) > 24.0
     v1 = [generate_house(house_seed(2000, i), ProcgenConfig.v1()) for i in range(6)]
     assert all(s.extras["generator"]["layout"] != "wings" for s in v1)
+
+
+def test_the_low_obstacles_preset_adds_pieces_the_mapper_cannot_see():
+    from dipp.config import GridConfig, ProcgenConfig
+    from dipp.sim.procgen import generate_house
+
+    cfg = ProcgenConfig.preset("low-obstacles")
+    band = GridConfig().obstacle_min_height
+    low = 0
+    for seed in range(3):
+        scene = generate_house(seed, cfg)
+        low += sum(1 for o in scene.objects if o.elevation == 0.0 and o.top < band)
+    assert low >= 5  # Poisson(1.5) per room over three houses
+    plain = generate_house(0, ProcgenConfig())
+    assert not [o for o in plain.objects if o.elevation == 0.0 and o.top < band]

@@ -29,7 +29,7 @@ def recorded_config(cfg: ProcgenConfig) -> dict:
 
 
 DISTRIBUTION_FIELDS = ("size_scale", "scale_tail_p", "scale_tail", "bedroom_probs", "side_depth", "room_limit_scale",
-                        "wings_p", "loop_door_p", "clutter", "chair_keeps_doors")
+                        "wings_p", "loop_door_p", "clutter", "chair_keeps_doors", "low_obstacles")
 
 
 @dataclass

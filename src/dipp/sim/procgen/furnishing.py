@@ -521,19 +521,30 @@ def _clutter(f: _Furnisher, n: int) -> None:
             kind = "cabinet" if f.rng.random() < 0.6 else "shelf"
             f.against_wall(kind, *f.size("wall_clutter"), front=0.3, corner_p=0.2)
             continue
-        box = FURNITURE["standing_clutter"]
-        w, d = f.dim(box.width), f.dim(box.depth)
-        for _try in range(8):
-            ri = int(f.rng.integers(len(f.interiors)))
-            x0, y0, x1, y1 = f.interiors[ri]
-            if x1 - x0 < w + 1.0 or y1 - y0 < d + 1.0:
-                continue
-            cx = uniform(f.rng, x0 + 0.5 + w / 2, x1 - 0.5 - w / 2)
-            cy = uniform(f.rng, y0 + 0.5 + d / 2, y1 - 0.5 - d / 2)
-            b = (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
-            if f.free(b, gap=0.1):
-                f.add("cabinet", b, 0.0, w, d, f.dim(box.height))
-                break
+        _stand_free(f, FURNITURE["standing_clutter"])
+
+
+def _low_clutter(f: _Furnisher, n: int) -> None:
+    """``n`` low pieces (footstools, floor cushions) standing free in the room, lower than the
+    mapper's obstacle band: the agent bumps into what its map does not show."""
+    for _ in range(n):
+        _stand_free(f, FURNITURE["low_clutter"])
+
+
+def _stand_free(f: _Furnisher, box) -> None:
+    """One piece of ``box``'s size standing free in the room, 0.5 m or more from a wall (8 tries)."""
+    w, d = f.dim(box.width), f.dim(box.depth)
+    for _try in range(8):
+        ri = int(f.rng.integers(len(f.interiors)))
+        x0, y0, x1, y1 = f.interiors[ri]
+        if x1 - x0 < w + 1.0 or y1 - y0 < d + 1.0:
+            continue
+        cx = uniform(f.rng, x0 + 0.5 + w / 2, x1 - 0.5 - w / 2)
+        cy = uniform(f.rng, y0 + 0.5 + d / 2, y1 - 0.5 - d / 2)
+        b = (cx - w / 2, cy - d / 2, cx + w / 2, cy + d / 2)
+        if f.free(b, gap=0.1):
+            f.add("cabinet", b, 0.0, w, d, f.dim(box.height))
+            return
 
 
 _FURNISH = {"bedroom": _bedroom, "bathroom": _bathroom, "kitchen": _kitchen, "living_room": _living,
@@ -624,6 +635,8 @@ def _furnish_room(rng: np.random.Generator, plan: FloorPlan, index: int, keep: l
             continue
         if cfg.clutter > 0 and not minimal:
             _clutter(f, int(rng.poisson(cfg.clutter)))
+        if cfg.low_obstacles > 0 and not minimal:
+            _low_clutter(f, int(rng.poisson(cfg.low_obstacles)))
         if room_connected(space, f.objects, cfg.agent_radius):
             return f.objects
     return None

@@ -115,4 +115,5 @@ FURNITURE: dict[str, PieceSize] = {
     "potted_plant": PieceSize((0.3, 0.6), None, (0.4, 1.6)),
     "wall_clutter": PieceSize((0.4, 1.2), (0.3, 0.55), (0.5, 1.4)),  # low cabinets and shelves
     "standing_clutter": PieceSize((0.35, 0.7), (0.35, 0.6), (0.4, 0.8)),  # chests, baskets, side tables
+    "low_clutter": PieceSize((0.35, 0.9), (0.3, 0.6), (0.08, 0.2)),  # footstools, cushions: under the mapper's band
 }
