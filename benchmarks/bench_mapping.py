@@ -5,7 +5,7 @@ single and batched (4 environments per call), each pass into a fresh map (every 
 and at 160x120 a revisit (the scan again into the map that holds it).
 
 Quality: the scripted scan (12 headings 30° apart at the centre of every room, see
-dipp.mapping.quality.scan_poses) on the example flat and on generated houses, against the
+dipp.eval.map_quality.scan_poses) on the example flat and on generated houses, against the
 simulator's complete map: explored IoU, obstacle IoU with one cell of tolerance (and its precision,
 recall and the wall recall), category recall of objects taller than 0.3 m in view, category
 precision at two cells. Each scene is mapped with the true poses and with dead-reckoning drift of
@@ -32,8 +32,7 @@ import numpy as np  # noqa: E402
 
 from dipp.bench import one_core  # noqa: E402
 from dipp.config import SensorConfig, SimConfig, TaskConfig  # noqa: E402
-from dipp.mapping import SemanticMapper  # noqa: E402
-from dipp.mapping.quality import (  # noqa: E402
+from dipp.eval.map_quality import (  # noqa: E402
     drifted_poses,
     evaluate_map,
     house_mapper,
@@ -42,6 +41,7 @@ from dipp.mapping.quality import (  # noqa: E402
     scan_poses,
     scan_visibility,
 )
+from dipp.mapping import SemanticMapper  # noqa: E402
 from dipp.sim.grid import scene_grids  # noqa: E402
 from dipp.sim.scene import load_scene  # noqa: E402
 
@@ -158,7 +158,7 @@ def env_episode(scene, steps: int, seed: int, gif_path: str | None = None) -> di
         from dipp.viz.map_plot import MapGifRecorder
 
         recorder = MapGifRecorder(scale=2, goal=episode.object_category)
-    from dipp.mapping.quality import in_band_pixel_counts
+    from dipp.eval.map_quality import in_band_pixel_counts
 
     plan: list[int] = []
     for t in range(steps):

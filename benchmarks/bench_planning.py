@@ -31,11 +31,12 @@ import numpy as np
 from dipp.bench import one_core
 from dipp.categories import CH_OBSTACLE, category_channel, category_index
 from dipp.config import GraphConfig, PlannerConfig, PotentialsConfig, TaskConfig
+from dipp.geometry.grid import GridSpec, transfer
 from dipp.graph import TopoGraph, Traversability, extract_candidates
 from dipp.planning import MOVE_FORWARD, STOP, TURN_LEFT, FMMLocalPlanner, HierarchicalPlanner, ReactivePlanner
 from dipp.planning.hierarchical import goal_location
 from dipp.potentials import ground_truth_potentials, room_label_map, topo_nodes, traversable_space
-from dipp.sim.grid import GridSpec, scene_grids, transfer
+from dipp.sim.grid import scene_grids
 from dipp.sim.procgen import generate_house
 
 FIELD_CELLS = 64

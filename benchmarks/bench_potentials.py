@@ -17,8 +17,9 @@ from pathlib import Path
 import dipp
 from dipp.bench import one_core
 from dipp.config import PotentialsConfig
+from dipp.geometry.grid import GridSpec
 from dipp.potentials import goal_success_zone, nav_potential, topo_nodes, topo_potential, traversable_space
-from dipp.sim.grid import GridSpec, scene_grids
+from dipp.sim.grid import scene_grids
 from dipp.sim.scene import load_scene
 
 Row = tuple[str, float, str]

@@ -20,10 +20,10 @@ from dipp.agents.dipp import (
 )
 from dipp.config import ModelConfig, PlannerConfig
 from dipp.eval.metrics import node_recall
+from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import Traversability
 from dipp.planning import STOP
 from dipp.sim.episodes import Episode
-from dipp.sim.grid import GridSpec
 from tests.agents.helpers import episode, run, spl_of
 
 

@@ -11,9 +11,9 @@ from dipp.agents.base import AgentConfig, visible_goal_distance
 from dipp.agents.fbe import FrontierAgent, nearest_frontier
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE, NUM_MAP_CHANNELS, category_index
 from dipp.config import SensorConfig
+from dipp.geometry.grid import GridSpec
 from dipp.mapping.mapper import SemanticMap
 from dipp.planning import STOP
-from dipp.sim.grid import GridSpec
 from tests.agents.helpers import episode, run, spl_of
 
 

@@ -13,11 +13,11 @@ from dipp.agents.base import AgentConfig, MapAgent
 from dipp.agents.dipp import DippAgent, OraclePotentials
 from dipp.agents.fbe import FrontierAgent
 from dipp.config import ModelConfig, PlannerConfig, SimConfig
+from dipp.geometry.grid import GridSpec
 from dipp.planning import MOVE_FORWARD
 from dipp.planning.fmm_local import FMMLocalPlanner
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode
-from dipp.sim.grid import GridSpec
 from dipp.sim.scene import scene_from_dict
 from dipp.sim.world import world_from_scene
 from tests.conftest import box_room_dict

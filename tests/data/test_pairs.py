@@ -14,8 +14,8 @@ from dipp.data.pairs import (
     snapshot_pairs,
 )
 from dipp.data.trajectories import FRONTIER, run_trajectory
+from dipp.geometry.grid import GridSpec
 from dipp.sim.env import ObjectNavEnv
-from dipp.sim.grid import GridSpec
 from dipp.sim.procgen import generate_house
 from dipp.sim.scene import scene_from_dict
 from dipp.sim.world import world_from_scene

@@ -13,9 +13,9 @@ from dipp.data.trajectories import (
     run_trajectory,
     snapshot_schedule,
 )
+from dipp.geometry.grid import GridSpec
 from dipp.mapping import coverage
 from dipp.sim.env import ObjectNavEnv
-from dipp.sim.grid import GridSpec
 from dipp.sim.procgen import generate_house
 from dipp.sim.world import world_from_scene
 from tests.data.conftest import SMALL_HOUSES

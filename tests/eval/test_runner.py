@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from dipp.agents.registry import AgentError
-from dipp.eval.runner import DIAGNOSTIC_KEYS, evaluate, load_records, scene_nodes
+from dipp.eval.runner import evaluate, load_records
+from dipp.eval.workers import DIAGNOSTIC_KEYS, scene_nodes
 from dipp.sim.episodes import Episode, save_episodes
 from dipp.sim.world import load_world
 from tests.conftest import EXAMPLE_SCENE
@@ -97,12 +98,12 @@ def test_records_and_summary_have_the_right_keys(fbe_run, episodes_file):
 def test_rerun_skips_finished_episodes(fbe_run, monkeypatch):
     before = (fbe_run / "episodes.jsonl").read_text()
     summary = _summary(fbe_run)
-    import dipp.eval.runner as runner
+    import dipp.eval.workers as workers
 
     def no_episode(*args, **kwargs):
         raise AssertionError("a finished episode was run again")
 
-    monkeypatch.setattr(runner, "run_episode", no_episode)
+    monkeypatch.setattr(workers, "run_episode", no_episode)
     cfg = json.loads((fbe_run / "config.json").read_text())
     again = evaluate("fbe", cfg["episodes"], fbe_run, progress=False, max_steps=MAX_STEPS)
     assert (fbe_run / "episodes.jsonl").read_text() == before

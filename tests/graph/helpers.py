@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE, NUM_MAP_CHANNELS, category_channel, category_index
-from dipp.sim.geodesic import geodesic_distance, success_zone
-from dipp.sim.grid import GridSpec, SceneGrids, scene_grids, transfer
+from dipp.geometry.geodesic import geodesic_distance, success_zone
+from dipp.geometry.grid import GridSpec, transfer
+from dipp.sim.grid import SceneGrids, scene_grids
 from dipp.sim.scene import scene_from_dict
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "src" / "dipp" / "assets" / "scenes" / "flat-2bed.json"

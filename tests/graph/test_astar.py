@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from dipp.geometry.grid import GridSpec
 from dipp.graph.astar import (
     astar,
     block_fraction,
@@ -18,7 +19,6 @@ from dipp.graph.astar import (
     segment_clear,
     segments_clear,
 )
-from dipp.sim.grid import GridSpec
 
 
 def _assert_valid_path(free, path, start, goal):

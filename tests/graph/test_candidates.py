@@ -3,9 +3,9 @@ import pytest
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import GraphConfig, TaskConfig
+from dipp.geometry.grid import GridSpec
 from dipp.graph import Traversability, extract_candidates, resample_field
 from dipp.graph.candidates import SOURCE_SKELETON, SOURCE_TOPO, centrality_prior, dilate
-from dipp.sim.grid import GridSpec
 from tests.graph.helpers import FLAT_NODES, agent_map, field_spec, gt_topo, load_example, on_map
 
 

@@ -7,6 +7,8 @@ from shapely.geometry import Point, Polygon
 from sklearn.cluster import DBSCAN
 
 from dipp.config import GraphConfig, TaskConfig
+from dipp.geometry.geodesic import geodesic_distance
+from dipp.geometry.grid import GridSpec
 from dipp.graph import (
     EdgeValidator,
     GraphFormatError,
@@ -18,8 +20,6 @@ from dipp.graph import (
     relative_neighbourhood_graph,
 )
 from dipp.graph.astar import polyline_cells
-from dipp.sim.geodesic import geodesic_distance
-from dipp.sim.grid import GridSpec
 from tests.graph.helpers import FLAT_NODES, agent_map, gt_topo, load_example, on_map
 
 R = TaskConfig().agent_radius
@@ -322,8 +322,8 @@ def test_candidates_and_nodes_crowded_by_obstacles_move_or_go():
 def test_graph_from_the_potentials_stage_recalls_its_nodes(flat):
     # Ground truth from dipp.potentials (skeleton nodes and U_topo, Eq. 3) in place of the model.
     from dipp.config import PotentialsConfig
+    from dipp.geometry.grid import transfer
     from dipp.potentials import room_label_map, topo_nodes, topo_potential, traversable_space
-    from dipp.sim.grid import transfer
     from tests.graph.helpers import field_spec, sample_field
 
     spec, grids, scene, trav, _ = flat

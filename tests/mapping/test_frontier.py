@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from dipp.geometry.grid import GridSpec
 from dipp.mapping.frontier import coverage, explored_area, free_explored, frontier_clusters, frontier_mask
-from dipp.sim.grid import GridSpec
 
 
 def room_grids():

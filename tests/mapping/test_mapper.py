@@ -226,7 +226,7 @@ def test_maps_of_different_placement_agree_where_they_overlap():
     small_mapper.reset((2.0, 1.5))
     small = small_mapper.update(depth, sem, pose)
     assert small.dropped_points > 0
-    from dipp.sim.grid import transfer
+    from dipp.geometry.grid import transfer
 
     cut = transfer(big.data, big.spec, small.spec)
     keep = [c for c in range(NUM_MAP_CHANNELS) if c not in (CH_CURRENT, CH_PAST)]

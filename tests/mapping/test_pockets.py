@@ -6,9 +6,10 @@ from scipy import ndimage
 
 from dipp.categories import CH_OBSTACLE
 from dipp.config import MapperConfig
+from dipp.eval.map_quality import _to_scene, evaluate_map, map_scan, render_scan, scan_poses, scan_visibility
+from dipp.geometry.grid import rasterize_polygon
 from dipp.mapping.mapper import find_pockets, seal_cells
-from dipp.mapping.quality import _to_scene, evaluate_map, map_scan, render_scan, scan_poses, scan_visibility
-from dipp.sim.grid import rasterize_polygon, scene_grids
+from dipp.sim.grid import scene_grids
 from dipp.sim.scene import scene_from_dict
 from tests.conftest import box_room_dict
 

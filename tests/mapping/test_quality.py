@@ -11,8 +11,7 @@ from shapely.geometry import LineString
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import MapperConfig, TaskConfig
-from dipp.mapping import SemanticMap
-from dipp.mapping.quality import (
+from dipp.eval.map_quality import (
     _to_scene,
     category_precision,
     category_recall,
@@ -26,7 +25,9 @@ from dipp.mapping.quality import (
     scan_visibility,
     tolerant_scores,
 )
-from dipp.sim.grid import rasterize_polygon, scene_grids, transfer
+from dipp.geometry.grid import rasterize_polygon, transfer
+from dipp.mapping import SemanticMap
+from dipp.sim.grid import scene_grids
 from dipp.sim.procgen import generate_house
 from dipp.sim.scene import door_gap, load_scene
 from tests.conftest import EXAMPLE_SCENE

@@ -10,12 +10,12 @@ import pytest
 from dipp.agents.base import AgentConfig
 from dipp.agents.registry import make_agent
 from dipp.config import GridConfig, SimConfig
+from dipp.geometry.grid import GridSpec
 from dipp.mapping.mapper import SemanticMapper
 from dipp.mapping.window import MapWindow, check_map_size
 from dipp.sim.benchmark import SHIPPED
 from dipp.sim.env import MOVE_FORWARD, TURN_LEFT, ObjectNavEnv
 from dipp.sim.episodes import generate_episodes, load_episodes
-from dipp.sim.grid import GridSpec
 from dipp.sim.procgen import generate_house, house_seed
 from dipp.sim.world import load_world, world_from_scene
 

@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 
+from dipp.geometry.grid import GridSpec
 from dipp.planning import MOVE_FORWARD, STOP, TURN_LEFT, FMMLocalPlanner
-from dipp.sim.grid import GridSpec
 
 FORWARD, TURN = 0.25, math.radians(30)
 

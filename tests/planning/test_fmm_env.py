@@ -7,10 +7,10 @@ import numpy as np
 
 from dipp.categories import category_channel
 from dipp.config import PlannerConfig
+from dipp.geometry.grid import GridSpec, transfer
 from dipp.planning import STOP, FMMLocalPlanner
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode
-from dipp.sim.grid import GridSpec, transfer
 from dipp.sim.scene import scene_from_dict
 from dipp.sim.world import world_from_scene
 from tests.graph.helpers import box_room, load_example

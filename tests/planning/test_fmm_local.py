@@ -5,9 +5,9 @@ import pytest
 
 from dipp.categories import CH_OBSTACLE, category_channel, category_index
 from dipp.config import PlannerConfig, TaskConfig
+from dipp.geometry.geodesic import geodesic_distance, success_zone
+from dipp.geometry.grid import GridSpec
 from dipp.planning import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, FMMLocalPlanner
-from dipp.sim.geodesic import geodesic_distance, success_zone
-from dipp.sim.grid import GridSpec
 from tests.graph.helpers import agent_map, box_room, load_example, on_map
 from tests.planning.kinematic import drive, fewest_steps, step
 

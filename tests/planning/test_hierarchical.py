@@ -4,10 +4,10 @@ from shapely.geometry import Point, Polygon
 
 from dipp.categories import category_channel, category_index
 from dipp.config import GraphConfig, PlannerConfig, TaskConfig
+from dipp.geometry.grid import GridSpec
 from dipp.graph import TopoGraph, Traversability, extract_candidates
 from dipp.graph.astar import segment_clear
 from dipp.planning import FMMLocalPlanner, GoalEstimate, HierarchicalPlanner, goal_location, should_replan
-from dipp.sim.grid import GridSpec
 from tests.graph.helpers import FLAT_NODES, agent_map, empty_map, gt_nav, gt_topo, load_example, on_map
 from tests.planning.kinematic import step
 

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from dipp.config import PlannerConfig
+from dipp.geometry.grid import GridSpec
 from dipp.graph import Traversability
 from dipp.planning import ReactivePlanner, fuse_potentials
-from dipp.sim.grid import GridSpec
 
 SPEC = GridSpec((0.0, 0.0), 0.05, (160, 160))  # 8 x 8 m map
 FIELDS = GridSpec((0.0, 0.0), 0.5, (16, 16))

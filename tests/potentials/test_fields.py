@@ -8,6 +8,7 @@ from scipy import ndimage
 
 import dipp
 from dipp.config import PotentialsConfig
+from dipp.geometry.geodesic import success_zone
 from dipp.potentials.fields import (
     goal_success_zone,
     ground_truth_potentials,
@@ -16,7 +17,6 @@ from dipp.potentials.fields import (
     traversable_space,
 )
 from dipp.potentials.nodes import topo_nodes
-from dipp.sim.geodesic import success_zone
 from dipp.sim.grid import scene_grids
 from dipp.sim.scene import load_scene
 

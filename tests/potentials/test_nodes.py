@@ -9,8 +9,9 @@ from skimage.draw import polygon as fill_polygon
 
 import dipp
 from dipp.config import PotentialsConfig
+from dipp.geometry.grid import GridSpec
 from dipp.potentials.nodes import KINDS, room_label_map, smooth_traversable, topo_nodes
-from dipp.sim.grid import GridSpec, scene_grids
+from dipp.sim.grid import scene_grids
 from dipp.sim.scene import load_scene
 
 RES = 0.05

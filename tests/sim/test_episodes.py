@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from dipp.geometry.grid import GridSpec
 from dipp.sim.episodes import EpisodeError, generate_episodes, load_episodes, save_episodes
-from dipp.sim.grid import GridSpec
 from dipp.sim.scene import load_scene
 from dipp.sim.world import world_from_scene
 from tests.conftest import EXAMPLE_SCENE

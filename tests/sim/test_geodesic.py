@@ -2,7 +2,7 @@ import heapq
 
 import numpy as np
 
-from dipp.sim.geodesic import geodesic_distance, success_zone
+from dipp.geometry.geodesic import geodesic_distance, success_zone
 from dipp.sim.grid import scene_grids
 from dipp.sim.scene import load_scene
 

@@ -1,7 +1,8 @@
 import numpy as np
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE, category_channel
-from dipp.sim.grid import GridSpec, largest_component, scene_grids, transfer
+from dipp.geometry.grid import GridSpec, largest_component, transfer
+from dipp.sim.grid import scene_grids
 from dipp.sim.scene import load_scene, scene_from_dict
 from tests.conftest import box_room_dict
 

@@ -7,7 +7,8 @@ import trimesh
 
 from dipp.categories import CH_OBSTACLE, NO_CATEGORY, category_channel, category_index
 from dipp.config import SensorConfig
-from dipp.sim.grid import GridSpec, rasterize_polygon, scene_grids
+from dipp.geometry.grid import GridSpec, rasterize_polygon
+from dipp.sim.grid import scene_grids
 from dipp.sim.mesh import KIND_CEILING, KIND_FLOOR, KIND_OBJECT, KIND_WALL, SceneMesh, prisms, scene_mesh
 from dipp.sim.mesh_import import (
     MeshImportError,

@@ -12,7 +12,8 @@ from shapely.geometry import Point
 import dipp.sim.procgen as procgen
 from dipp.categories import GOAL_CATEGORIES
 from dipp.config import ProcgenConfig
-from dipp.sim.grid import rasterize_polygon, scene_grids
+from dipp.geometry.grid import rasterize_polygon
+from dipp.sim.grid import scene_grids
 from dipp.sim.procgen import SMALL_CATEGORIES, generate_house, generate_scenes, house_seed, scene_name
 from dipp.sim.scene import (
     common_border,

@@ -45,12 +45,12 @@ import numpy as np
 
 from dipp.categories import GOAL_CATEGORIES, category_index
 from dipp.config import MapperConfig, PlannerConfig, SensorConfig, SimConfig
+from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import dilate
 from dipp.mapping.mapper import SemanticMap, SemanticMapper
 from dipp.mapping.projection import camera_intrinsics
 from dipp.planning.fmm_local import MOVE_FORWARD, STOP, FMMLocalPlanner, LocalPlan
 from dipp.sim.episodes import Episode
-from dipp.sim.grid import GridSpec
 
 GOAL_GIVE_UP_RADIUS_M = 1.0  # a given-up goal on the map is ignored this far round its cells (the object as it grows)
 GOAL_PROGRESS_CELL_M = 0.25  # on the way to the goal, entering a square of this side not entered before is progress

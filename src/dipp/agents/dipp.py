@@ -53,6 +53,8 @@ from dipp.agents.base import AgentConfig, MapAgent
 from dipp.agents.fbe import FRONTIER_REACH_MARGIN_M, MIN_FRONTIER_CELLS, nearest_frontier
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import GraphConfig, ModelConfig, PotentialsConfig
+from dipp.geometry.geodesic import geodesic_distance
+from dipp.geometry.grid import GridSpec, transfer
 from dipp.graph.astar import coarse_spec, pairs_clear
 from dipp.graph.candidates import Traversability, extract_candidates
 from dipp.graph.topograph import TopoGraph
@@ -63,8 +65,6 @@ from dipp.planning.hierarchical import GoalEstimate, HierarchicalPlanner, nav_es
 from dipp.planning.reactive import ReactivePlanner
 from dipp.seeding import derive_seed
 from dipp.sim.episodes import Episode
-from dipp.sim.geodesic import geodesic_distance
-from dipp.sim.grid import GridSpec, transfer
 
 MODES = ("hier", "fusion")
 PLAN_MARGIN_M = 3.0  # on a map larger than the model's window, the planners' box reaches this beyond the mapped part

@@ -29,11 +29,11 @@ from scipy import ndimage
 
 from dipp.agents.base import AgentConfig, MapAgent
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
+from dipp.geometry.geodesic import geodesic_distance
+from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import dilate
 from dipp.mapping.frontier import frontier_mask
 from dipp.mapping.mapper import SemanticMap
-from dipp.sim.geodesic import geodesic_distance
-from dipp.sim.grid import GridSpec
 
 _EIGHT = np.ones((3, 3), dtype=bool)
 MIN_FRONTIER_CELLS = 4  # smaller frontier groups are mapping specks (see the module docstring)

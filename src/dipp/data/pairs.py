@@ -9,7 +9,7 @@ A pair is (m_t, g, x_0 = [U_topo, U_nav]):
   U_topo; ``DataConfig.goals_per_snapshot = k`` takes a random k of them instead;
 - x_0: U_topo and U_nav(g) computed on the scene's COMPLETE grids (``dipp.potentials``), so the
   model learns structure it has not seen, transferred into the agent map's frame
-  (``dipp.sim.grid.transfer``: 0 outside the house) and pooled the same way (``field_pool``);
+  (``dipp.geometry.grid.transfer``: 0 outside the house) and pooled the same way (``field_pool``);
 - nodes: the ground-truth topological nodes (N, 2) as continuous cell coordinates (row, col) of
   the pair grid, cell centres at integers; nodes outside the agent's map are left out.
 
@@ -26,8 +26,8 @@ import numpy as np
 from dipp.categories import GOAL_CATEGORIES, NUM_MAP_CHANNELS
 from dipp.config import DataConfig, PotentialsConfig, TaskConfig
 from dipp.data.trajectories import Snapshot
+from dipp.geometry.grid import GridSpec, transfer
 from dipp.potentials import ground_truth_potentials, topo_nodes, topo_potential, traversable_space
-from dipp.sim.grid import GridSpec, transfer
 from dipp.sim.world import World
 
 

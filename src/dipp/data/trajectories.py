@@ -32,13 +32,13 @@ from scipy import ndimage
 
 from dipp.categories import CH_EXPLORED, GOAL_CATEGORIES
 from dipp.config import DataConfig
+from dipp.geometry.geodesic import geodesic_distance
+from dipp.geometry.grid import GridSpec, largest_component, transfer
 from dipp.mapping import SemanticMap, SemanticMapper, frontier_clusters, frontier_mask
 from dipp.mapping.window import STEP_CELLS, MapWindow
 from dipp.sim.demo import greedy_action
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode
-from dipp.sim.geodesic import geodesic_distance
-from dipp.sim.grid import GridSpec, largest_component, transfer
 from dipp.sim.world import World
 
 FRONTIER, RANDOM_GOALS = "frontier", "random_goals"

@@ -49,7 +49,8 @@ def run_demo(out: str | Path = "out/demo", checkpoint: str | Path | None = None,
     from threadpoolctl import threadpool_limits
 
     from dipp.agents.registry import make_agent
-    from dipp.eval.runner import evaluate, load_records, seed_episode
+    from dipp.eval.runner import evaluate, load_records
+    from dipp.eval.workers import seed_episode
     from dipp.model.checkpoint import SHIPPED_CHECKPOINT
     from dipp.sim.benchmark import SHIPPED
     from dipp.sim.env import ObjectNavEnv

@@ -32,7 +32,7 @@ def write_videos(job, worker, episodes: Sequence, records: Sequence[dict[str, An
     import torch
     from threadpoolctl import threadpool_limits
 
-    from dipp.eval.runner import episode_agent, episode_env
+    from dipp.eval.workers import episode_agent, episode_env
     from dipp.viz.episode_plot import mp4_available, record_episode
 
     by_id = {e.episode_id: e for e in episodes}

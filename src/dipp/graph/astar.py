@@ -17,7 +17,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from dipp.sim.grid import GridSpec
+from dipp.geometry.grid import GridSpec
 
 SQRT2 = math.sqrt(2.0)
 

@@ -21,8 +21,8 @@ from skimage.morphology import skeletonize
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE, NUM_MAP_CHANNELS
 from dipp.config import GraphConfig
+from dipp.geometry.grid import GridSpec
 from dipp.graph.astar import block_fraction, coarse_spec
-from dipp.sim.grid import GridSpec
 
 #: a map cell counts as set where its channel exceeds this (the mapper's maps are 0/1)
 MAP_THRESHOLD = 0.5

@@ -21,7 +21,7 @@ import numpy as np
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import GridConfig
-from dipp.sim.grid import GridSpec
+from dipp.geometry.grid import GridSpec
 
 WINDOW_CELLS = GridConfig().map_size_cells  # the model's 24 m map
 STEP_CELLS = 20  # the window moves in 1 m steps

@@ -50,10 +50,10 @@ from scipy import ndimage
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import PlannerConfig, TaskConfig
+from dipp.geometry.geodesic import geodesic_distance
+from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
 from dipp.mapping.window import WINDOW_CELLS  # maps up to the model's 24 m are planned on whole
-from dipp.sim.geodesic import geodesic_distance
-from dipp.sim.grid import GridSpec
 
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
 WHOLE_MARGIN_M = 3.0  # on a larger map, "whole" is the mapped box grown by this much

@@ -22,10 +22,10 @@ import numpy as np
 
 from dipp.categories import NUM_CATEGORIES, category_channel
 from dipp.config import PlannerConfig
+from dipp.geometry.grid import GridSpec
 from dipp.graph.astar import segment_clear
 from dipp.graph.candidates import MAP_THRESHOLD, Traversability
 from dipp.graph.topograph import TopoGraph
-from dipp.sim.grid import GridSpec
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from dipp.config import PlannerConfig
+from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import Traversability
-from dipp.sim.grid import GridSpec
 
 
 def fuse_potentials(u_nav: np.ndarray, u_topo: np.ndarray, alpha: float) -> np.ndarray:

@@ -15,8 +15,8 @@ from scipy import ndimage
 
 from dipp.categories import CATEGORIES
 from dipp.config import PotentialsConfig, TaskConfig
+from dipp.geometry.geodesic import geodesic_distance, instances_success_zone
 from dipp.potentials.nodes import SkeletonGraph, topo_nodes
-from dipp.sim.geodesic import geodesic_distance, instances_success_zone
 from dipp.sim.grid import SceneGrids
 
 

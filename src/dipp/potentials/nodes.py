@@ -25,7 +25,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from skimage.morphology import disk, reconstruction, skeletonize
 
 from dipp.config import PotentialsConfig
-from dipp.sim.grid import GridSpec, rasterize_polygon
+from dipp.geometry.grid import GridSpec, rasterize_polygon
 from dipp.sim.scene import Scene
 
 # Node kinds, in the order of priority when close candidates merge. A waypoint splits a long bare

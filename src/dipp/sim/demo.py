@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from dipp.config import SensorConfig, SimConfig
+from dipp.geometry.geodesic import geodesic_distance
+from dipp.geometry.grid import largest_component
 from dipp.sim.env import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, ObjectNavEnv
 from dipp.sim.episodes import generate_episodes
-from dipp.sim.geodesic import geodesic_distance
-from dipp.sim.grid import largest_component
 from dipp.sim.world import World, world_from_scene
 
 

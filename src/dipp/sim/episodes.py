@@ -26,8 +26,8 @@ import numpy as np
 
 from dipp.categories import GOAL_CATEGORIES
 from dipp.fileio import atomic_write_bytes
+from dipp.geometry.grid import GridSpec, largest_component
 from dipp.seeding import derive_seed
-from dipp.sim.grid import GridSpec, largest_component
 from dipp.sim.scene import MAX_COORD_M
 from dipp.sim.world import World
 from dipp.validation import Fields, InputError, read_json, show

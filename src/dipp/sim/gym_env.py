@@ -55,9 +55,9 @@ import numpy as np
 
 from dipp.categories import CATEGORIES, GOAL_CATEGORIES
 from dipp.config import SimConfig
+from dipp.geometry.grid import GridSpec
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode, generate_episodes, read_episode_file
-from dipp.sim.grid import GridSpec
 from dipp.sim.world import World, load_world
 
 ENV_ID = "dipp/ObjectNav-v0"  # registered by ``import dipp`` (dipp/__init__.py)

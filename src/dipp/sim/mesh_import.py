@@ -47,7 +47,8 @@ from dipp.categories import (
     is_known_kind,
 )
 from dipp.config import GridConfig, SensorConfig, TaskConfig
-from dipp.sim.grid import GridSpec, SceneGrids
+from dipp.geometry.grid import GridSpec
+from dipp.sim.grid import SceneGrids
 from dipp.sim.mesh import KIND_CEILING, KIND_FLOOR, KIND_OBJECT, KIND_WALL, SceneMesh, face_normals
 from dipp.validation import InputError, read_json
 
@@ -360,7 +361,7 @@ def rasterize_triangles(spec: GridSpec, tri: np.ndarray) -> tuple[np.ndarray, np
     (rows, cols, triangle index) triples; a cell appears once per triangle covering it.
 
     A triangle covers the cells whose centre lies inside it or on its border (as
-    :func:`dipp.sim.grid.rasterize_polygon`), so a tessellated surface covers the cells of its outline
+    :func:`dipp.geometry.grid.rasterize_polygon`), so a tessellated surface covers the cells of its outline
     polygon. A triangle narrower than a cell seen from above (a vertical face, a sliver) also covers
     the cells along its edges, so walls and thin objects are never lost. A steep face marks its
     projection (its longest edge) moved half a cell against its normal and shortened by half a cell

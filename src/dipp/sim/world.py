@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dipp.config import SimConfig
-from dipp.sim.geodesic import geodesic_distance, instances_success_zone
+from dipp.geometry.geodesic import geodesic_distance, instances_success_zone
 from dipp.sim.grid import SceneGrids, scene_grids
 from dipp.sim.mesh import SceneMesh, scene_mesh
 from dipp.sim.scene import MAX_EXTENT_M, Scene, SceneError, load_scene

@@ -15,8 +15,8 @@ import numpy as np
 
 from dipp.categories import CATEGORIES, GOAL_CATEGORIES, category_channel
 from dipp.data.dataset import PairDataset
+from dipp.geometry.grid import GridSpec
 from dipp.mapping.mapper import SemanticMap
-from dipp.sim.grid import GridSpec
 from dipp.viz.map_plot import map_rgb
 
 

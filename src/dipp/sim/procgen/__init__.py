@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from dipp.config import GridConfig, ProcgenConfig, TaskConfig
-from dipp.sim.grid import GridSpec, rasterize_polygon
+from dipp.geometry.grid import GridSpec, rasterize_polygon
 from dipp.sim.procgen.doors import connect_rooms
 from dipp.sim.procgen.floorplan import GENERATOR_VERSION, FloorPlan, plan_scene, recorded_config
 from dipp.sim.procgen.furnishing import furnish_house, room_connected, room_free_space

@@ -26,9 +26,10 @@ from scipy import ndimage
 
 from dipp.categories import CATEGORIES, CH_EXPLORED, CH_OBSTACLE, category_channel, category_index
 from dipp.config import GridConfig, MapperConfig, SensorConfig, TaskConfig
+from dipp.geometry.grid import rasterize_polygon, transfer
 from dipp.mapping.mapper import SemanticMap, SemanticMapper
 from dipp.mapping.projection import camera_intrinsics, normalised_rays
-from dipp.sim.grid import SceneGrids, rasterize_polygon, transfer
+from dipp.sim.grid import SceneGrids
 from dipp.sim.scene import Scene
 
 _SQUARE = np.ones((3, 3), dtype=bool)

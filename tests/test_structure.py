@@ -1,0 +1,87 @@
+"""The shape of the package (docs/architecture.md): what the agent stack may import from the
+simulator, how large a module or a function may grow, and no pointers to documents a reader of
+the repository does not have."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "src" / "dipp"
+AGENT_STACK = ("mapping", "graph", "planning", "agents", "model")
+# the simulator types the agent stack may name: the scene it is in, the episode it runs
+SIM_TYPES = {"dipp.sim.scene", "dipp.sim.episodes"}
+MAX_MODULE_LINES = 700
+MAX_FUNCTION_LINES = 80
+
+
+def _modules(folder: Path = PACKAGE):
+    return sorted(folder.rglob("*.py"))
+
+
+def _imports(path: Path) -> list[tuple[int, str]]:
+    """(line, module) of every import in the file, at any depth (deferred imports count too)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.lineno, node.module))
+    return out
+
+
+def sim_imports_of_the_agent_stack() -> list[str]:
+    bad = []
+    for stage in AGENT_STACK:
+        for path in _modules(PACKAGE / stage):
+            for line, mod in _imports(path):
+                if (mod == "dipp.sim" or mod.startswith("dipp.sim.")) and mod not in SIM_TYPES:
+                    bad.append(f"{path.relative_to(ROOT)}:{line} imports {mod}")
+    return bad
+
+
+def size_offenders() -> list[str]:
+    bad = []
+    for path in _modules():
+        text = path.read_text()
+        n = text.count("\n")
+        if n > MAX_MODULE_LINES:
+            bad.append(f"{path.relative_to(ROOT)}: {n} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_FUNCTION_LINES:
+                    bad.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.name}: {length} lines")
+    return bad
+
+
+def test_the_agent_stack_sees_the_simulator_only_through_scenes_and_episodes():
+    assert sim_imports_of_the_agent_stack() == []
+
+
+def test_geometry_imports_nothing_above_it():
+    for path in _modules(PACKAGE / "geometry"):
+        assert [m for _, m in _imports(path) if m.startswith("dipp.")] == [], path
+
+
+def test_no_module_or_function_too_long():
+    assert size_offenders() == []
+
+
+def test_the_walk_finds_what_it_looks_for(tmp_path):
+    """The checks above could pass by finding nothing: they do find a deferred import and a long function."""
+    f = tmp_path / "m.py"
+    f.write_text("def f():\n    from dipp.sim.world import load_world\n" + "    x = 1\n" * 90)
+    assert (3, "dipp.sim.world") not in _imports(f) and (2, "dipp.sim.world") in _imports(f)
+    node = ast.parse(f.read_text()).body[0]
+    assert node.end_lineno - node.lineno + 1 > MAX_FUNCTION_LINES
+
+
+def test_no_pointer_to_documents_outside_the_repository():
+    pattern = re.compile(r"issue [0-9]|DESIGN\.md")
+    files = [*PACKAGE.rglob("*.py"), *(ROOT / "docs").rglob("*.md"), ROOT / "README.md"]
+    hits = [f"{p.relative_to(ROOT)}:{i}" for p in files for i, line in enumerate(p.read_text().splitlines(), 1)
+            if pattern.search(line)]
+    assert hits == []
