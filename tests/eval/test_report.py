@@ -141,18 +141,42 @@ def test_recompute_from_episodes_jsonl(tmp_path):
             "spl": 0.5 if i % 2 == 0 else 0.0, "dts": 0.0 if i % 2 == 0 else 2.0, "node_recall": 0.4 + 0.1 * i,
             "agent": "dipp-hier", "settings": {"agent": "dipp-hier", "model": {"curriculum": "stage1+2"}}}
            for i in range(4)]
-    eps.append({"id": "4", "scene": "s", "category": "bed", "error": "boom", "agent": "dipp-hier"})
+    # an episode whose agent raised, as dipp eval records it: a failure, measured where it stood
+    eps.append({"id": "4", "scene": "s", "category": "bed", "success": False, "spl": 0.0, "dts": 3.0,
+                "node_recall": None, "error": "boom", "agent": "dipp-hier"})
+    eps.append(dict(eps[0], spl=0.9))  # a second record of episode 0 (a resumed run): the first counts
     (d / "episodes.jsonl").write_text("\n".join(json.dumps(e) for e in eps) + "\n")
     r = load_run(d, seed=3)
-    assert r.source == "episodes.jsonl" and r.n == 4 and r.n_errors == 1
-    assert r.sr == pytest.approx(0.5) and r.spl == pytest.approx(0.25) and r.dts == pytest.approx(1.0)
+    assert r.source == "episodes.jsonl" and r.n == 5 and r.n_errors == 1
+    assert r.sr == pytest.approx(0.4) and r.spl == pytest.approx(0.2) and r.dts == pytest.approx(1.4)
     assert r.node_recall == pytest.approx(0.55)
     lo, hi = r.ci["sr"]
-    assert 0.0 <= lo <= 0.5 <= hi <= 1.0
+    assert 0.0 <= lo <= 0.4 <= hi <= 1.0
     assert r.per_category["chair"].n == 3 and r.per_category["chair"].sr == pytest.approx(2 / 3)
     assert load_run(d, seed=3).ci == r.ci  # seeded
     md = build_report([d])
-    assert "recomputed from episodes.jsonl" in md and "4, 1 error |" in md
+    assert "recomputed from episodes.jsonl" in md and "5, 1 error |" in md
+
+
+def test_a_folder_reads_the_same_with_and_without_its_summary(tmp_path):
+    """One summary: the report's recomputation is dipp eval's summarize, crashed episodes and seeds alike."""
+    from dipp.eval.runner import summarize
+
+    eps = [{"id": f"e{i}", "scene": "s", "category": ("chair", "bed", "tv")[i % 3], "success": i % 3 != 1,
+            "spl": 0.1 * (i % 7) if i % 3 != 1 else 0.0, "dts": 0.0 if i % 3 != 1 else 1.5 + i / 10,
+            "node_recall": None if i % 5 == 0 else 0.3 + i / 50, "error": "boom" if i == 4 else None,
+            "agent": "fbe", "settings": {"agent": "fbe", "seed": 0}} for i in range(17)]
+    both, only_jsonl = tmp_path / "both", tmp_path / "jsonl"
+    for d in (both, only_jsonl):
+        d.mkdir()
+        (d / "episodes.jsonl").write_text("".join(json.dumps(e) + "\n" for e in eps))
+    summary = summarize(eps, total=len(eps), seed=0, agent="fbe", settings=eps[0]["settings"])
+    (both / "summary.json").write_text(json.dumps(summary))
+    a, b = load_run(both), load_run(only_jsonl)
+    assert (a.source, b.source) == ("summary.json", "episodes.jsonl")
+    for field in ("sr", "spl", "dts", "node_recall", "n", "n_errors", "ci", "per_category"):
+        assert getattr(a, field) == getattr(b, field), field
+    assert a.n == 17 and a.n_errors == 1
 
 
 def test_bad_inputs_are_value_errors(tmp_path):

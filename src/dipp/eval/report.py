@@ -16,11 +16,8 @@ from datetime import date
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from dipp.categories import GOAL_CATEGORIES
 from dipp.config import PlannerConfig
-from dipp.eval.metrics import bootstrap_ci
 
 # ---------------------------------------------------------------------------- the paper's numbers
 #: Table I (Gibson ObjectNav val): (SR, SPL, DTS). The paper has no oracle row.
@@ -168,8 +165,11 @@ def _ci(raw: Any, where: str) -> dict[str, tuple[float, float]]:
 
 
 def _load_summary(path: Path) -> RunRecord:
-    s = load_json(path)
-    where = str(path)
+    return _run_from_summary(load_json(path), str(path), path.parent, "summary.json")
+
+
+def _run_from_summary(s: Any, where: str, folder: Path, source: str) -> RunRecord:
+    """A RunRecord from a summary (summary.json's, or dipp.eval.runner.summarize's over episodes.jsonl)."""
     if not isinstance(s, dict):
         raise ValueError(f"{where}: expected a JSON object")
     agent = s.get("agent") or (s.get("settings") or {}).get("agent")
@@ -193,70 +193,43 @@ def _load_summary(path: Path) -> RunRecord:
                                           n=int(number_field(c, "n", cw)))  # type: ignore[arg-type]
     n_total = next((s[k] for k in ("n_total", "n_planned", "n_episodes", "total") if isinstance(s.get(k), int)), None)
     complete = s.get("complete", True)
-    return RunRecord(path=path.parent, agent=agent, settings=settings,
+    return RunRecord(path=folder, agent=agent, settings=settings,
                      sr=number_field(s, "sr", where), spl=number_field(s, "spl", where),  # type: ignore[arg-type]
                      dts=number_field(s, "dts", where),  # type: ignore[arg-type]
                      node_recall=number_field(s, "node_recall", where, optional=True), n=int(n),  # type: ignore[arg-type]
                      n_errors=int(number_field(s, "n_errors", where, optional=True) or 0),
                      complete=bool(complete) if complete is not None else None, n_total=n_total,
-                     ci=_ci(s.get("ci"), where), per_category=per_cat, source="summary.json")
-
-
-def _mean(values: Sequence[float]) -> float | None:
-    x = np.asarray(values, dtype=float)
-    x = x[np.isfinite(x)]
-    return float(x.mean()) if len(x) else None
+                     ci=_ci(s.get("ci"), where), per_category=per_cat, source=source)
 
 
 def _recompute(path: Path, seed: int) -> RunRecord:
-    """Means and bootstrap CIs from episodes.jsonl; episodes with an 'error' are counted, not averaged."""
-    rows: list[dict] = []
-    n_errors = 0
+    """The summary of episodes.jsonl as ``dipp eval`` writes it (dipp.eval.runner.summarize: an
+    episode that raised is a failure, the same bootstrap seeds), each episode once (its first record,
+    as a resumed run keeps it)."""
+    from dipp.eval.runner import load_records, summarize
+
+    records: dict[str, dict] = {}
     agent: str | None = None
     settings: dict[str, Any] = {}
-    for i, line in enumerate(path.read_text().splitlines(), start=1):
-        if not line.strip():
-            continue
-        where = f"{path}:{i}"
-        try:
-            ep = json.loads(line)
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{where}: not valid JSON ({e.msg})") from None
-        if not isinstance(ep, dict):
-            raise ValueError(f"{where}: expected a JSON object per line")
+    for i, ep in enumerate(load_records(path), start=1):
+        where = f"{path}: record {i} ({ep.get('id')!r})"
+        if "success" not in ep:
+            raise ValueError(f"{where}: missing 'success'")
+        for k in ("spl", "dts"):
+            number_field(ep, k, where)
+        number_field(ep, "node_recall", where, optional=True)
         agent = agent or ep.get("agent")
         if not settings and isinstance(ep.get("settings"), dict):
             settings = ep["settings"]
-        if ep.get("error"):
-            n_errors += 1
-            continue
-        if "success" not in ep:
-            raise ValueError(f"{where}: missing 'success'")
-        rows.append({"category": str(ep.get("category", "?")), "sr": float(bool(ep["success"])),
-                     "spl": number_field(ep, "spl", where), "dts": number_field(ep, "dts", where),
-                     "node_recall": number_field(ep, "node_recall", where, optional=True)})
+        records.setdefault(str(ep["id"]), ep)
     agent = agent or settings.get("agent")
     if not isinstance(agent, str):
         raise ValueError(f"{path}: no 'agent' in any episode")
-    if not rows:
+    if not records:
         raise ValueError(f"{path}: no finished episodes")
-
-    def col(rs: list[dict], k: str) -> list[float]:
-        return [np.nan if r[k] is None else r[k] for r in rs]
-
-    means = {k: _mean(col(rows, k)) for k in _METRICS}
-    ci = {k: bootstrap_ci(col(rows, k), seed=seed) for k in _METRICS}
-    ci = {k: v for k, v in ci.items() if all(math.isfinite(x) for x in v)}
-    per_cat = {}
-    for cat in sorted({r["category"] for r in rows}):
-        rs = [r for r in rows if r["category"] == cat]
-        m = {k: _mean(col(rs, k)) for k in _METRICS}
-        per_cat[cat] = CategoryStats(sr=m["sr"], spl=m["spl"], dts=m["dts"],  # type: ignore[arg-type]
-                                     node_recall=m["node_recall"], n=len(rs))
-    return RunRecord(path=path.parent, agent=agent, settings=settings, sr=means["sr"],  # type: ignore[arg-type]
-                     spl=means["spl"], dts=means["dts"], node_recall=means["node_recall"],  # type: ignore[arg-type]
-                     n=len(rows), n_errors=n_errors, complete=None, ci=ci, per_category=per_cat,
-                     source="episodes.jsonl")
+    summary = summarize(list(records.values()), seed=seed, agent=agent, settings=settings)
+    summary["complete"] = None  # how many were planned is summary.json's to say
+    return _run_from_summary(summary, str(path), path.parent, "episodes.jsonl")
 
 
 def load_run(run_dir: Path, seed: int = 0) -> RunRecord:
