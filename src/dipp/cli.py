@@ -13,6 +13,7 @@ from typing import Annotated
 
 import typer
 
+from dipp.agents.registry import AGENT_NAMES
 from dipp.validation import one_line, refuse_existing
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
@@ -335,8 +336,7 @@ def report(
 # ---- eval --------------------------------------------------------------------------------------
 @app.command("eval")
 def eval_command(
-    agent: Annotated[str, typer.Option(help="dipp-hier, dipp-fusion, dipp-regress, fbe, oracle-potential, "
-                                            "random-nodes or frontier-nodes")],
+    agent: Annotated[str, typer.Option(help=", ".join(AGENT_NAMES))],
     episodes: Annotated[Path, typer.Option(help="episode file (.json.gz)")],
     out: Annotated[Path, typer.Option(help="result folder: config.json, episodes.jsonl, summary.json; a rerun "
                                            "with the same settings resumes")],

@@ -39,6 +39,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Protocol
 
 import numpy as np
@@ -51,6 +52,14 @@ from dipp.mapping.mapper import SemanticMap, SemanticMapper
 from dipp.mapping.projection import camera_intrinsics
 from dipp.planning.fmm_local import MOVE_FORWARD, STOP, FMMLocalPlanner, LocalPlan
 from dipp.sim.episodes import Episode
+
+
+class StopReason(StrEnum):
+    """Why an agent called STOP (``diagnostics()["stop_reason"]``; None: it did not)."""
+
+    MAP = "map"  # in the goal's success zone on the map
+    VIEW = "view"  # a goal pixel in view within the success distance
+
 
 GOAL_GIVE_UP_RADIUS_M = 1.0  # a given-up goal on the map is ignored this far round its cells (the object as it grows)
 GOAL_PROGRESS_CELL_M = 0.25  # on the way to the goal, entering a square of this side not entered before is progress
@@ -167,7 +176,7 @@ class MapAgent:
         self.last_pose: np.ndarray | None = None
         self.trajectory: list[tuple[float, float]] = []
         self.last_plan: LocalPlan | None = None
-        self.stop_reason: str | None = None
+        self.stop_reason: StopReason | None = None
         self.times = StageTimes()
         self.step_log = []
         self.on_reset()
@@ -195,7 +204,7 @@ class MapAgent:
             with self.stage("local"):
                 action, plan = self.local.plan(smap.data, pose, goal_cells, stop_allowed=True)
             if action == STOP:
-                self.stop_reason = "map"
+                self.stop_reason = StopReason.MAP
             elif blocked or self._goal_stalled(plan, pose) or self._goal_blocked >= self.cfg.planner.goal_blocked_limit:
                 self._give_up_goal(smap, "goal_blocked" if blocked else "goal_no_progress")
                 action = plan = None
@@ -210,7 +219,7 @@ class MapAgent:
             self.after_plan(plan)
         if action != STOP and self._goal_in_reach(observation):
             action, plan = STOP, _stopped(plan)
-            self.stop_reason = "view"
+            self.stop_reason = StopReason.VIEW
         self.last_plan = plan
         self.last_action, self.last_pose = int(action), pose
         self.steps += 1

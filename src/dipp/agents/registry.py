@@ -1,6 +1,10 @@
-"""Agents by name, for the evaluation and the command line.
+"""Agents by name: one ``AgentSpec`` each in ``AGENTS``, which the command line, the evaluation,
+the report and ``dipp reproduce`` all read (names, titles, what each needs, which draw at random).
 
     make_agent(name, cfg=None, world=None, checkpoint=None, **options) -> Agent
+
+Importing this module imports no agent: each factory imports its classes when called, so the
+command line can list the names at no cost.
 
 ========================  =======================================================================
 name                      what it is
@@ -35,17 +39,13 @@ Options per name (anything else is refused with the list of what is accepted):
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from dipp.agents.base import Agent, AgentConfig
-from dipp.agents.dipp import DippAgent, ModelPotentials, OraclePotentials
-from dipp.agents.fbe import FrontierAgent
-from dipp.agents.node_baselines import FrontierNodesAgent, RandomNodesAgent
-
-AGENT_NAMES = ("dipp-hier", "dipp-fusion", "dipp-regress", "fbe", "oracle-potential", "random-nodes",
-               "frontier-nodes")
-MODEL_AGENTS = ("dipp-hier", "dipp-fusion", "dipp-regress")  # agents on a learned model's fields
+if TYPE_CHECKING:
+    from dipp.agents.base import Agent, AgentConfig
 
 _MODEL_OPTIONS = ("sampler", "steps", "guidance", "seed", "device", "weights", "samples")
 _DIPP_OPTIONS = ("graph_cfg", "graph_dir", "alpha", "unexplored_only", "explored_fraction", "give_up_radius_m",
@@ -56,6 +56,87 @@ _NODE_OPTIONS = ("num_nodes", "node_counts", "seed") + _FBE_OPTIONS
 
 class AgentError(ValueError):
     """An agent that cannot be made: unknown name, missing input, or an option it does not take."""
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent: its name, its title in the tables, the options it takes, how it is made, and
+    what it needs. ``model``: the kind of learned model it runs on ("diffusion" or "regression", the
+    shipped one of that kind by default), None for agents without one."""
+
+    name: str
+    title: str
+    options: tuple[str, ...]
+    factory: Callable[..., Agent]  # (spec, cfg, world, checkpoint, options) -> Agent
+    model: str | None = None
+    reads_checkpoint: bool = False  # takes a checkpoint (a model's agents, and the oracle: its config)
+    needs_world: bool = False  # privileged: the complete scene
+    seeded: bool = False  # draws at random: made with seed=
+
+
+def _model_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
+    from dipp.agents.dipp import DippAgent, ModelPotentials
+
+    if checkpoint is None:
+        raise AgentError(f"{spec.name} needs a model: pass checkpoint= (a checkpoint or run directory)")
+    if isinstance(checkpoint, (str, Path)) and not Path(checkpoint).exists():
+        raise AgentError(f"{spec.name}: checkpoint {checkpoint} does not exist")
+    source = ModelPotentials(checkpoint, **_pick(options, _MODEL_OPTIONS))
+    if spec.model == "regression" and source.kind != "regression":
+        raise AgentError(f"{spec.name} runs the regression twin; {source.checkpoint} holds a {source.kind} model "
+                         "(use dipp-hier for it)")
+    mode = "fusion" if spec.name == "dipp-fusion" else "hier"
+    return DippAgent(source, mode, cfg, name=spec.name, **_pick(options, _DIPP_OPTIONS))
+
+
+def _oracle_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
+    from dipp.agents.dipp import DippAgent, OraclePotentials
+
+    if world is None:
+        raise AgentError(f"{spec.name} needs the World of the episodes' scene: pass world=")
+    model_cfg = options.get("model_cfg")
+    if model_cfg is None and checkpoint is not None:
+        from dipp.model.inference import checkpoint_model_config
+
+        model_cfg = checkpoint_model_config(checkpoint)
+    source = OraclePotentials(world, model_cfg, options.get("potentials_cfg"))
+    return DippAgent(source, options.get("mode", "hier"), cfg, name=spec.name, **_pick(options, _DIPP_OPTIONS))
+
+
+def _fbe_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
+    from dipp.agents.fbe import FrontierAgent
+
+    return FrontierAgent(cfg, **options)
+
+
+def _node_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
+    from dipp.agents.node_baselines import FrontierNodesAgent, RandomNodesAgent
+
+    return (RandomNodesAgent if spec.name == "random-nodes" else FrontierNodesAgent)(cfg, **options)
+
+
+_DIPP = _MODEL_OPTIONS + _DIPP_OPTIONS
+AGENTS: dict[str, AgentSpec] = {s.name: s for s in (
+    AgentSpec("dipp-hier", "DIPP (hierarchical)", _DIPP, _model_agent, "diffusion", True, seeded=True),
+    AgentSpec("dipp-fusion", "DIPP (fusion)", _DIPP, _model_agent, "diffusion", True, seeded=True),
+    AgentSpec("dipp-regress", "Regression twin (hierarchical)", _DIPP, _model_agent, "regression", True, seeded=True),
+    AgentSpec("fbe", "FBE", _FBE_OPTIONS, _fbe_agent),
+    AgentSpec("oracle-potential", "Oracle potential", ("mode", "model_cfg", "potentials_cfg") + _DIPP_OPTIONS,
+              _oracle_agent, reads_checkpoint=True, needs_world=True),
+    AgentSpec("random-nodes", "Random nodes", _NODE_OPTIONS, _node_agent, seeded=True),
+    AgentSpec("frontier-nodes", "Frontier nodes", _NODE_OPTIONS + ("frontier_merge_m",), _node_agent, seeded=True),
+)}
+AGENT_NAMES = tuple(AGENTS)
+MODEL_AGENTS = tuple(n for n, s in AGENTS.items() if s.model is not None)  # agents on a learned model's fields
+CHECKPOINT_AGENTS = tuple(n for n, s in AGENTS.items() if s.reads_checkpoint)
+SEEDED_AGENTS = tuple(n for n, s in AGENTS.items() if s.seeded)
+
+
+def agent_spec(name: str) -> AgentSpec:
+    """The spec of agent ``name``; AgentError naming the known ones otherwise."""
+    if name not in AGENTS:
+        raise AgentError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")
+    return AGENTS[name]
 
 
 def _check_options(name: str, options: dict[str, Any], allowed: tuple[str, ...]) -> None:
@@ -72,36 +153,6 @@ def make_agent(name: str, cfg: AgentConfig | None = None, world=None, checkpoint
                **options) -> Agent:
     """An agent by name (see the module docstring). ``world`` is needed by ``oracle-potential`` only;
     ``checkpoint`` (a checkpoint or run directory, or a loaded TopoDiff) by the DIPP agents."""
-    if name not in AGENT_NAMES:
-        raise AgentError(f"unknown agent {name!r}; expected one of {', '.join(AGENT_NAMES)}")
-    if name in MODEL_AGENTS:
-        _check_options(name, options, _MODEL_OPTIONS + _DIPP_OPTIONS)
-        if checkpoint is None:
-            raise AgentError(f"{name} needs a model: pass checkpoint= (a checkpoint or run directory)")
-        if isinstance(checkpoint, (str, Path)) and not Path(checkpoint).exists():
-            raise AgentError(f"{name}: checkpoint {checkpoint} does not exist")
-        source = ModelPotentials(checkpoint, **_pick(options, _MODEL_OPTIONS))
-        if name == "dipp-regress" and source.kind != "regression":
-            raise AgentError(f"dipp-regress runs the regression twin; {source.checkpoint} holds a {source.kind} model "
-                             "(use dipp-hier for it)")
-        mode = "fusion" if name == "dipp-fusion" else "hier"
-        return DippAgent(source, mode, cfg, name=name, **_pick(options, _DIPP_OPTIONS))
-    if name == "oracle-potential":
-        _check_options(name, options, ("mode", "model_cfg", "potentials_cfg") + _DIPP_OPTIONS)
-        if world is None:
-            raise AgentError("oracle-potential needs the World of the episodes' scene: pass world=")
-        model_cfg = options.get("model_cfg")
-        if model_cfg is None and checkpoint is not None:
-            from dipp.model.inference import checkpoint_model_config
-
-            model_cfg = checkpoint_model_config(checkpoint)
-        source = OraclePotentials(world, model_cfg, options.get("potentials_cfg"))
-        return DippAgent(source, options.get("mode", "hier"), cfg, name=name, **_pick(options, _DIPP_OPTIONS))
-    if name == "fbe":
-        _check_options(name, options, _FBE_OPTIONS)
-        return FrontierAgent(cfg, **options)
-    if name == "random-nodes":
-        _check_options(name, options, _NODE_OPTIONS)
-        return RandomNodesAgent(cfg, **options)
-    _check_options(name, options, _NODE_OPTIONS + ("frontier_merge_m",))
-    return FrontierNodesAgent(cfg, **options)
+    spec = agent_spec(name)
+    _check_options(name, options, spec.options)
+    return spec.factory(spec, cfg, world, checkpoint, options)

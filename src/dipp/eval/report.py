@@ -16,6 +16,7 @@ from datetime import date
 from pathlib import Path
 from typing import Any
 
+from dipp.agents.registry import AGENTS
 from dipp.categories import GOAL_CATEGORIES
 from dipp.config import PlannerConfig
 
@@ -47,15 +48,7 @@ TARGET_HIER_VS_FBE_SPL = 19.0
 TARGET_HIER_VS_FUSION_SR = 6.0
 TARGET_NODE_RECALL = 0.61
 
-METHOD_NAMES: dict[str, str] = {
-    "dipp-hier": "DIPP (hierarchical)",
-    "dipp-fusion": "DIPP (fusion)",
-    "dipp-regress": "Regression twin (hierarchical)",
-    "fbe": "FBE",
-    "oracle-potential": "Oracle potential",
-    "random-nodes": "Random nodes",
-    "frontier-nodes": "Frontier nodes",
-}
+METHOD_NAMES: dict[str, str] = {name: spec.title for name, spec in AGENTS.items()}
 CURRICULUM_NAMES = {"stage1+2": "Stage 1 + Stage 2", "stage2-only": "Only Stage 2"}
 MAIN_ALPHA = 0.5
 _EPS = 1e-9

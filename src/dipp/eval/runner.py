@@ -320,10 +320,9 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
 def _check_arguments(agent: str, workers: int, limit: int | None, max_steps: int | None,
                      options: dict[str, Any] | None, seed: int) -> tuple[int, dict[str, Any]]:
     """The arguments that need no file: the step limit (the task's by default) and a copy of the options."""
-    from dipp.agents.registry import AGENT_NAMES, AgentError
+    from dipp.agents.registry import agent_spec
 
-    if agent not in AGENT_NAMES:
-        raise AgentError(f"unknown agent {agent!r}; expected one of {', '.join(AGENT_NAMES)}")
+    agent_spec(agent)  # a known name
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if limit is not None and limit < 1:
@@ -390,9 +389,10 @@ def _checked_checkpoint(agent: str, checkpoint, options: dict[str, Any], window:
     from dipp.agents.registry import AgentError
 
     if checkpoint is None and agent in CHECKPOINT_AGENTS:
+        from dipp.agents.registry import AGENTS
         from dipp.model.checkpoint import SHIPPED_CHECKPOINT, SHIPPED_REGRESSION
 
-        shipped = SHIPPED_REGRESSION if agent == "dipp-regress" else SHIPPED_CHECKPOINT
+        shipped = SHIPPED_REGRESSION if AGENTS[agent].model == "regression" else SHIPPED_CHECKPOINT
         if (shipped / "config.json").is_file():
             checkpoint = shipped
     if checkpoint is None:

@@ -24,16 +24,14 @@ from typing import Any
 
 import numpy as np
 
-from dipp.agents.registry import MODEL_AGENTS
+from dipp.agents.registry import CHECKPOINT_AGENTS, MODEL_AGENTS, SEEDED_AGENTS  # noqa: F401 (the runner's)
 from dipp.config import PerceptionConfig, from_dict
 from dipp.eval.metrics import dts, node_recall, spl
 from dipp.seeding import derive_seed
 
-DIPP_AGENTS = MODEL_AGENTS
+DIPP_AGENTS = MODEL_AGENTS  # agents that load a model's weights
 DIAGNOSTIC_KEYS = ("blocked_forwards", "longest_blocked_run", "replan_causes", "targets_given_up", "oscillations",
                    "longest_no_progress", "estimate_sources")
-SEEDED_AGENTS = (*MODEL_AGENTS, "random-nodes", "frontier-nodes")  # agents that take seed=
-CHECKPOINT_AGENTS = (*MODEL_AGENTS, "oracle-potential")
 
 
 # ------------------------------------------------------------------------------- ground truth

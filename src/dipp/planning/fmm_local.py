@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from dipp.actions import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT  # noqa: F401 (the planner's actions)
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import PlannerConfig, TaskConfig
 from dipp.geometry.geodesic import geodesic_distance
@@ -55,7 +56,6 @@ from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
 from dipp.mapping.window import WINDOW_CELLS  # maps up to the model's 24 m are planned on whole
 
-STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
 WHOLE_MARGIN_M = 3.0  # on a larger map, "whole" is the mapped box grown by this much
 
 

@@ -17,6 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from dipp.actions import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT  # noqa: F401 (the env's actions)
 from dipp.categories import GOAL_CATEGORIES, goal_index
 from dipp.config import PerceptionConfig, SimConfig
 from dipp.seeding import stable_hash
@@ -25,8 +26,6 @@ from dipp.sim.perception import Detector
 from dipp.sim.sensor import Sensor
 from dipp.sim.world import World
 
-STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT = 0, 1, 2, 3
-ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT")
 _SUBSTEPS = 5  # a forward move is checked in 5 cm pieces so it cannot jump through thin obstacles
 
 
