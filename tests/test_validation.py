@@ -367,7 +367,7 @@ def test_two_concurrent_evals_into_one_folder_exactly_one_runs(tmp_path):
     path = _flat_episodes(tmp_path, [(4.0, 2.0), (2.0, 3.7)])
     out = tmp_path / "out"
     argv = ["eval", "--agent", "fbe", "--episodes", str(path), "--out", str(out), "--max-steps", "30"]
-    _one_runs(argv, out, ("dipp.eval.runner", "run_episode"), "dipp eval", tmp_path / "go")
+    _one_runs(argv, out, ("dipp.eval.workers", "run_episode"), "dipp eval", tmp_path / "go")
     lines = (out / "episodes.jsonl").read_text().splitlines()
     assert sorted(json.loads(line)["id"] for line in lines) == ["e0", "e1"]  # each once: one writer ran
 

@@ -294,3 +294,16 @@ def test_video_k_records_the_k_worst_episodes_as_evaluated(fbe_run, episodes_fil
     stamp = (folder / clips[0]).stat().st_mtime_ns
     evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS, videos=2)
     assert (folder / clips[0]).stat().st_mtime_ns == stamp  # a rerun keeps what is there
+
+
+def test_the_folder_records_every_agent_setting_and_a_changed_one_is_refused(fbe_run, episodes_file, tmp_path):
+    from dipp.config import EvalConfig, from_dict
+
+    cfg = json.loads((fbe_run / "config.json").read_text())
+    assert from_dict(EvalConfig, cfg["configs"]) == EvalConfig()  # whole: the episode file's map is the default one
+    out = tmp_path / "changed"
+    shutil.copytree(fbe_run, out)
+    cfg["configs"]["agent"]["planner"]["replan_every_steps"] += 1  # as if the default had changed since
+    (out / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ValueError, match=r"configs\.agent\.planner\.replan_every_steps"):
+        evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS)

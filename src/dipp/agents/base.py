@@ -38,14 +38,13 @@ import math
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any, Protocol
 
 import numpy as np
 
 from dipp.categories import GOAL_CATEGORIES, category_index
-from dipp.config import MapperConfig, PlannerConfig, SensorConfig, SimConfig
+from dipp.config import AgentConfig, SensorConfig  # noqa: F401 (AgentConfig: the agents' config, here for them)
 from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import dilate
 from dipp.mapping.mapper import SemanticMap, SemanticMapper
@@ -75,16 +74,6 @@ class Agent(Protocol):
     def diagnostics(self) -> dict[str, Any]:
         """What the evaluation records beside the metrics (e.g. the graph's nodes for Node Recall)."""
         ...
-
-
-@dataclass
-class AgentConfig:
-    sim: SimConfig = field(default_factory=SimConfig)
-    mapper: MapperConfig = field(default_factory=MapperConfig)
-    planner: PlannerConfig = field(default_factory=PlannerConfig)
-    collision_move_m: float = 0.05  # a forward move that advanced less than this collided (SemExp)
-    # STOP when at least this many goal pixels in view are within the stop distance (0 disables)
-    visible_stop_pixels: int = 20
 
 
 class StageTimes:

@@ -69,4 +69,11 @@ from dipp.config.sim import (  # noqa: E402, F401
     SimConfig,
     TaskConfig,
 )
-from dipp.config.stack import GraphConfig, MapperConfig, PlannerConfig, PotentialsConfig  # noqa: E402, F401
+from dipp.config.stack import (  # noqa: E402, F401
+    AgentConfig,
+    EvalConfig,
+    GraphConfig,
+    MapperConfig,
+    PlannerConfig,
+    PotentialsConfig,
+)

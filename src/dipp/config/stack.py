@@ -1,8 +1,11 @@
-"""Configs of the agent stack: the mapper, the ground-truth potentials, the graph and the planners."""
+"""Configs of the agent stack: the mapper, the ground-truth potentials, the graph, the planners, the
+agents and an evaluation's whole setting."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+from dipp.config.sim import SimConfig
 
 
 # ----------------------------------------------------------------------------------------- mapping
@@ -214,3 +217,28 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.fmm_window_margin_m is not None and self.fmm_window_margin_m < 0:
             raise ValueError(f"PlannerConfig.fmm_window_margin_m must be >= 0 or None, got {self.fmm_window_margin_m}")
+
+
+# ------------------------------------------------------------------------------------- agents
+@dataclass(frozen=True)
+class AgentConfig:
+    """What every map agent runs with: the simulator it sees (sensor, task, grid), the mapper and
+    the planners."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    mapper: MapperConfig = field(default_factory=MapperConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    collision_move_m: float = 0.05  # a forward move that advanced less than this collided (SemExp)
+    # STOP when at least this many goal pixels in view are within the stop distance (0 disables)
+    visible_stop_pixels: int = 20
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Every setting an evaluation's agents run with, built once by ``dipp eval`` (the agent map
+    from the episode file), passed to every worker and written whole into the result folder's
+    config.json; a rerun into the folder with any field different is refused, naming the field."""
+
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    graph: GraphConfig = field(default_factory=GraphConfig)  # the DIPP agents' graph
+    potentials: PotentialsConfig = field(default_factory=PotentialsConfig)  # the oracle's and Node Recall's

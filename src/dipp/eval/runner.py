@@ -38,12 +38,22 @@ import json
 import math
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from dipp.config import GridConfig, TaskConfig
+from dipp.config import (
+    AgentConfig,
+    EvalConfig,
+    GraphConfig,
+    GridConfig,
+    PotentialsConfig,
+    SimConfig,
+    TaskConfig,
+    to_dict,
+)
 from dipp.eval.metrics import bootstrap_ci
 from dipp.eval.workers import (
     CHECKPOINT_AGENTS,
@@ -52,6 +62,7 @@ from dipp.eval.workers import (
     Job,
     Worker,
     agent_config,
+    agent_kwargs,
     episode_results,
     grouped,
     jsonable,
@@ -202,6 +213,16 @@ def invalid_episodes_error(source: str, problems: list) -> InputError:
                       f"cannot run: {ids}; fix the file or pass --skip-invalid to leave them out")
 
 
+def _flat(value: Any, prefix: str) -> dict[str, Any]:
+    """A nested dict as {"a.b.c": leaf} (absent: {prefix: None})."""
+    if not isinstance(value, dict):
+        return {prefix: value}
+    out: dict[str, Any] = {}
+    for k, v in value.items():
+        out.update(_flat(v, f"{prefix}.{k}"))
+    return out
+
+
 def _check_out_dir(out: Path, config: dict[str, Any]) -> None:
     """An empty or new folder, or one holding this same evaluation (then it resumes)."""
     if out.exists() and not out.is_dir():
@@ -221,6 +242,12 @@ def _check_out_dir(out: Path, config: dict[str, Any]) -> None:
         raise ValueError(f"{out}: holds an evaluation of another episode file ({old.get('episodes')}, sha256 "
                          f"{str(old.get('episodes_sha256'))[:12]}) than {config['episodes']} "
                          f"(sha256 {config['episodes_sha256'][:12]}); use another --out")
+    a, b = _flat(old.get("configs"), "configs"), _flat(config["configs"], "configs")
+    diff = [f"{k}: {a.get(k, '<absent>')!r} there vs {b.get(k, '<absent>')!r} now"
+            for k in sorted(set(a) | set(b)) if a.get(k, "<absent>") != b.get(k, "<absent>")]
+    if diff:
+        raise ValueError(f"{out}: holds an evaluation run with other agent settings ({'; '.join(diff[:4])}"
+                         f"{f'; {len(diff) - 4} more' if len(diff) > 4 else ''}); use another --out")
     a, b = old.get("settings") or {}, config["settings"]
     diff = [f"{k}: {a.get(k, '<absent>')!r} there vs {b.get(k, '<absent>')!r} now"
             for k in sorted(set(a) | set(b)) if a.get(k, "<absent>") != b.get(k, "<absent>")]
@@ -292,19 +319,16 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     plan = _plan_episodes(episodes_path, per_category, limit, skip_invalid)
     settings: dict[str, Any] = {"agent": agent, "checkpoint": None}
     ckpt_dir = _checked_checkpoint(agent, checkpoint, options, plan.window, episodes_path, settings)
-    agent_options = _agent_options(agent, options, plan.selected, seed, settings)
+    agent_options = _options_for_agent(agent, options, plan.selected, seed, settings)
     perception, odometry = _benchmark_settings(episodes_path, benchmark_noise, settings)
-    size = None if plan.window is None or plan.window["size_cells"] == GridConfig().map_size_cells \
-        else plan.window["size_cells"]
-    if size is not None:
-        settings["map_size_cells"] = size
-    job = Job(agent, None if ckpt_dir is None else str(ckpt_dir), agent_options, int(seed), max_steps, size,
-               perception, bool(odometry))
+    eval_config = _eval_config(plan.window, options, agent_options, settings)
+    job = Job(agent, None if ckpt_dir is None else str(ckpt_dir), agent_options, int(seed), max_steps, eval_config,
+              perception, bool(odometry))
     parent = Worker(job)
     settings = _effective_settings(job, parent, plan.selected[0], options, settings)
-    config = {"format": FORMAT, "agent": agent, "settings": settings, "episodes": str(episodes_path),
-              "episodes_sha256": file_sha256(episodes_path), "num_episodes": len(plan.all),
-              "dipp_version": __version__}
+    config = {"format": FORMAT, "agent": agent, "settings": settings, "configs": jsonable(to_dict(eval_config)),
+              "episodes": str(episodes_path), "episodes_sha256": file_sha256(episodes_path),
+              "num_episodes": len(plan.all), "dipp_version": __version__}
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: exists and is not a folder")
     with folder_lock(out, "dipp eval"):  # one writer per result folder, held for the run
@@ -414,7 +438,7 @@ def _checked_checkpoint(agent: str, checkpoint, options: dict[str, Any], window:
     return ckpt_dir
 
 
-def _agent_options(agent: str, options: dict[str, Any], selected: list, seed: int,
+def _options_for_agent(agent: str, options: dict[str, Any], selected: list, seed: int,
                    settings: dict[str, Any]) -> dict[str, Any]:
     """What make_agent gets: the options with node counts resolved (recorded in ``options`` and
     ``settings``) and the seed for agents that draw."""
@@ -436,6 +460,21 @@ def _agent_options(agent: str, options: dict[str, Any], selected: list, seed: in
     if agent in SEEDED_AGENTS:
         agent_options["seed"] = seed
     return agent_options
+
+
+def _eval_config(window: dict | None, options: dict[str, Any], agent_options: dict[str, Any],
+                 settings: dict[str, Any]) -> EvalConfig:
+    """The run's EvalConfig: the defaults, with the episode file's agent map and the graph and
+    potentials configs given as options (taken out of them: the config records them)."""
+    graph = agent_options.pop("graph_cfg", None) or GraphConfig()
+    potentials = agent_options.pop("potentials_cfg", None) or PotentialsConfig()
+    options.pop("graph_cfg", None)
+    options.pop("potentials_cfg", None)
+    sim = SimConfig()
+    if window is not None and window["size_cells"] != sim.grid.map_size_cells:
+        sim = replace(sim, grid=replace(sim.grid, map_size_cells=int(window["size_cells"])))
+        settings["map_size_cells"] = sim.grid.map_size_cells
+    return EvalConfig(agent=AgentConfig(sim=sim), graph=graph, potentials=potentials)
 
 
 def _benchmark_settings(episodes_path: Path, benchmark_noise: bool, settings: dict[str, Any]) -> tuple:
@@ -462,7 +501,7 @@ def _effective_settings(job: Job, parent: Worker, first_episode, options: dict[s
 
     probe_world = parent.world(first_episode.scene_path) if job.agent == "oracle-potential" else None
     probe = make_agent(job.agent, cfg=agent_config(job), world=probe_world, checkpoint=parent.checkpoint(),
-                       **job.options)
+                       **agent_kwargs(job))
     settings.update(options)
     settings.update(_agent_settings(probe))
     settings.update({"seed": job.seed, "max_steps": job.max_steps})

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from dipp.agents.registry import CHECKPOINT_AGENTS, MODEL_AGENTS, SEEDED_AGENTS  # noqa: F401 (the runner's)
-from dipp.config import PerceptionConfig, from_dict
+from dipp.config import EvalConfig, PerceptionConfig, from_dict
 from dipp.eval.metrics import dts, node_recall, spl
 from dipp.seeding import derive_seed
 
@@ -81,7 +81,7 @@ class Job:
     options: dict[str, Any]  # passed to make_agent (node_counts resolved)
     seed: int
     max_steps: int
-    map_size_cells: int | None = None  # the episode file's agent map (None: GridConfig's)
+    config: EvalConfig = EvalConfig()  # every setting the agents run with (the episode file's agent map)
     perception: dict | None = None  # PerceptionConfig fields of the detector model, None: ground truth
     odometry_noise: bool = False
 
@@ -160,14 +160,18 @@ def describe_error(e: BaseException) -> str:
 
 
 def agent_config(job: Job):
-    """The agents' config for a job: defaults, with the episode file's agent map size."""
-    if job.map_size_cells is None:
-        return None
-    from dipp.agents.base import AgentConfig
-    from dipp.config import SimConfig
+    """The agents' config for a job (its EvalConfig's)."""
+    return job.config.agent
 
-    sim = SimConfig()
-    return AgentConfig(sim=replace(sim, grid=replace(sim.grid, map_size_cells=job.map_size_cells)))
+
+def agent_kwargs(job: Job) -> dict[str, Any]:
+    """What make_agent gets besides the config: the job's options, and its graph and potentials
+    configs for the agents that take them."""
+    from dipp.agents.registry import AGENTS
+
+    takes = AGENTS[job.agent].options
+    extra = {"graph_cfg": job.config.graph, "potentials_cfg": job.config.potentials}
+    return {**{k: v for k, v in extra.items() if k in takes}, **job.options}
 
 
 def episode_agent(job: Job, ep, worker: Worker):
@@ -177,7 +181,8 @@ def episode_agent(job: Job, ep, worker: Worker):
 
     world = worker.world(ep.scene_path)
     seed_episode(job.seed, ep.episode_id)
-    return make_agent(job.agent, cfg=agent_config(job), world=world, checkpoint=worker.checkpoint(), **job.options)
+    return make_agent(job.agent, cfg=agent_config(job), world=world, checkpoint=worker.checkpoint(),
+                      **agent_kwargs(job))
 
 
 def episode_env(job: Job, world):
@@ -222,7 +227,7 @@ def run_episode(job: Job, ep, worker: Worker) -> dict[str, Any]:
     final = env.distance_to_success() if started else float(ep.geodesic_distance)
     recall = None
     if error is None and diag.get("nodes") is not None and world is not None:
-        gt = scene_nodes(world, job.options.get("potentials_cfg"))
+        gt = scene_nodes(world, job.config.potentials)
         r = node_recall(gt, np.asarray(diag["nodes"], dtype=float).reshape(-1, 2))
         recall = r if math.isfinite(r) else None
     return jsonable({
