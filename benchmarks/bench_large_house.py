@@ -26,9 +26,9 @@ from dipp.agents.registry import make_agent
 from dipp.bench import one_core
 from dipp.config import GridConfig, SimConfig
 from dipp.mapping.mapper import SemanticMapper
-from dipp.sim.benchmark import shipped
 from dipp.sim.env import MOVE_FORWARD, TURN_LEFT, ObjectNavEnv
 from dipp.sim.episodes import episode_map_window, load_episodes
+from dipp.sim.valsets import shipped
 from dipp.sim.world import load_world
 
 

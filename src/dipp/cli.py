@@ -28,11 +28,11 @@ model_app = typer.Typer(no_args_is_help=True, help="Inspect trained potential mo
 app.add_typer(model_app, name="model")
 
 
-def main() -> None:
+def main(argv: list[str] | None = None, prog: str = "dipp") -> None:
     """Entry point: run the app, turning user-input errors into one clear line
     (``error: FILE: FIELD: what is wrong`` for a bad input file, see dipp.validation)."""
     try:
-        app(args=bare_ray(sys.argv[1:]))
+        app(args=bare_ray(sys.argv[1:] if argv is None else list(argv)), prog_name=prog)
     except (ValueError, OSError, KeyError) as e:
         if os.environ.get("DIPP_DEBUG"):
             raise
@@ -139,7 +139,7 @@ def scenes_tour(
 ) -> None:
     """The simulator alone: a generated house, a scripted (privileged) exploration episode, a
     top-down picture and a first-person video."""
-    from dipp.sim.demo import run_demo
+    from dipp.viz.tour import run_demo
 
     for line in run_demo(out, seed=seed, max_steps=steps):
         typer.echo(line)
@@ -186,7 +186,7 @@ def episodes_benchmark(
     import dataclasses
 
     from dipp.config import BenchmarkConfig
-    from dipp.sim.benchmark import make_benchmark
+    from dipp.sim.valsets import make_benchmark
 
     changes = {k: v for k, v in (("houses", houses), ("per_category", per_category), ("seed", seed)) if v is not None}
     cfg = BenchmarkConfig.version(version)
@@ -260,16 +260,22 @@ def train(
     set_: Annotated[list[str] | None, typer.Option("--set", help="SECTION.FIELD=VALUE: change one field of the "
                                                                  "preset's model / diffusion / train config")] = None,
 ) -> None:
-    """Train Topo-Diff with the two-stage curriculum (runs under `accelerate launch -m dipp.train` too)."""
-    from dipp.train import train_command
+    """Train Topo-Diff with the two-stage curriculum (`python -m dipp.train` is this command, for `torchrun` and
+    `accelerate launch`)."""
+    from dipp.train import TrainingDiverged, train_command
 
     if stage not in ("1", "2", "both"):
         raise ValueError(f"--stage must be 1, 2 or both, not {stage!r}")
-    result = train_command(data, str(out), preset=preset, stage=stage, resume=resume, init=init,
-                           epochs_scale=epochs_scale, val=val, max_steps=max_steps, mixed_precision=mixed_precision,
-                           batch_size=batch_size, seed=seed, settings=set_ or (), max_minutes=max_minutes)
-    state = "finished" if result.completed else "stopped early (resume with --resume)"
-    typer.echo(f"{state}: stage {result.stage}, step {result.step}, last checkpoint {result.checkpoint}")
+    try:
+        result = train_command(data, str(out), preset=preset, stage=stage, resume=resume, init=init,
+                               epochs_scale=epochs_scale, val=val, max_steps=max_steps,
+                               mixed_precision=mixed_precision, batch_size=batch_size, seed=seed, settings=set_ or (),
+                               max_minutes=max_minutes)
+    except TrainingDiverged as e:  # one clear line, as for bad input
+        raise ValueError(str(e)) from e
+    if os.environ.get("RANK", "0") == "0":  # one line, not one per process
+        state = "finished" if result.completed else "stopped early (resume with --resume)"
+        typer.echo(f"{state}: stage {result.stage}, step {result.step}, last checkpoint {result.checkpoint}")
 
 
 @model_app.command("quality")

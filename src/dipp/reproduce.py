@@ -25,7 +25,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from dipp.sim.benchmark import shipped
+from dipp.sim.valsets import shipped
 
 DEFAULT_BENCHMARK = shipped("v2")
 

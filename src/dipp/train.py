@@ -16,11 +16,8 @@ what the uninterrupted one would have done.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import logging
-import os
 import random
 import shutil
 import sys
@@ -53,7 +50,7 @@ from dipp.model.checkpoint import (
 from dipp.model.ema import EMA
 from dipp.model.inference import predict_fields
 from dipp.model.losses import LossOutput, model_loss
-from dipp.model.presets import PRESETS, apply_overrides, build_model, preset_configs, scale_epochs
+from dipp.model.presets import apply_overrides, build_model, preset_configs, scale_epochs
 from dipp.model.regressor import PotentialRegressor
 from dipp.model.sampling import make_scheduler
 from dipp.model.topodiff import TopoDiff, resize_field, resize_map
@@ -604,38 +601,14 @@ def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both",
                  max_minutes=max_minutes)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m dipp.train`` / ``accelerate launch -m dipp.train`` with train_command's options."""
-    p = argparse.ArgumentParser(prog="dipp-train", description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", required=True, help="dataset directory, or synthetic:N")
-    p.add_argument("--out", required=True, help="run directory")
-    p.add_argument("--preset", default="cpu", choices=list(PRESETS))
-    p.add_argument("--stage", default="both", choices=["1", "2", "both"])
-    p.add_argument("--resume", action="store_true")
-    p.add_argument("--init", default="auto", help="Stage-2 start: auto | none | PATH")
-    p.add_argument("--epochs-scale", type=float, default=1.0)
-    p.add_argument("--val", default=None, help="validation pairs (directory or synthetic:N)")
-    p.add_argument("--mixed-precision", default=None, choices=["no", "bf16", "fp16"])
-    p.add_argument("--batch-size", type=int, default=None)
-    p.add_argument("--max-steps", type=int, default=None)
-    p.add_argument("--max-minutes", type=float, default=None, help="stop (with a checkpoint) after this long")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="change one field of the preset's model / diffusion / train config (repeatable)")
-    a = p.parse_args(argv)
+def main(argv: Sequence[str] | None = None) -> None:
+    """``python -m dipp.train`` / ``accelerate launch -m dipp.train`` / ``torchrun -m dipp.train``:
+    the ``dipp train`` command itself, so the two take the same options (one parser)."""
+    from dipp.cli import main as cli_main
+
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        r = train_command(a.data, a.out, a.preset, a.stage, a.resume, a.init, a.epochs_scale, a.val,
-                          a.mixed_precision, a.batch_size, a.max_steps, a.seed, settings=a.set,
-                          max_minutes=a.max_minutes)
-    except (TrainingDiverged, CheckpointError, FileExistsError, FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    if os.environ.get("RANK", "0") == "0":  # one summary line, not one per process
-        print(json.dumps({"run_dir": str(r.run_dir), "checkpoint": str(r.checkpoint), "stage": r.stage,
-                          "step": r.step, "completed": r.completed}))
-    return 0
+    cli_main(["train", *(sys.argv[1:] if argv is None else argv)], prog="python -m dipp.train")
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -252,7 +252,7 @@ def test_per_category_takes_a_balanced_subset(flat, tmp_path):
 
 
 def test_val_v2_runs_with_its_detector_and_its_map_unless_told_not_to(tmp_path):
-    from dipp.sim.benchmark import shipped
+    from dipp.sim.valsets import shipped
 
     demo = shipped("v2") / "demo.json.gz"
     on = evaluate("fbe", demo, tmp_path / "on", limit=1, progress=False, max_steps=4)

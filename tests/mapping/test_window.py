@@ -13,10 +13,10 @@ from dipp.config import GridConfig, SimConfig
 from dipp.geometry.grid import GridSpec
 from dipp.mapping.mapper import SemanticMapper
 from dipp.mapping.window import MapWindow, check_map_size
-from dipp.sim.benchmark import SHIPPED
 from dipp.sim.env import MOVE_FORWARD, TURN_LEFT, ObjectNavEnv
 from dipp.sim.episodes import generate_episodes, load_episodes
 from dipp.sim.procgen import generate_house, house_seed
+from dipp.sim.valsets import SHIPPED
 from dipp.sim.world import load_world, world_from_scene
 
 BIG = 1200  # the val-v2 agent map: 60 m

@@ -247,8 +247,8 @@ def test_sets_from_different_seeds_share_no_house():
 
 
 def test_the_v1_preset_is_val_v1s_distribution_and_records_as_before():
-    from dipp.sim.benchmark import SHIPPED
     from dipp.sim.procgen import recorded_config
+    from dipp.sim.valsets import SHIPPED
 
     assert "size_scale" not in recorded_config(ProcgenConfig.v1())
     assert recorded_config(ProcgenConfig())["wings_p"] == ProcgenConfig().wings_p

@@ -12,7 +12,7 @@ The driver is privileged: it steers with the ground-truth navigable grid and geo
   comes back to frontiers; when no frontier is left it walks between random places.
 - ``"random_goals"``: shortest paths between random navigable places, one after another.
 
-Both use ``dipp.sim.demo.greedy_action`` (the env's discrete actions descending a distance field).
+Both use ``dipp.sim.scripted.greedy_action`` (the env's discrete actions descending a distance field).
 Starts are drawn, as ``dipp.sim.episodes`` draws episode starts, where the whole reachable house
 fits in the agent's map centred on the start (when such a start exists); the driver never leaves
 that map. In a house that fits from no start (one wider than the 24 m map), the agent's map is
@@ -36,9 +36,9 @@ from dipp.geometry.geodesic import geodesic_distance
 from dipp.geometry.grid import GridSpec, largest_component, transfer
 from dipp.mapping import SemanticMap, SemanticMapper, frontier_clusters, frontier_mask
 from dipp.mapping.window import STEP_CELLS, MapWindow
-from dipp.sim.demo import greedy_action
 from dipp.sim.env import ObjectNavEnv
 from dipp.sim.episodes import Episode
+from dipp.sim.scripted import greedy_action
 from dipp.sim.world import World
 
 FRONTIER, RANDOM_GOALS = "frontier", "random_goals"

@@ -52,9 +52,9 @@ def run_demo(out: str | Path = "out/demo", checkpoint: str | Path | None = None,
     from dipp.eval.runner import evaluate, load_records
     from dipp.eval.workers import seed_episode
     from dipp.model.checkpoint import SHIPPED_CHECKPOINT
-    from dipp.sim.benchmark import SHIPPED
     from dipp.sim.env import ObjectNavEnv
     from dipp.sim.episodes import load_episodes
+    from dipp.sim.valsets import SHIPPED
     from dipp.sim.world import load_world
     from dipp.viz.episode_plot import mp4_available, record_episode
 

@@ -379,8 +379,8 @@ class _Plan:
 
 def _plan_episodes(episodes_path: Path, per_category: int | None, limit: int | None, skip_invalid: bool) -> _Plan:
     """Read the episode file and choose the episodes; bad ones are refused (or left out, listed)."""
-    from dipp.sim.benchmark import first_per_category
     from dipp.sim.episodes import check_episodes, read_episode_file
+    from dipp.sim.valsets import first_per_category
 
     all_eps, window = read_episode_file(episodes_path)
     seen: dict[str, int] = {}

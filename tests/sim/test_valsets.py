@@ -12,11 +12,11 @@ import pytest
 
 from dipp.categories import GOAL_CATEGORIES
 from dipp.config import BenchmarkConfig, PerceptionConfig, ProcgenConfig, to_dict
-from dipp.sim.benchmark import SHIPPED, goal_in_view, make_benchmark, shipped, verify_benchmark
 from dipp.sim.episodes import episode_benchmark, episode_map_window, load_episodes
 from dipp.sim.procgen import generate_scenes, house_seed
 from dipp.sim.sensor import Sensor
 from dipp.sim.stats import scene_stats
+from dipp.sim.valsets import SHIPPED, goal_in_view, make_benchmark, shipped, verify_benchmark
 from dipp.sim.world import load_world
 
 SMALL = dataclasses.replace(BenchmarkConfig(), name="small", houses=4, per_category=3, seed=7)
