@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 # ------------------------------------------------------------------------------ model and training
 # (imported here so the model's defaults follow the one category list)
 from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS  # noqa: E402
-from dipp.config.sim import SimConfig
+from dipp.config.sim import GridConfig, SimConfig
 from dipp.config.stack import MapperConfig, PotentialsConfig
 
 
@@ -19,7 +19,7 @@ class ModelConfig:
     preset; ``cpu()`` is the recipe for 2-core machines (docs/model-recipe.md)."""
 
     input_size: int = 128  # model grid side in cells; maps and targets are resized to it (not in the paper)
-    map_extent_m: float = 24.0  # metres the grid spans: 480 cells x 5 cm (GridConfig); sets metres per cell
+    map_extent_m: float = GridConfig().map_size_m  # metres the grid spans (GridConfig's map); sets metres per cell
     map_channels: int = NUM_MAP_CHANNELS  # ResNet-18 input = the semantic map m_t's channels (Sec. IV-C-1)
     field_channels: int = 2  # x_t = [U_topo,t, U_nav,t] (Sec. IV-C-1)
     num_goals: int = NUM_GOALS  # 6 Gibson ObjectNav goals (Sec. V-A); index num_goals is the null token
@@ -105,7 +105,7 @@ class RegressorConfig:
     trained with MSE. It is the reference the diffusion model must beat and a baseline of its own."""
 
     input_size: int = 48  # model grid side in cells, as ModelConfig.input_size
-    map_extent_m: float = 24.0  # metres the grid spans, as ModelConfig.map_extent_m
+    map_extent_m: float = GridConfig().map_size_m  # metres the grid spans, as ModelConfig.map_extent_m
     map_channels: int = NUM_MAP_CHANNELS
     field_channels: int = 2  # [U_topo, U_nav]
     num_goals: int = NUM_GOALS  # goal planes; the null goal is all-zero planes

@@ -126,7 +126,7 @@ class ProcgenConfig:
     door_clearance: float = 0.6  # m in front of each door, on both sides, kept free of furniture
     wall_gap: float = 0.03  # m between furniture backs and the wall face
     furniture_density: float = 1.2  # multiplies the probability of every optional piece
-    agent_radius: float = 0.18  # m, radius of the navigable-grid connectivity check (TaskConfig)
+    agent_radius: float = TaskConfig().agent_radius  # m, radius of the navigable-grid connectivity check
     max_layout_attempts: int = 200  # floor plans tried before giving up on a seed
     max_furnish_attempts: int = 16  # furnishing rounds per floor plan (the later half: required pieces only)
     # The size distribution (defaults: matched to Gibson's per-floor areas, see dipp.sim.stats.GIBSON;
