@@ -285,3 +285,20 @@ def test_a_stage2_only_model_is_the_main_one_when_the_hierarchical_runs_use_it(t
     assert "`fus`" in line_of(md, "DIPP (fusion, α 0.5)", "0.748")  # Table I: the hierarchical runs' model
     assert "`old`" not in md.split("## Table I")[1].split("## Table II")[0]
     assert "missing: hier" not in line_of(md, "SPL: every DIPP planner > FBE")
+
+
+def test_the_stalls_table_counts_runs_out_of_steps_and_long_blocked_runs(tmp_path):
+    d = write_run(tmp_path, "fbe", "fbe", 0.5, 0.3, 1.0, n=3)
+    recs = [{"id": "a", "success": True, "called_stop": True, "steps": 80, "longest_blocked_run": 3,
+             "targets_given_up": 1, "oscillations": 0, "settings": {"max_steps": 500}},
+            {"id": "b", "success": False, "called_stop": False, "steps": 500, "longest_blocked_run": 12,
+             "targets_given_up": 4, "oscillations": 1, "settings": {"max_steps": 500}},
+            {"id": "c", "success": False, "called_stop": True, "steps": 120, "longest_blocked_run": 0,
+             "targets_given_up": 0, "oscillations": 0, "settings": {"max_steps": 500}}]
+    (d / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    old = write_run(tmp_path, "old", "fbe", 0.5, 0.3, 1.0, n=1)  # recorded before the diagnostics
+    (old / "episodes.jsonl").write_text(json.dumps({"id": "a", "success": True, "steps": 9}) + "\n")
+    md = build_report([d, old])
+    assert line_of(md, "| `fbe` | fbe | 3 |").split("|")[4:9] == [" 1 ", " 12 ", " 1 ", " 1.67 ", " 1 "]
+    assert "| `old` | fbe | 1 |" not in md.split("## How the agents move")[1]
+    assert "## How the agents move" not in build_report([old])

@@ -607,11 +607,15 @@ def header(runs: Sequence[RunRecord], today: str, c: Classified) -> list[str]:
 def render(runs: Sequence[RunRecord], today: str, sampling: Path | None = None, figure_dir: Path | None = None,
            report_dir: Path | None = None, quality: Sequence[Path] = ()) -> str:
     """The markdown for loaded runs (pure, except the sampling and quality files and the figure)."""
+    from dipp.eval.report_agents import stalls_section
     from dipp.eval.report_model import quality_section, sampling_section
 
     c = classify(runs)
     sections = [header(runs, today, c), table1(c), table2(c), table3(c), table_node_recall(c),
                 table_per_category(c), claims_section(c)]
+    stalls = stalls_section(runs)
+    if stalls:
+        sections.append(stalls)
     if quality:
         sections.append(quality_section(quality))
     if sampling is not None:
