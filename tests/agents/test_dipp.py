@@ -191,3 +191,76 @@ def test_bad_settings_are_refused(untrained_checkpoint):
     ep = Episode("x", "s.json", (0.0, 0.0), 0.0, "chair", 1.0)
     with pytest.raises(ValueError, match="spanning"):
         source.reset(ep, GridSpec.centred((0.0, 0.0), 0.05, 240))  # a 12 m map, the model knows 24 m
+
+
+def _corridor_agent(flat, shortcut: bool, explored_to_x: float = 10.0):
+    """An oracle DIPP agent whose graph holds four nodes in a 10 m x 4 m room cut by a wall at
+    x = 5 m that leaves a door at its north end (y > 3 m); the room is known up to ``explored_to_x``.
+    The Subgoal is the graph path from the node at (2, 1.5) to the one nearest a goal estimate
+    at (8.5, 1.5), round by the door."""
+    from dipp.agents.registry import make_agent
+    from dipp.planning.hierarchical import GoalEstimate, Subgoal
+
+    agent = make_agent("oracle-potential", world=flat, shortcut=shortcut)
+    spec = GridSpec((0.0, 0.0), 0.05, (80, 200))
+    obstacle = np.zeros(spec.shape, dtype=bool)
+    obstacle[:60, 100] = True
+    explored = np.zeros(spec.shape, dtype=bool)
+    explored[:, : int(explored_to_x / 0.05)] = True
+    trav = Traversability.from_masks(obstacle, spec, 0.18, explored)
+    agent.graph.update(np.array([[2.0, 1.5], [4.0, 1.5], [5.0, 3.5], [5.8, 1.5]]), trav)
+    start, end = agent.graph.nearest_node(np.array([2.0, 1.5])), agent.graph.nearest_node(np.array([5.8, 1.5]))
+    path = tuple(agent.graph.shortest_path(start, end))
+    goal = GoalEstimate(np.array([8.5, 1.5]), "potential")
+    sub = Subgoal(agent.graph.position(path[1]), "node", path[1], path, goal, "graph")
+    return agent, sub, trav, path
+
+
+@pytest.mark.parametrize("shortcut", [True, False])
+def test_the_shortcut_skips_to_the_farthest_node_in_sight(flat, shortcut):
+    agent, sub, trav, path = _corridor_agent(flat, shortcut, explored_to_x=6.0)  # the goal estimate unknown
+    assert len(path) == 4, path  # the graph goes round by the door
+    xy, kind = agent._hier_target(sub, trav, np.array([2.0, 1.5]), 0.5)
+    assert kind == "node"
+    # with the shortcut, the door node (in straight sight); the paper's rule: the next node
+    assert np.allclose(xy, agent.graph.position(path[2] if shortcut else path[1]))
+
+
+def test_the_shortcut_drives_to_a_goal_estimate_reachable_over_known_free_space(flat):
+    agent, sub, trav, _ = _corridor_agent(flat, True)
+    xy, kind = agent._hier_target(sub, trav, np.array([2.0, 1.5]), 0.5)
+    assert kind == "goal" and np.allclose(xy, [8.5, 1.5])
+    paper, sub_p, trav_p, _ = _corridor_agent(flat, False)
+    assert paper._hier_target(sub_p, trav_p, np.array([2.0, 1.5]), 0.5)[1] == "node"  # node to node
+
+
+class _FlatField:
+    """A potential source that says nothing: Û_nav and Û_topo constant over the map."""
+
+    name = "flat"
+
+    def reset(self, episode, map_spec):
+        self.spec = GridSpec(map_spec.origin, map_spec.resolution * map_spec.shape[0] / 48, (48, 48))
+
+    def predict(self, smap, goal):
+        from dipp.agents.dipp import Potentials
+
+        u = np.full((48, 48), 0.5, dtype=np.float32)
+        return Potentials(u, u.copy(), self.spec, "model")
+
+    def settings(self):
+        return {"potentials": "flat"}
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_a_flat_nav_field_gives_way_to_the_nearest_frontier(flat, fallback):
+    from dipp.agents.dipp import DippAgent
+
+    agent = DippAgent(_FlatField(), "hier", frontier_fallback=fallback)
+    ep = episode(flat, (2.0, 3.7), -math.pi / 2, "toilet")
+    run(flat, agent, ep, max_steps=60)
+    sources = agent.diagnostics()["estimate_sources"]
+    if fallback:
+        assert sources.get("frontier", 0) > 0 and sources.get("potential", 0) == 0
+    else:
+        assert sources.get("frontier", 0) == 0 and sources.get("potential", 0) > 0

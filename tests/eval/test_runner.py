@@ -307,3 +307,21 @@ def test_the_folder_records_every_agent_setting_and_a_changed_one_is_refused(fbe
     (out / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(ValueError, match=r"configs\.agent\.planner\.replan_every_steps"):
         evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS)
+
+
+def test_cli_oracle_mode_and_the_paper_planner_are_recorded(episodes_file, tmp_path):
+    from typer.testing import CliRunner
+
+    from dipp.cli import app
+
+    out = tmp_path / "oracle"
+    r = CliRunner().invoke(app, ["eval", "--agent", "oracle-potential", "--episodes", str(episodes_file), "--out",
+                                 str(out), "--mode", "fusion", "--paper-planner", "--limit", "1", "--max-steps", "20"])
+    assert r.exit_code == 0, r.output
+    s = _summary(out)["settings"]
+    assert (s["mode"], s["shortcut"], s["frontier_fallback"]) == ("fusion", False, False)
+    rec = load_records(out / "episodes.jsonl")[0]
+    assert rec["settings"]["mode"] == "fusion"
+    r = CliRunner().invoke(app, ["eval", "--agent", "fbe", "--episodes", str(episodes_file), "--out",
+                                 str(tmp_path / "f"), "--mode", "fusion", "--limit", "1"])
+    assert r.exit_code != 0 and "--mode is for oracle-potential" in str(r.exception)
