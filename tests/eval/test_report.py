@@ -302,3 +302,14 @@ def test_the_stalls_table_counts_runs_out_of_steps_and_long_blocked_runs(tmp_pat
     assert line_of(md, "| `fbe` | fbe | 3 |").split("|")[4:9] == [" 1 ", " 12 ", " 1 ", " 1.67 ", " 1 "]
     assert "| `old` | fbe | 1 |" not in md.split("## How the agents move")[1]
     assert "## How the agents move" not in build_report([old])
+
+
+def test_a_run_with_the_papers_planner_is_its_own_row(tmp_path):
+    ours = write_run(tmp_path, "hier", "dipp-hier", 0.95, 0.57, 0.2, nr=0.4, shortcut=True)
+    paper = write_run(tmp_path, "paper", "dipp-hier", 0.93, 0.55, 0.3, nr=0.4)
+    s = json.loads((paper / "summary.json").read_text())
+    s["settings"].update(shortcut=False, frontier_fallback=False)
+    (paper / "summary.json").write_text(json.dumps(s))
+    md = build_report([ours, paper])
+    assert "`paper`" in line_of(md, "DIPP (hierarchical) (the paper's planner)")
+    assert "the paper's planner" not in line_of(md, "| DIPP (hierarchical) |", "`hier`")

@@ -110,6 +110,11 @@ class RunRecord:
         return float(a)
 
     @property
+    def paper_planner(self) -> bool:
+        """Run with the paper's planner: no shortcut, no frontier fallback (False when unrecorded)."""
+        return self.settings.get("shortcut") is False and self.settings.get("frontier_fallback") is False
+
+    @property
     def main_model(self) -> bool:
         """Stage 1+2 model (or unknown curriculum): the model of Tables I and II when no hierarchical
         run names one (see ``classify``)."""
@@ -242,7 +247,7 @@ class Classified:
     """The runs sorted into the report's slots (each slot may hold several runs, in input order)."""
 
     hier: list[RunRecord]  # dipp-hier, any model (Table I, Node Recall)
-    fusion_by_alpha: dict[float, list[RunRecord]]  # dipp-fusion, Stage 1+2 model (Table II)
+    fusion_by_alpha: dict[float, list[RunRecord]]  # dipp-fusion on the model of Table I (Table II)
     fusion_by_curriculum: dict[str, list[RunRecord]]  # dipp-fusion at alpha 0.5 (Table III)
     fbe: list[RunRecord]
     regress: list[RunRecord]  # dipp-regress: the hierarchical agent on the regression twin (Table I)
@@ -371,6 +376,8 @@ def table1(c: Classified) -> list[str]:
         label = METHOD_NAMES["dipp-hier"]
         if r is not None and not r.main_model:
             label += f" ({CURRICULUM_NAMES.get(r.curriculum or '', r.curriculum)})"
+        if r is not None and r.paper_planner:
+            label += " (the paper's planner)"
         rows.append(_metric_row(label, r, PAPER_TABLE1["dipp-hier"]))
     rows += _rows("DIPP (fusion, α 0.5)", c.fusion, PAPER_TABLE1["dipp-fusion"])
     rows += _rows("FBE", c.fbe, PAPER_TABLE1["fbe"])
@@ -380,10 +387,10 @@ def table1(c: Classified) -> list[str]:
 
 
 def table2(c: Classified) -> list[str]:
-    """Table II: the fusion planner's alpha sweep (Stage 1+2 model)."""
-    title = "## Table II: fusion weight α (reactive planner, Stage 1+2 model)"
+    """Table II: the fusion planner's alpha sweep (the hierarchical runs' model, see ``classify``)."""
+    title = "## Table II: fusion weight α (reactive planner, the model of Table I)"
     if not c.fusion_by_alpha:
-        return [title, "", "No runs for Table II (agent dipp-fusion with a Stage 1+2 model)."]
+        return [title, "", "No runs for Table II (agent dipp-fusion on the model of Table I)."]
     rows: list[list[str]] = []
     for a in sorted(set(c.fusion_by_alpha) | set(PAPER_TABLE2)):
         paper = next((v for k, v in PAPER_TABLE2.items() if abs(k - a) < _EPS), None)
@@ -586,6 +593,8 @@ def _settings_note(r: RunRecord) -> str:
         parts.append(f"α {r.alpha:g}")
     if r.curriculum:
         parts.append(r.curriculum)
+    if r.paper_planner:
+        parts.append("paper's planner")
     if r.model.get("step") is not None:
         parts.append(f"step {r.model['step']}")
     if r.source != "summary.json":
