@@ -307,6 +307,10 @@ def test_the_folder_records_every_agent_setting_and_a_changed_one_is_refused(fbe
     (out / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(ValueError, match=r"configs\.agent\.planner\.replan_every_steps"):
         evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS)
+    del cfg["configs"]  # a folder written before the configs were recorded
+    (out / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ValueError, match="agent configs were not recorded"):
+        evaluate("fbe", episodes_file, out, progress=False, max_steps=MAX_STEPS)
 
 
 def test_cli_oracle_mode_and_the_paper_planner_are_recorded(episodes_file, tmp_path):

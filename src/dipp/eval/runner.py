@@ -3,12 +3,14 @@ results (paper Sec. V).
 
 Output directory::
 
-    config.json     agent, settings, the episode file and its sha256, dipp version (written at start)
+    config.json     agent, settings, every agent config (``configs``: the EvalConfig, compared
+                    field by field on resume), the episode file and its sha256, dipp version
     episodes.jsonl  one line per finished episode, appended and flushed as each finishes: metrics,
                     steps, stop reason, replans, timing, and the map agents' stall diagnostics
-                    (DIAGNOSTIC_KEYS: blocked forwards, the longest run of them, target changes
-                    by cause, targets given up, oscillations, the longest run without progress,
-                    goal estimates by source)
+                    (dipp.eval.workers.DIAGNOSTIC_KEYS: blocked forwards, the longest run of them,
+                    target changes by cause, targets given up, oscillations, the longest run
+                    without progress, goal estimates by source)
+    videos/         with ``videos`` K: the K worst episodes replayed (dipp.eval.videos)
     summary.json    SR, SPL, DTS, Node Recall, 95% bootstrap intervals, per category (atomic; rewritten
                     every few episodes and at the end)
 
@@ -77,7 +79,6 @@ EPISODES_NAME = "episodes.jsonl"
 SUMMARY_NAME = "summary.json"
 SUMMARY_EVERY = 5  # episodes between rewrites of summary.json during a run
 METRICS = ("sr", "spl", "dts", "node_recall")
-# what an agent's diagnostics add to each episode's record (dipp.agents.base; None where it has none)
 MODEL_KEYS = ("stage", "step", "epoch", "curriculum", "init")  # what a report needs to tell models apart
 
 # attributes of a made agent that are its effective settings (defaults included)
@@ -242,6 +243,9 @@ def _check_out_dir(out: Path, config: dict[str, Any]) -> None:
         raise ValueError(f"{out}: holds an evaluation of another episode file ({old.get('episodes')}, sha256 "
                          f"{str(old.get('episodes_sha256'))[:12]}) than {config['episodes']} "
                          f"(sha256 {config['episodes_sha256'][:12]}); use another --out")
+    if not isinstance(old.get("configs"), dict):
+        raise ValueError(f"{out}: holds an evaluation whose agent configs were not recorded (an older dipp): it cannot "
+                         "be resumed with settings checked field by field; use another --out")
     a, b = _flat(old.get("configs"), "configs"), _flat(config["configs"], "configs")
     diff = [f"{k}: {a.get(k, '<absent>')!r} there vs {b.get(k, '<absent>')!r} now"
             for k in sorted(set(a) | set(b)) if a.get(k, "<absent>") != b.get(k, "<absent>")]

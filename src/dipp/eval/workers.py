@@ -30,6 +30,7 @@ from dipp.eval.metrics import dts, node_recall, spl
 from dipp.seeding import derive_seed
 
 DIPP_AGENTS = MODEL_AGENTS  # agents that load a model's weights
+# what an agent's diagnostics add to each episode's record (dipp.agents.base; None where it has none)
 DIAGNOSTIC_KEYS = ("blocked_forwards", "longest_blocked_run", "replan_causes", "targets_given_up", "oscillations",
                    "longest_no_progress", "estimate_sources")
 
