@@ -190,3 +190,28 @@ def test_a_given_up_goal_is_retried_later():
     # between the tries it explored: the goal was not its target on every step
     first_off = on_goal.index(False)
     assert any(on_goal[first_off:])
+
+
+@pytest.mark.slow
+def test_fbe_backs_off_before_retrying_a_goal_it_stuck_at():
+    # val-v1's proc-s1000-00007-010: a tv on a low cabinet whose mapped cells leave no way to the
+    # STOP zone; with nothing left to explore, FBE retried the given-up goal from where it stuck and
+    # pressed on into the cabinet, 30 blocked forwards in a row. It backs off first.
+    from dipp.eval.workers import Job, Worker, episode_agent, episode_env
+    from dipp.sim.episodes import read_episode_file
+    from dipp.sim.valsets import SHIPPED
+
+    episodes, _ = read_episode_file(SHIPPED / "episodes.json.gz")
+    ep = next(e for e in episodes if e.episode_id == "proc-s1000-00007-010")
+    job = Job("fbe", None, {}, 0, 500)
+    worker = Worker(job)
+    agent, env = episode_agent(job, ep, worker), episode_env(job, worker.world(ep.scene_path))
+    obs, _ = env.reset(options={"episode": ep})
+    agent.reset(ep)
+    for _ in range(500):
+        obs, _, terminated, truncated, _ = env.step(agent.act(obs))
+        if terminated or truncated:
+            break
+    d = agent.diagnostics()
+    assert d["replan_causes"].get("goal_blocked", 0) >= 2  # the goal was given up and retried
+    assert d["longest_blocked_run"] <= MAX_BLOCKED_RUN

@@ -340,6 +340,10 @@ class MapAgent:
                 cells &= ~self._goal_ignored
         return cells
 
+    def goal_given_up(self) -> bool:
+        """Whether a goal on the map is given up now (ignored until it is time to retry it)."""
+        return self._goal_ignored is not None
+
     def retry_given_up_goal(self) -> bool:
         """Head for a given-up goal on the map again now (for an agent with nothing left to explore);
         False when none is given up."""

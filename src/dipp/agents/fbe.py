@@ -38,6 +38,7 @@ from dipp.mapping.mapper import SemanticMap
 _EIGHT = np.ones((3, 3), dtype=bool)
 MIN_FRONTIER_CELLS = 4  # smaller frontier groups are mapping specks (see the module docstring)
 FRONTIER_REACH_MARGIN_M = 0.25  # frontier cells nearer than the planner's reach plus this do not count
+BACK_OFF_M = 0.5  # with nothing left to explore, a goal given up while blocked is retried this far from there
 
 
 class FrontierAgent(MapAgent):
@@ -62,6 +63,7 @@ class FrontierAgent(MapAgent):
         self.target: tuple[float, float] | None = None
         self.since_target = 0
         self.given_up: list[tuple[float, float]] = []
+        self._stuck_at: tuple[float, float] | None = None  # where a blocked approach to the goal ended
 
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation):
         self.since_target += 1
@@ -74,9 +76,17 @@ class FrontierAgent(MapAgent):
                 self._give_up("oscillation")
                 self._set_target(self.pick_frontier(smap, pose))
         if self.target is None:
-            # nothing left to explore: a goal given up on the map is tried again at once, else look
-            # around (a point to the side turns the agent on the spot; one ahead would drive it
-            # into whatever it faces)
+            # nothing left to explore: a goal given up on the map is tried again, else look around
+            # (a point to the side turns the agent on the spot; one ahead would drive it into
+            # whatever it faces). Given up while blocked, it is retried only once the agent has
+            # backed off BACK_OFF_M (a point behind it): pushed again from where it stuck, the
+            # approach would press on against what the map does not show.
+            if self._stuck_at is None and self.blocked_run > 0 and self.goal_given_up():
+                self._stuck_at = (float(pose[0]), float(pose[1]))
+            if self._stuck_at is not None:
+                if math.hypot(pose[0] - self._stuck_at[0], pose[1] - self._stuck_at[1]) < BACK_OFF_M:
+                    return (float(pose[0]) - np.cos(pose[2]), float(pose[1]) - np.sin(pose[2]))
+                self._stuck_at = None
             self.retry_given_up_goal()
             return (float(pose[0]) + np.cos(pose[2] + np.pi / 2), float(pose[1]) + np.sin(pose[2] + np.pi / 2))
         return self.target
