@@ -204,12 +204,12 @@ def _recompute(path: Path, seed: int) -> RunRecord:
     """The summary of episodes.jsonl as ``dipp eval`` writes it (dipp.eval.runner.summarize: an
     episode that raised is a failure, the same bootstrap seeds), each episode once (its first record,
     as a resumed run keeps it)."""
-    from dipp.eval.runner import load_records, summarize
+    from dipp.eval.runner import first_records, summarize
 
-    records: dict[str, dict] = {}
+    records = first_records(path)
     agent: str | None = None
     settings: dict[str, Any] = {}
-    for i, ep in enumerate(load_records(path), start=1):
+    for i, ep in enumerate(records.values(), start=1):
         where = f"{path}: record {i} ({ep.get('id')!r})"
         if "success" not in ep:
             raise ValueError(f"{where}: missing 'success'")
@@ -219,7 +219,6 @@ def _recompute(path: Path, seed: int) -> RunRecord:
         agent = agent or ep.get("agent")
         if not settings and isinstance(ep.get("settings"), dict):
             settings = ep["settings"]
-        records.setdefault(str(ep["id"]), ep)
     agent = agent or settings.get("agent")
     if not isinstance(agent, str):
         raise ValueError(f"{path}: no 'agent' in any episode")
@@ -269,10 +268,15 @@ def curriculum_key(run: RunRecord) -> str:
     return f"checkpoint {run.settings.get('checkpoint') or '?'}"
 
 
+def main_hier(hier: Sequence[RunRecord]) -> RunRecord | None:
+    """The hierarchical run the claims are checked on: a Stage 1+2 one first, else any."""
+    return pick([r for r in hier if r.main_model] or list(hier))
+
+
 def _main_model(hier: Sequence[RunRecord]):
-    """The model of Tables I and II: the hierarchical run the claims are checked on (a Stage 1+2 one
-    first) says it, so a fusion run on that model sits beside it whatever its curriculum."""
-    run = pick([r for r in hier if r.main_model] or list(hier))
+    """The model of Tables I and II: the one of ``main_hier``, so a fusion run on that model sits
+    beside it whatever its curriculum."""
+    run = main_hier(hier)
     if run is None:
         return lambda r: r.main_model
 
@@ -429,7 +433,7 @@ def table_node_recall(c: Classified) -> list[str]:
 def table_per_category(c: Classified) -> list[str]:
     """SR / SPL per goal category for the hierarchical DIPP run and FBE."""
     title = "## Per goal category (SR / SPL)"
-    runs = [(METHOD_NAMES["dipp-hier"], pick([r for r in c.hier if r.main_model] or c.hier)), ("FBE", pick(c.fbe))]
+    runs = [(METHOD_NAMES["dipp-hier"], main_hier(c.hier)), ("FBE", pick(c.fbe))]
     present = [(label, r) for label, r in runs if r is not None and r.per_category]
     if not present:
         return [title, "", "No per-category results (dipp-hier or fbe runs with per_category)."]
@@ -550,7 +554,7 @@ def claim_at_least(text: str, name: str, run: RunRecord | None, metric: str, tar
 
 def claims(c: Classified) -> list[Claim]:
     """The paper's orderings and the issue's targets, checked on our numbers."""
-    hier = pick([r for r in c.hier if r.main_model] or c.hier)
+    hier = main_hier(c.hier)
     fusion = pick(c.fusion)
     alpha0 = pick(c.fusion_by_alpha.get(0.0, []))
     fbe = pick(c.fbe)

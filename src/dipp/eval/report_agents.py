@@ -7,17 +7,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from dipp.eval.report import RunRecord, markdown_table
+from dipp.eval.runner import first_records
 
 BLOCKED_RUN_LIMIT = 10  # more blocked forwards in a row than this is a stall (docs/agents.md)
-
-
-def _records(run: RunRecord) -> list[dict]:
-    from dipp.eval.runner import load_records
-
-    first: dict[str, dict] = {}
-    for r in load_records(run.path / "episodes.jsonl"):
-        first.setdefault(str(r["id"]), r)
-    return list(first.values())
 
 
 def out_of_steps(record: dict) -> bool:
@@ -30,7 +22,8 @@ def stalls_section(runs: Sequence[RunRecord]) -> list[str]:
     """The table (empty list when no run has the diagnostics)."""
     rows = []
     for run in runs:
-        recs = [r for r in _records(run) if r.get("longest_blocked_run") is not None]
+        recs = [r for r in first_records(run.path / "episodes.jsonl").values()
+                if r.get("longest_blocked_run") is not None]
         if not recs:
             continue
         longest = max(int(r["longest_blocked_run"]) for r in recs)

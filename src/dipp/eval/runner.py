@@ -46,6 +46,15 @@ from typing import Any
 
 import numpy as np
 
+from dipp.agents.registry import (
+    AGENTS,
+    CHECKPOINT_AGENTS,
+    MODEL_AGENTS,
+    SEEDED_AGENTS,
+    AgentError,
+    agent_spec,
+    make_agent,
+)
 from dipp.config import (
     AgentConfig,
     EvalConfig,
@@ -58,9 +67,6 @@ from dipp.config import (
 )
 from dipp.eval.metrics import bootstrap_ci
 from dipp.eval.workers import (
-    CHECKPOINT_AGENTS,
-    DIPP_AGENTS,
-    SEEDED_AGENTS,
     Job,
     Worker,
     agent_config,
@@ -116,6 +122,15 @@ def load_records(path: str | Path, repair: bool = False) -> list[dict[str, Any]]
     if repair and (dropped or (text and not text.endswith("\n"))):
         atomic_write_text(path, "".join(json.dumps(r, allow_nan=False) + "\n" for r in records))
     return records
+
+
+def first_records(path: str | Path, repair: bool = False) -> dict[str, dict[str, Any]]:
+    """``load_records``, one per episode id: its first record (a rerun of a finished episode, as an
+    interrupted run may leave, does not count twice), in file order."""
+    first: dict[str, dict[str, Any]] = {}
+    for rec in load_records(path, repair=repair):
+        first.setdefault(str(rec["id"]), rec)
+    return first
 
 
 def _dump(obj: Any) -> str:
@@ -348,8 +363,6 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
 def _check_arguments(agent: str, workers: int, limit: int | None, max_steps: int | None,
                      options: dict[str, Any] | None, seed: int) -> tuple[int, dict[str, Any]]:
     """The arguments that need no file: the step limit (the task's by default) and a copy of the options."""
-    from dipp.agents.registry import agent_spec
-
     agent_spec(agent)  # a known name
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -414,10 +427,7 @@ def _checked_checkpoint(agent: str, checkpoint, options: dict[str, Any], window:
                         settings: dict[str, Any]) -> Path | None:
     """The checkpoint folder (the shipped one by default), its weights and map checked before anything
     runs; recorded in ``settings``."""
-    from dipp.agents.registry import AgentError
-
     if checkpoint is None and agent in CHECKPOINT_AGENTS:
-        from dipp.agents.registry import AGENTS
         from dipp.model.checkpoint import SHIPPED_CHECKPOINT, SHIPPED_REGRESSION
 
         shipped = SHIPPED_REGRESSION if AGENTS[agent].model == "regression" else SHIPPED_CHECKPOINT
@@ -433,11 +443,11 @@ def _checked_checkpoint(agent: str, checkpoint, options: dict[str, Any], window:
         raise AgentError(f"{agent}: checkpoint {checkpoint} does not exist")
     ckpt_dir = resolve_checkpoint(Path(checkpoint)).resolve()
     # the DIPP agents load the weights: checked (hash, names, shapes, trained config) before any work
-    raw = (check_weights(ckpt_dir, options.get("weights", "auto")) if agent in DIPP_AGENTS
+    raw = (check_weights(ckpt_dir, options.get("weights", "auto")) if agent in MODEL_AGENTS
            else read_config(ckpt_dir))
     check_map_config(raw["model"], str(ckpt_dir / "config.json"), window, str(episodes_path))
     settings["checkpoint"] = str(ckpt_dir)
-    if agent in DIPP_AGENTS:
+    if agent in MODEL_AGENTS:
         settings["model"] = {k: raw.get(k) for k in MODEL_KEYS}
     return ckpt_dir
 
@@ -446,8 +456,6 @@ def _options_for_agent(agent: str, options: dict[str, Any], selected: list, seed
                    settings: dict[str, Any]) -> dict[str, Any]:
     """What make_agent gets: the options with node counts resolved (recorded in ``options`` and
     ``settings``) and the seed for agents that draw."""
-    from dipp.agents.registry import AgentError
-
     agent_options = dict(options)
     node_from = agent_options.pop("node_counts_from", None)
     if node_from is not None:
@@ -501,8 +509,6 @@ def _benchmark_settings(episodes_path: Path, benchmark_noise: bool, settings: di
 def _effective_settings(job: Job, parent: Worker, first_episode, options: dict[str, Any],
                         settings: dict[str, Any]) -> dict[str, Any]:
     """A probe agent: bad options fail here, before any episode, and it tells the effective settings."""
-    from dipp.agents.registry import make_agent
-
     probe_world = parent.world(first_episode.scene_path) if job.agent == "oracle-potential" else None
     probe = make_agent(job.agent, cfg=agent_config(job), world=probe_world, checkpoint=parent.checkpoint(),
                        **agent_kwargs(job))
@@ -526,10 +532,7 @@ def _run_into(out: Path, config: dict[str, Any], job: Job, parent: Worker, plan:
     jsonl = out / EPISODES_NAME
     ids = plan.ids
     known = set(ids)
-    done: dict[str, dict[str, Any]] = {}
-    for rec in load_records(jsonl, repair=True):
-        if rec["id"] in known:
-            done.setdefault(rec["id"], rec)
+    done = {eid: rec for eid, rec in first_records(jsonl, repair=True).items() if eid in known}
     order = {eid: i for i, eid in enumerate(ids)}
     planned_ids = {e.episode_id for e in plan.planned}  # the summary covers the planned subset only
     pending = grouped([e for e in plan.selected if e.episode_id not in done])

@@ -29,10 +29,7 @@ def write_videos(job, worker, episodes: Sequence, records: Sequence[dict[str, An
                  echo: Callable[[str], None] = print) -> list[Path]:
     """Record the ``k`` worst episodes of ``records`` (see the module docstring); returns the videos.
     ``job`` and ``worker`` are the evaluation's (dipp.eval.runner); ``episodes`` its Episodes."""
-    import torch
-    from threadpoolctl import threadpool_limits
-
-    from dipp.eval.workers import episode_agent, episode_env
+    from dipp.eval.workers import episode_agent, episode_env, one_thread_here
     from dipp.viz.episode_plot import mp4_available, record_episode
 
     by_id = {e.episode_id: e for e in episodes}
@@ -48,15 +45,10 @@ def write_videos(job, worker, episodes: Sequence, records: Sequence[dict[str, An
         clip, picture = folder / f"{ep.episode_id}{ext}", folder / f"{ep.episode_id}.png"
         if not (clip.is_file() and picture.is_file()):
             part_clip, part_picture = clip.with_name(f".part-{clip.name}"), picture.with_name(f".part-{picture.name}")
-            with threadpool_limits(1):
-                threads = torch.get_num_threads()
-                torch.set_num_threads(1)
-                try:
-                    agent = episode_agent(job, ep, worker)
-                    info, _ = record_episode(episode_env(job, worker.world(ep.scene_path)), agent, ep,
-                                             video=part_clip, summary=part_picture, every=2)
-                finally:
-                    torch.set_num_threads(threads)
+            with one_thread_here(job):  # the evaluation's arithmetic: the replay is the evaluated episode
+                agent = episode_agent(job, ep, worker)
+                info, _ = record_episode(episode_env(job, worker.world(ep.scene_path)), agent, ep,
+                                         video=part_clip, summary=part_picture, every=2)
             os.replace(part_picture, picture)
             os.replace(part_clip, clip)  # last: a video there means both files are whole
             if (info["steps"], bool(info["success"])) != (rec["steps"], bool(rec["success"])):

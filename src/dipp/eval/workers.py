@@ -24,12 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from dipp.agents.registry import CHECKPOINT_AGENTS, MODEL_AGENTS, SEEDED_AGENTS  # noqa: F401 (the runner's)
+from dipp.agents.registry import CHECKPOINT_AGENTS
 from dipp.config import EvalConfig, PerceptionConfig, from_dict
 from dipp.eval.metrics import dts, node_recall, spl
 from dipp.seeding import derive_seed
 
-DIPP_AGENTS = MODEL_AGENTS  # agents that load a model's weights
 # what an agent's diagnostics add to each episode's record (dipp.agents.base; None where it has none)
 DIAGNOSTIC_KEYS = ("blocked_forwards", "longest_blocked_run", "replan_causes", "targets_given_up", "oscillations",
                    "longest_no_progress", "estimate_sources")
@@ -262,7 +261,7 @@ def _one_thread_env() -> Iterator[None]:
 
 
 @contextmanager
-def _one_thread_here(job: Job) -> Iterator[None]:
+def one_thread_here(job: Job) -> Iterator[None]:
     """This process at one numeric thread for the run (restored after): the same arithmetic as a
     worker's, so workers=1 and workers=W give the same results."""
     from threadpoolctl import threadpool_limits
@@ -354,7 +353,7 @@ def episode_results(job: Job, pending: list, workers: int, parent: Worker,
         yield from _ray_results(job, pending, ray)
         return
     if workers == 1 or len(pending) <= 1:
-        with _one_thread_here(job):
+        with one_thread_here(job):
             for ep in pending:
                 yield parent.run(ep)
         return
