@@ -410,10 +410,11 @@ class DippAgent(MapAgent):
             self.last_update = self.graph.update(cands, trav)
         with self.stage("planning"):
             allowed = self._allowed(smap, pots.spec)
-            frontier = self._frontier_estimate(smap, pose, pots, allowed)
+            peak = nav_estimate(np.where(allowed, pots.u_nav, -np.inf), pots.spec, pose[:2])
+            frontier = self._frontier_estimate(smap, pose, pots, allowed, peak)
             if self.mode == "hier":
                 # the goal is never on the map here (MapAgent goes to it then), or it was given up
-                goal = frontier or nav_estimate(np.where(allowed, pots.u_nav, -np.inf), pots.spec, pose[:2])
+                goal = frontier or peak
                 sub = self.hier.plan(self.graph, pose[:2], goal, trav)
                 self.goal_estimate = goal.xy
                 xy, kind = self._hier_target(sub, trav, pose[:2], pots.spec.resolution)
@@ -435,15 +436,15 @@ class DippAgent(MapAgent):
                 self.graph.save(path)
 
     def _frontier_estimate(self, smap: SemanticMap, pose: np.ndarray, pots: Potentials,
-                           allowed: np.ndarray) -> GoalEstimate | None:
+                           allowed: np.ndarray, peak: GoalEstimate) -> GoalEstimate | None:
         """The nearest frontier (FBE's rule, given-up places excluded) when ``frontier_fallback`` is on
-        and Û_nav's peak over the allowed cells is too flat to go by (docs/agents.md); else None."""
+        and Û_nav's ``peak`` over the allowed cells (its nav_estimate) is too flat to go by
+        (docs/agents.md); else None."""
         c = self.cfg.planner
         source = "potential"
         out = None
         if self.frontier_fallback:
-            peak = nav_estimate(np.where(allowed, pots.u_nav, -np.inf), pots.spec, pose[:2]).xy
-            contrast = peak_contrast(pots.u_nav, pots.spec, peak, allowed, c.nav_contrast_radius_m, c.nav_floor)
+            contrast = peak_contrast(pots.u_nav, pots.spec, peak.xy, allowed, c.nav_contrast_radius_m, c.nav_floor)
             if contrast < c.nav_confidence_m / self.potentials_cutoff_nav:
                 xy = nearest_frontier(smap, pose, self.cfg.sim.task.agent_radius,
                                       min_distance=c.subgoal_reach_m + FRONTIER_REACH_MARGIN_M,
@@ -457,8 +458,6 @@ class DippAgent(MapAgent):
     @property
     def potentials_cutoff_nav(self) -> float:
         """d_cutoff^nav of the fields (Eq. 4): metres per unit of Û_nav's slope."""
-        from dipp.config import PotentialsConfig
-
         cfg = getattr(self.potentials, "potentials_cfg", None)
         return (cfg or PotentialsConfig()).cutoff_nav
 
