@@ -341,7 +341,12 @@ def _stage_start(s: int, model: Any, run_dir: Path, model_cfg: ModelConfig | Reg
             raise CheckpointError(f"Stage 2 starts from the Stage-1 weights, but {src} does not exist; run "
                                   "--stage 1 first, pass --init PATH, or --init none for 'Only Stage 2'")
         raw = _check_compatible(src, model_cfg, diffusion_cfg)
-        model.load_weights_file(src, MODEL_WEIGHTS, raw)  # live weights: fine-tuning continues training
+        # live weights: fine-tuning continues training; an inference export (the shipped checkpoints)
+        # holds the EMA weights only, which then are where training goes on from
+        weights = MODEL_WEIGHTS if (src / MODEL_WEIGHTS).is_file() or not (src / EMA_WEIGHTS).is_file() else EMA_WEIGHTS
+        if weights != MODEL_WEIGHTS and main:
+            log.info("%s holds no live weights: training goes on from its EMA weights", src)
+        model.load_weights_file(src, weights, raw)
         start.position.step = int(raw.get("step", 0)) if init == "auto" else 0
         start.seconds_before = float(raw.get("train_seconds", 0.0))
         start.last_good, start.init_from = src, str(src)
@@ -442,7 +447,7 @@ class _StageRun:
         gen = torch.Generator().manual_seed(derive_seed(cfg.seed, self.s, st.step))  # the same on every process
         self.model.train()
         out = model_loss(self.model, self.net, batch, self.stage_cfg, self.noise_scheduler, gen, cfg.snr_gamma,
-                         (acc.process_index, self.nproc))
+                         (acc.process_index, self.nproc), cfg.top_t_fraction)
         finite = torch.isfinite(out.loss.detach()).float().reshape(1)
         if self.nproc > 1:  # every process must take the same decision, or the others hang
             finite = acc.gather(finite)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 
-from dipp.agents.registry import AGENT_NAMES, AgentError, make_agent
-from dipp.config import ModelConfig
+from dipp.agents.registry import AGENT_NAMES, AGENTS, AgentError, make_agent
+from dipp.config import DippConfig, FrontierConfig, ModelConfig, PlannerConfig
 from tests.agents.helpers import episode, run
 
 
@@ -34,6 +35,37 @@ def test_oracle_takes_its_resolution_from_the_checkpoint(flat, untrained_checkpo
     assert agent.potentials.model_cfg.input_size == ModelConfig.cpu().input_size  # the checkpoint's preset
     assert make_agent("oracle-potential", world=flat).potentials.model_cfg.input_size == 128
     assert make_agent("dipp-fusion", checkpoint=untrained_checkpoint, alpha=0.3).alpha == 0.3
+
+
+def test_every_agent_has_a_config_class_whose_fields_are_options(flat, untrained_checkpoint):
+    for name, spec in AGENTS.items():
+        assert dataclasses.is_dataclass(spec.config), name
+        assert {f.name for f in dataclasses.fields(spec.config)} <= set(spec.options)
+    fbe = make_agent("fbe", stall_steps=12, min_frontier_m=2.0)
+    assert fbe.frontier_cfg == FrontierConfig(stall_steps=12, min_frontier_m=2.0)
+    assert fbe.settings() == {**dataclasses.asdict(FrontierConfig(stall_steps=12)), "min_frontier_m": 2.0}
+    # the default min_frontier_m is resolved from the planner's reach in what the agent records
+    assert make_agent("fbe").settings()["min_frontier_m"] == pytest.approx(PlannerConfig().subgoal_reach_m + 0.25)
+    nodes = make_agent("frontier-nodes", num_nodes=3, retarget_every=5)
+    assert nodes.frontier_cfg.retarget_every == 5 and nodes.settings()["num_nodes"] == 3
+    dipp = make_agent("dipp-hier", checkpoint=untrained_checkpoint, give_up_radius_m=2.0, shortcut=False)
+    assert dipp.dipp_cfg == DippConfig(give_up_radius_m=2.0)
+    assert dipp.cfg.planner.hier_shortcut is False and dipp.settings()["shortcut"] is False
+    assert set(dipp.settings()) == {"mode", "alpha", "shortcut", "frontier_fallback",
+                                    *(f.name for f in dataclasses.fields(DippConfig))}
+    oracle = make_agent("oracle-potential", world=flat, mode="fusion", alpha=0.7, explored_fraction=0.8)
+    assert oracle.alpha == 0.7 and oracle.cfg.planner.alpha == 0.7 and oracle.dipp_cfg.explored_fraction == 0.8
+
+
+def test_bad_agent_config_values_name_the_field():
+    with pytest.raises(ValueError, match="FrontierConfig.retarget_every"):
+        make_agent("fbe", retarget_every=0)
+    with pytest.raises(ValueError, match="FrontierConfig.min_frontier_m"):
+        FrontierConfig(min_frontier_m=-1.0)
+    with pytest.raises(ValueError, match="DippConfig.explored_fraction"):
+        DippConfig(explored_fraction=0.0)
+    with pytest.raises(ValueError, match="stall_steps"):
+        DippConfig(stall_steps=0)
 
 
 def test_clear_errors(flat, tmp_path, untrained_checkpoint):

@@ -253,6 +253,39 @@ def test_min_snr_weights_cap_the_x0_weight_at_gamma():
     assert torch.equal(plain.t, weighted.t) and float(plain.loss) != pytest.approx(float(weighted.loss))
 
 
+def test_a_top_t_fraction_trains_that_share_at_the_last_timestep_and_leaves_the_rest_alone(tiny_model):
+    from dipp.config import TrainConfig
+
+    sched = make_scheduler("ddpm", DiffusionConfig(prediction_type="sample"))
+    batch = _batch(4)
+    big = {k: v.repeat(64, *([1] * (v.dim() - 1))) for k, v in batch.items()}  # 256 samples
+    with torch.no_grad():
+        plain = compute_loss(tiny_model, big, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6)
+        again = compute_loss(tiny_model, big, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
+                             top_t_fraction=0.0)
+        top = compute_loss(tiny_model, big, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
+                           top_t_fraction=0.5)
+    assert torch.equal(plain.t, again.t)  # off: the paper recipe's draws, untouched
+    at_top = top.t == 999
+    assert 0.38 < float(at_top.float().mean()) < 0.62
+    torch.testing.assert_close(top.t[~at_top], plain.t[~at_top])  # the others keep their uniform draws
+    with pytest.raises(ValueError, match="top_t_fraction"):
+        TrainConfig(top_t_fraction=1.5)
+
+
+def test_training_goes_on_from_an_inference_export(tmp_path):
+    from dipp.model.checkpoint import export_inference
+
+    data = SyntheticPairs(8, 16, seed=2)
+    first = train(data, tmp_path / "a", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=2, init="none", progress=False)
+    export_inference(tmp_path / "a", tmp_path / "shipped")
+    assert not (tmp_path / "shipped" / "model.safetensors").exists()
+    more = train(data, tmp_path / "b", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=2, init=str(tmp_path / "shipped"),
+                 progress=False)
+    assert more.completed and read_config(more.checkpoint)["init"] == str(tmp_path / "shipped")
+    assert read_config(more.checkpoint)["train_seconds"] >= read_config(first.checkpoint)["train_seconds"]
+
+
 def test_set_overrides_change_one_field_and_refuse_unknown_ones():
     from dipp.model.presets import apply_overrides, preset_configs
 

@@ -215,6 +215,11 @@ class MapAgent:
         self.step_log.append({"step": self.steps, **self.times.step})
         return int(action)
 
+    def settings(self) -> dict[str, Any]:
+        """This agent's own rules in effect (its config class's fields, defaults resolved), which an
+        evaluation records and compares on resume; the shared configs are recorded whole beside them."""
+        return {}
+
     def diagnostics(self) -> dict[str, Any]:
         """steps, the node set for Node Recall (None: this agent places none), time per stage, and
         the stall and loop counts (see the module docstring)."""

@@ -42,7 +42,7 @@ local (the local planner) and persist (graph file).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -50,9 +50,9 @@ import numpy as np
 from scipy import ndimage
 
 from dipp.agents.base import AgentConfig, MapAgent
-from dipp.agents.fbe import FRONTIER_REACH_MARGIN_M, MIN_FRONTIER_CELLS, nearest_frontier
+from dipp.agents.fbe import FRONTIER_REACH_MARGIN_M, nearest_frontier
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
-from dipp.config import GraphConfig, ModelConfig, PotentialsConfig
+from dipp.config import DippConfig, FrontierConfig, GraphConfig, ModelConfig, PotentialsConfig
 from dipp.geometry.geodesic import geodesic_distance
 from dipp.geometry.grid import GridSpec, transfer
 from dipp.graph.astar import coarse_spec, pairs_clear
@@ -307,34 +307,36 @@ class DippAgent(MapAgent):
     fusion (``mode="fusion"``) waypoints, FMM local planner. See the module docstring."""
 
     def __init__(self, potentials: PotentialSource, mode: str = "hier", cfg: AgentConfig | None = None,
-                 graph_cfg: GraphConfig | None = None, graph_dir: str | Path | None = None,
-                 alpha: float | None = None, unexplored_only: bool = True, explored_fraction: float = 0.5,
-                 give_up_radius_m: float = 1.0, stall_steps: int = 30, shortcut: bool | None = None,
-                 frontier_fallback: bool | None = None, name: str | None = None):
+                 dipp_cfg: DippConfig | None = None, graph_cfg: GraphConfig | None = None,
+                 graph_dir: str | Path | None = None, alpha: float | None = None, shortcut: bool | None = None,
+                 frontier_fallback: bool | None = None, name: str | None = None, **overrides):
+        """``alpha``, ``shortcut`` and ``frontier_fallback`` replace PlannerConfig's alpha,
+        hier_shortcut and frontier_fallback (both False is the paper's planner, Table I as published);
+        ``overrides`` are DippConfig fields, each replacing ``dipp_cfg``'s."""
         if mode not in MODES:
             raise ValueError(f"DippAgent: mode must be one of {MODES}, got {mode!r}")
-        if not 0.0 < explored_fraction <= 1.0:
-            raise ValueError(f"DippAgent: explored_fraction must be in (0, 1], got {explored_fraction}")
-        if give_up_radius_m < 0 or stall_steps < 1:
-            raise ValueError("DippAgent: give_up_radius_m must be >= 0 and stall_steps >= 1")
         super().__init__(cfg)
+        planner = {"alpha": alpha, "hier_shortcut": shortcut, "frontier_fallback": frontier_fallback}
+        self.cfg = replace(self.cfg, planner=replace(self.cfg.planner, **{
+            k: (float(v) if k == "alpha" else bool(v)) for k, v in planner.items() if v is not None}))
+        self.dipp_cfg = replace(dipp_cfg or DippConfig(), **overrides)
         self.potentials = potentials
         self.mode = mode
         self.name = name or f"dipp-{mode}"
         self.graph_cfg = graph_cfg or GraphConfig()
         self.graph_dir = None if graph_dir is None else Path(graph_dir)
-        self.alpha = self.cfg.planner.alpha if alpha is None else float(alpha)
-        if not 0.0 <= self.alpha <= 1.0:
-            raise ValueError(f"DippAgent: alpha must be in [0, 1], got {self.alpha}")
-        self.unexplored_only, self.explored_fraction = unexplored_only, explored_fraction
-        self.give_up_radius_m, self.stall_steps = give_up_radius_m, stall_steps
-        # None: PlannerConfig's; both False is the paper's planner (Table I as published)
-        self.shortcut = self.cfg.planner.hier_shortcut if shortcut is None else bool(shortcut)
-        self.frontier_fallback = (self.cfg.planner.frontier_fallback if frontier_fallback is None
-                                  else bool(frontier_fallback))
+        p, d = self.cfg.planner, self.dipp_cfg
+        self.alpha, self.shortcut, self.frontier_fallback = p.alpha, p.hier_shortcut, p.frontier_fallback
+        self.unexplored_only, self.explored_fraction = d.unexplored_only, d.explored_fraction
+        self.give_up_radius_m, self.stall_steps = d.give_up_radius_m, d.stall_steps
         self.hier = HierarchicalPlanner(self.cfg.planner)
         self.reactive = ReactivePlanner(self.cfg.planner)
         self.graph = TopoGraph(self.graph_cfg)
+
+    def settings(self) -> dict[str, Any]:
+        """The mode, the planner choices and the DippConfig in effect."""
+        return {"mode": self.mode, "alpha": self.alpha, "shortcut": self.shortcut,
+                "frontier_fallback": self.frontier_fallback, **asdict(self.dipp_cfg)}
 
     # ------------------------------------------------------------------------------------- episode
     def on_reset(self) -> None:
@@ -448,7 +450,7 @@ class DippAgent(MapAgent):
             if contrast < c.nav_confidence_m / self.potentials_cutoff_nav:
                 xy = nearest_frontier(smap, pose, self.cfg.sim.task.agent_radius,
                                       min_distance=c.subgoal_reach_m + FRONTIER_REACH_MARGIN_M,
-                                      min_cells=MIN_FRONTIER_CELLS, exclude=self.given_up,
+                                      min_cells=FrontierConfig().min_frontier_cells, exclude=self.given_up,
                                       exclude_radius=self.give_up_radius_m, clear_radius_m=c.agent_clear_radius_m)
                 if xy is not None:
                     out, source = GoalEstimate(np.asarray(xy, dtype=float), "frontier"), "frontier"

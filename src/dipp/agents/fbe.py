@@ -23,12 +23,15 @@ step while the agent turned on the spot.
 from __future__ import annotations
 
 import math
+from dataclasses import asdict, replace
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
 from dipp.agents.base import AgentConfig, MapAgent
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE
+from dipp.config import FrontierConfig
 from dipp.geometry.geodesic import geodesic_distance
 from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import dilate
@@ -36,7 +39,6 @@ from dipp.mapping.frontier import frontier_mask
 from dipp.mapping.mapper import SemanticMap
 
 _EIGHT = np.ones((3, 3), dtype=bool)
-MIN_FRONTIER_CELLS = 4  # smaller frontier groups are mapping specks (see the module docstring)
 FRONTIER_REACH_MARGIN_M = 0.25  # frontier cells nearer than the planner's reach plus this do not count
 BACK_OFF_M = 0.5  # with nothing left to explore, a goal given up while blocked is retried this far from there
 
@@ -44,20 +46,19 @@ BACK_OFF_M = 0.5  # with nothing left to explore, a goal given up while blocked 
 class FrontierAgent(MapAgent):
     name = "fbe"
 
-    def __init__(self, cfg: AgentConfig | None = None, retarget_every: int = 10, min_frontier_m: float | None = None,
-                 min_frontier_cells: int = MIN_FRONTIER_CELLS, give_up_radius_m: float = 0.75, stall_steps: int = 30):
+    def __init__(self, cfg: AgentConfig | None = None, frontier_cfg: FrontierConfig | None = None, **overrides):
+        """``overrides``: FrontierConfig fields, each replacing ``frontier_cfg``'s (a wrong name is an error)."""
         super().__init__(cfg)
-        if retarget_every < 1 or min_frontier_cells < 1 or stall_steps < 1:
-            raise ValueError("FrontierAgent: retarget_every, min_frontier_cells and stall_steps must be >= 1")
-        if give_up_radius_m < 0:
-            raise ValueError(f"FrontierAgent: give_up_radius_m must be >= 0, got {give_up_radius_m}")
-        self.retarget_every = retarget_every  # the nearest frontier is re-chosen this often (steps)
-        # frontier cells nearer than this (geodesic) do not count: beyond the planner's reach
-        self.min_frontier_m = (self.cfg.planner.subgoal_reach_m + FRONTIER_REACH_MARGIN_M if min_frontier_m is None
-                               else float(min_frontier_m))
-        self.min_frontier_cells = min_frontier_cells
-        self.give_up_radius_m = give_up_radius_m  # frontier cells this close to a given-up target are skipped
-        self.stall_steps = stall_steps  # no progress towards the target for this long: give it up
+        self.frontier_cfg = replace(frontier_cfg or FrontierConfig(), **overrides)
+        f = self.frontier_cfg
+        self.retarget_every, self.min_frontier_cells = f.retarget_every, f.min_frontier_cells
+        self.give_up_radius_m, self.stall_steps = f.give_up_radius_m, f.stall_steps
+        self.min_frontier_m = (self.cfg.planner.subgoal_reach_m + FRONTIER_REACH_MARGIN_M if f.min_frontier_m is None
+                               else float(f.min_frontier_m))
+
+    def settings(self) -> dict[str, Any]:
+        """The FrontierConfig in effect, min_frontier_m resolved."""
+        return {**asdict(self.frontier_cfg), "min_frontier_m": self.min_frontier_m}
 
     def on_reset(self) -> None:
         self.target: tuple[float, float] | None = None

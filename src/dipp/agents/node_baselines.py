@@ -85,6 +85,9 @@ class NodePlacementAgent(FrontierAgent):
         self.node_counts = None if node_counts is None else {str(k): int(v) for k, v in node_counts.items()}
         self.seed = int(seed)
 
+    def settings(self) -> dict[str, Any]:
+        return {**super().settings(), "num_nodes": self.num_nodes}
+
     def node_count(self) -> int:
         """K for the current episode."""
         if self.num_nodes is not None:
@@ -149,6 +152,9 @@ class FrontierNodesAgent(NodePlacementAgent):
         if frontier_merge_m < 0:
             raise ValueError(f"frontier-nodes: frontier_merge_m must be >= 0, got {frontier_merge_m}")
         self.frontier_merge_m = frontier_merge_m
+
+    def settings(self) -> dict[str, Any]:
+        return {**super().settings(), "frontier_merge_m": self.frontier_merge_m}
 
     def on_reset(self) -> None:
         super().on_reset()

@@ -21,37 +21,45 @@ name                      what it is
 ``frontier-nodes``        FBE navigation, nodes at frontiers (Node Recall)
 ========================  =======================================================================
 
-Options per name (anything else is refused with the list of what is accepted):
+Options per name (anything else is refused with the list of what is accepted). The fields of an
+agent's config class (``AgentSpec.config``, in dipp.config) are options: make_agent builds one
+instance from them, the agent records it (``settings()``) and an evaluation compares it on resume.
 
-- dipp-hier, dipp-fusion, dipp-regress: ``sampler``, ``steps``, ``guidance``, ``seed``, ``device``,
-  ``weights``, ``samples`` (for ``ModelPotentials``; the twin ignores the sampler's), and the
-  ``DippAgent`` options ``graph_cfg``, ``graph_dir``, ``alpha``, ``unexplored_only``,
-  ``explored_fraction``, ``give_up_radius_m``, ``stall_steps``, ``shortcut``, ``frontier_fallback``
-  (both False: the paper's planner);
+- dipp-hier, dipp-fusion, dipp-regress: DippConfig's fields (``unexplored_only``,
+  ``explored_fraction``, ``give_up_radius_m``, ``stall_steps``); ``sampler``, ``steps``,
+  ``guidance``, ``seed``, ``device``, ``weights``, ``samples`` (for ``ModelPotentials``; the twin
+  ignores the sampler's); ``graph_cfg``, ``graph_dir``, and ``alpha``, ``shortcut``,
+  ``frontier_fallback`` in place of PlannerConfig's (both False: the paper's planner);
 - oracle-potential: ``mode`` ("hier" or "fusion"), ``model_cfg`` (the resolution the potentials are
   pooled to; default the checkpoint's config when ``checkpoint`` is given, else ModelConfig()),
-  ``potentials_cfg``, and the DippAgent options;
-- fbe: ``retarget_every``, ``min_frontier_m``, ``min_frontier_cells``, ``give_up_radius_m``,
-  ``stall_steps``;
-- random-nodes, frontier-nodes: ``num_nodes`` or ``node_counts`` (one is required), ``seed``, the fbe
-  options, and for frontier-nodes ``frontier_merge_m``.
+  ``potentials_cfg``, and the DIPP agents' options but the model's;
+- fbe: FrontierConfig's fields (``retarget_every``, ``min_frontier_m``, ``min_frontier_cells``,
+  ``give_up_radius_m``, ``stall_steps``);
+- random-nodes, frontier-nodes: ``num_nodes`` or ``node_counts`` (one is required), ``seed``,
+  FrontierConfig's fields, and for frontier-nodes ``frontier_merge_m``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dipp.config import DippConfig, FrontierConfig
+
 if TYPE_CHECKING:
     from dipp.agents.base import Agent, AgentConfig
 
 _MODEL_OPTIONS = ("sampler", "steps", "guidance", "seed", "device", "weights", "samples")
-_DIPP_OPTIONS = ("graph_cfg", "graph_dir", "alpha", "unexplored_only", "explored_fraction", "give_up_radius_m",
-                 "stall_steps", "shortcut", "frontier_fallback")
-_FBE_OPTIONS = ("retarget_every", "min_frontier_m", "min_frontier_cells", "give_up_radius_m", "stall_steps")
-_NODE_OPTIONS = ("num_nodes", "node_counts", "seed") + _FBE_OPTIONS
+# the DIPP agents' options beside their DippConfig's fields (alpha, shortcut, frontier_fallback: PlannerConfig's)
+_DIPP_OPTIONS = ("graph_cfg", "graph_dir", "alpha", "shortcut", "frontier_fallback")
+_NODE_OPTIONS = ("num_nodes", "node_counts", "seed")
+
+
+def _fields(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
 
 
 class AgentError(ValueError):
@@ -60,18 +68,30 @@ class AgentError(ValueError):
 
 @dataclass(frozen=True)
 class AgentSpec:
-    """One agent: its name, its title in the tables, the options it takes, how it is made, and
-    what it needs. ``model``: the kind of learned model it runs on ("diffusion" or "regression", the
+    """One agent: its name, its title in the tables, its config class (the frozen dataclass of its
+    own rules: every field is an option too), the other options it takes, how it is made, and what
+    it needs. ``model``: the kind of learned model it runs on ("diffusion" or "regression", the
     shipped one of that kind by default), None for agents without one."""
 
     name: str
     title: str
-    options: tuple[str, ...]
+    config: type | None  # DippConfig, FrontierConfig, ...; its fields are options, made into one instance
+    extra_options: tuple[str, ...]
     factory: Callable[..., Agent]  # (spec, cfg, world, checkpoint, options) -> Agent
     model: str | None = None
     reads_checkpoint: bool = False  # takes a checkpoint (a model's agents, and the oracle: its config)
     needs_world: bool = False  # privileged: the complete scene
     seeded: bool = False  # draws at random: made with seed=
+
+    @property
+    def options(self) -> tuple[str, ...]:
+        """Every option make_agent accepts for this agent."""
+        return self.extra_options + (_fields(self.config) if self.config is not None else ())
+
+    def agent_config(self, options: dict[str, Any]) -> Any:
+        """The config class made from the options that are its fields (the rest are left to the factory)."""
+        assert self.config is not None
+        return self.config(**_pick(options, _fields(self.config)))
 
 
 def _model_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
@@ -86,7 +106,7 @@ def _model_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any
         raise AgentError(f"{spec.name} runs the regression twin; {source.checkpoint} holds a {source.kind} model "
                          "(use dipp-hier for it)")
     mode = "fusion" if spec.name == "dipp-fusion" else "hier"
-    return DippAgent(source, mode, cfg, name=spec.name, **_pick(options, _DIPP_OPTIONS))
+    return DippAgent(source, mode, cfg, spec.agent_config(options), name=spec.name, **_pick(options, _DIPP_OPTIONS))
 
 
 def _oracle_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
@@ -100,31 +120,37 @@ def _oracle_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, An
 
         model_cfg = checkpoint_model_config(checkpoint)
     source = OraclePotentials(world, model_cfg, options.get("potentials_cfg"))
-    return DippAgent(source, options.get("mode", "hier"), cfg, name=spec.name, **_pick(options, _DIPP_OPTIONS))
+    return DippAgent(source, options.get("mode", "hier"), cfg, spec.agent_config(options), name=spec.name,
+                     **_pick(options, _DIPP_OPTIONS))
 
 
 def _fbe_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
     from dipp.agents.fbe import FrontierAgent
 
-    return FrontierAgent(cfg, **options)
+    return FrontierAgent(cfg, spec.agent_config(options))
 
 
 def _node_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, Any]) -> Agent:
     from dipp.agents.node_baselines import FrontierNodesAgent, RandomNodesAgent
 
-    return (RandomNodesAgent if spec.name == "random-nodes" else FrontierNodesAgent)(cfg, **options)
+    cls = RandomNodesAgent if spec.name == "random-nodes" else FrontierNodesAgent
+    return cls(cfg, frontier_cfg=spec.agent_config(options),
+               **_pick(options, _NODE_OPTIONS + ("frontier_merge_m",)))
 
 
 _DIPP = _MODEL_OPTIONS + _DIPP_OPTIONS
 AGENTS: dict[str, AgentSpec] = {s.name: s for s in (
-    AgentSpec("dipp-hier", "DIPP (hierarchical)", _DIPP, _model_agent, "diffusion", True, seeded=True),
-    AgentSpec("dipp-fusion", "DIPP (fusion)", _DIPP, _model_agent, "diffusion", True, seeded=True),
-    AgentSpec("dipp-regress", "Regression twin (hierarchical)", _DIPP, _model_agent, "regression", True, seeded=True),
-    AgentSpec("fbe", "FBE", _FBE_OPTIONS, _fbe_agent),
-    AgentSpec("oracle-potential", "Oracle potential", ("mode", "model_cfg", "potentials_cfg") + _DIPP_OPTIONS,
-              _oracle_agent, reads_checkpoint=True, needs_world=True),
-    AgentSpec("random-nodes", "Random nodes", _NODE_OPTIONS, _node_agent, seeded=True),
-    AgentSpec("frontier-nodes", "Frontier nodes", _NODE_OPTIONS + ("frontier_merge_m",), _node_agent, seeded=True),
+    AgentSpec("dipp-hier", "DIPP (hierarchical)", DippConfig, _DIPP, _model_agent, "diffusion", True, seeded=True),
+    AgentSpec("dipp-fusion", "DIPP (fusion)", DippConfig, _DIPP, _model_agent, "diffusion", True, seeded=True),
+    AgentSpec("dipp-regress", "Regression twin (hierarchical)", DippConfig, _DIPP, _model_agent, "regression", True,
+              seeded=True),
+    AgentSpec("fbe", "FBE", FrontierConfig, (), _fbe_agent),
+    AgentSpec("oracle-potential", "Oracle potential", DippConfig,
+              ("mode", "model_cfg", "potentials_cfg") + _DIPP_OPTIONS, _oracle_agent, reads_checkpoint=True,
+              needs_world=True),
+    AgentSpec("random-nodes", "Random nodes", FrontierConfig, _NODE_OPTIONS, _node_agent, seeded=True),
+    AgentSpec("frontier-nodes", "Frontier nodes", FrontierConfig, _NODE_OPTIONS + ("frontier_merge_m",), _node_agent,
+              seeded=True),
 )}
 AGENT_NAMES = tuple(AGENTS)
 MODEL_AGENTS = tuple(n for n, s in AGENTS.items() if s.model is not None)  # agents on a learned model's fields

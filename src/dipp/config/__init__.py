@@ -71,7 +71,9 @@ from dipp.config.sim import (  # noqa: E402, F401
 )
 from dipp.config.stack import (  # noqa: E402, F401
     AgentConfig,
+    DippConfig,
     EvalConfig,
+    FrontierConfig,
     GraphConfig,
     MapperConfig,
     PlannerConfig,

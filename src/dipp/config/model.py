@@ -201,6 +201,10 @@ class TrainConfig:
     # min-SNR-gamma loss weighting (Hang et al. 2023; not in the paper): each sample's loss is weighted by
     # min(SNR(t), gamma) relative to plain x0-MSE, so the nearly noise-free steps do not dominate. None: off
     snr_gamma: float | None = None
+    # not in the paper: this fraction of each batch is trained at the schedule's last timestep T-1, where
+    # a one-step decision (DiffusionConfig.cpu()) starts from pure noise: under t uniform on 0..T-1 (the
+    # paper, 0 here) a sample that near pure noise is rare, and min-SNR weighting of an x0 loss mutes it
+    top_t_fraction: float = 0.0
     mixed_precision: str | None = None  # None: accelerate's launch config ("no" in a plain run); "bf16"/"fp16"
     num_workers: int = 0  # DataLoader workers per process
     seed: int = 0
@@ -211,6 +215,10 @@ class TrainConfig:
     num_log_samples: int = 4  # pairs shown in those images
     log_sampler: str = "dpm++"  # sampler for those images
     log_sampler_steps: int = 10
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.top_t_fraction <= 1.0:
+            raise ValueError(f"TrainConfig.top_t_fraction must be in [0, 1], got {self.top_t_fraction!r}")
 
     @classmethod
     def paper(cls) -> TrainConfig:

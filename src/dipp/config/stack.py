@@ -221,6 +221,49 @@ class PlannerConfig:
 
 # ------------------------------------------------------------------------------------- agents
 @dataclass(frozen=True)
+class FrontierConfig:
+    """The FBE agent's own rules (ours; dipp.agents.fbe's docstring says why each is there): which
+    frontier it heads for and when it gives a target up. The random-nodes and frontier-nodes
+    baselines navigate by the same rules."""
+
+    retarget_every: int = 10  # steps between re-choosing the nearest frontier
+    # frontier cells nearer than this (geodesic) do not count; None: the local planner's reach
+    # (PlannerConfig.subgoal_reach_m) plus 0.25 m, so that a chosen target is never "reached" at once
+    min_frontier_m: float | None = None
+    min_frontier_cells: int = 4  # smaller frontier groups are mapping specks (the floor behind them is never seen)
+    give_up_radius_m: float = 0.75  # frontier cells this close to a given-up target are skipped
+    stall_steps: int = 30  # no progress towards the target for this long: give it up
+
+    def __post_init__(self) -> None:
+        for name in ("retarget_every", "min_frontier_cells", "stall_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"FrontierConfig.{name} must be >= 1, got {getattr(self, name)!r}")
+        if self.give_up_radius_m < 0:
+            raise ValueError(f"FrontierConfig.give_up_radius_m must be >= 0, got {self.give_up_radius_m!r}")
+        if self.min_frontier_m is not None and self.min_frontier_m < 0:
+            raise ValueError(f"FrontierConfig.min_frontier_m must be >= 0 or None, got {self.min_frontier_m!r}")
+
+
+@dataclass(frozen=True)
+class DippConfig:
+    """The DIPP agent's own rules beside the planners' (PlannerConfig has alpha, the shortcuts and
+    the frontier fallback): where the graph's targets may lie and when one is given up (ours;
+    docs/agents.md)."""
+
+    unexplored_only: bool = True  # targets only in cells of the model grid mostly unexplored ...
+    explored_fraction: float = 0.5  # ... that is, with less than this fraction of their map cells explored
+    give_up_radius_m: float = 1.0  # candidates this close to a given-up target are skipped
+    stall_steps: int = 30  # no progress towards the target for this long: give it up
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.explored_fraction <= 1.0:
+            raise ValueError(f"DippConfig.explored_fraction must be in (0, 1], got {self.explored_fraction!r}")
+        if self.give_up_radius_m < 0 or self.stall_steps < 1:
+            raise ValueError(f"DippConfig: give_up_radius_m must be >= 0 and stall_steps >= 1, got "
+                             f"{self.give_up_radius_m!r} and {self.stall_steps!r}")
+
+
+@dataclass(frozen=True)
 class AgentConfig:
     """What every map agent runs with: the simulator it sees (sensor, task, grid), the mapper and
     the planners."""

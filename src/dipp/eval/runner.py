@@ -87,10 +87,6 @@ SUMMARY_EVERY = 5  # episodes between rewrites of summary.json during a run
 METRICS = ("sr", "spl", "dts", "node_recall")
 MODEL_KEYS = ("stage", "step", "epoch", "curriculum", "init")  # what a report needs to tell models apart
 
-# attributes of a made agent that are its effective settings (defaults included)
-_AGENT_ATTRS = ("mode", "alpha", "unexplored_only", "explored_fraction", "give_up_radius_m", "stall_steps",
-                "shortcut", "frontier_fallback",
-                "retarget_every", "min_frontier_m", "min_frontier_cells", "frontier_merge_m", "num_nodes")
 
 
 # ---------------------------------------------------------------------------------- results I/O
@@ -299,9 +295,8 @@ def _agent_settings(agent: Any) -> dict[str, Any]:
         s.pop("world", None)
         s.pop("checkpoint", None)
         out.update(s)
-    for k in _AGENT_ATTRS:
-        if hasattr(agent, k):
-            out[k] = getattr(agent, k)
+    own = getattr(agent, "settings", None)
+    out.update(own() if callable(own) else {})
     return out
 
 

@@ -78,9 +78,10 @@ def min_snr_weights(noise_scheduler: Any, t: torch.Tensor, gamma: float, predict
 
 def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
                  generator: torch.Generator, null_goal: int, snr_gamma: float | None = None,
-                 part: Part = (0, 1)) -> LossOutput:
+                 part: Part = (0, 1), top_t_fraction: float = 0.0) -> LossOutput:
     """Per-channel MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout: on the noise
-    (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted. All
+    (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted; t is
+    uniform, or T-1 for a ``top_t_fraction`` of the samples (TrainConfig.top_t_fraction). All
     random draws come from ``generator`` (CPU) so they do not depend on the device; ``part``: this
     batch is slice (index, of count) of a global batch drawn alike on every process."""
     target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
@@ -90,7 +91,11 @@ def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: 
     noise = _draw(lambda n: torch.randn((n, *x0.shape[1:]), generator=generator), b, part)
     noise = noise.to(device=device, dtype=x0.dtype)
     steps = noise_scheduler.config.num_train_timesteps
-    t = _draw(lambda n: torch.randint(0, steps, (n,), generator=generator), b, part).to(device)
+    t = _draw(lambda n: torch.randint(0, steps, (n,), generator=generator), b, part)
+    if top_t_fraction > 0:  # drawn only then, so that without it the random stream is the paper recipe's
+        top = _draw(lambda n: torch.rand(n, generator=generator), b, part) < top_t_fraction
+        t = torch.where(top, torch.full_like(t, steps - 1), t)
+    t = t.to(device)
     x_t = noise_scheduler.add_noise(x0, noise, t)
     pred = model(x_t, t, batch["map"], goal).float()
     kind = noise_scheduler.config.prediction_type
@@ -113,8 +118,9 @@ def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stag
 
 def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
                noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None,
-               part: Part = (0, 1)) -> LossOutput:
+               part: Part = (0, 1), top_t_fraction: float = 0.0) -> LossOutput:
     """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper)."""
     if isinstance(net, PotentialRegressor):
         return regression_loss(model, batch, stage, generator, net.null_goal, part)
-    return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part)
+    return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part,
+                        top_t_fraction)
