@@ -7,6 +7,8 @@ the depth sensor but has no semantic channel (its semantic id is NO_CATEGORY).
 
 from __future__ import annotations
 
+import numpy as np
+
 GOAL_CATEGORIES: tuple[str, ...] = ("chair", "couch", "potted_plant", "bed", "toilet", "tv")
 OTHER_CATEGORIES: tuple[str, ...] = (
     "dining_table", "oven", "sink", "refrigerator", "book", "clock", "vase", "cup", "bottle",
@@ -55,6 +57,12 @@ MAP_CHANNELS: tuple[str, ...] = STRUCTURAL_CHANNELS + CATEGORIES
 NUM_MAP_CHANNELS = len(MAP_CHANNELS)
 CH_OBSTACLE, CH_EXPLORED, CH_CURRENT, CH_PAST = 0, 1, 2, 3
 CH_FIRST_CATEGORY = len(STRUCTURAL_CHANNELS)
+
+
+def goal_on_map(map_, goal: int) -> bool:
+    """Whether goal ``goal``'s category is marked anywhere on a (C, H, W) map: the split of every
+    model-quality figure, and what TrainConfig.off_map_weight draws by."""
+    return bool(np.asarray(map_)[category_channel(int(goal))].max() > 0)
 
 
 def category_channel(category: int | str) -> int:

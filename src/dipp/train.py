@@ -80,16 +80,23 @@ class PairCollator:
 
 class EpochSampler(Sampler[int]):
     """A shuffled order that depends only on (seed, epoch): resuming mid-epoch sees the same order.
+    With ``weights`` (one per item), n draws with replacement in proportion to them instead.
     (Not named set_epoch: accelerate would call that with its own counter.)"""
 
-    def __init__(self, n: int, seed: int):
+    def __init__(self, n: int, seed: int, weights: np.ndarray | None = None):
         self.n, self.seed, self.epoch = n, seed, 0
+        self.weights = None if weights is None else torch.as_tensor(weights, dtype=torch.float64)
+        if self.weights is not None and (self.weights.shape != (n,) or not bool((self.weights >= 0).all())
+                                         or not float(self.weights.sum()) > 0):
+            raise ValueError(f"EpochSampler: weights must be {n} non-negative numbers, not all zero")
 
     def use_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
     def __iter__(self):
         g = torch.Generator().manual_seed(derive_seed(self.seed, self.epoch))
+        if self.weights is not None:
+            return iter(torch.multinomial(self.weights, self.n, replacement=True, generator=g).tolist())
         return iter(torch.randperm(self.n, generator=g).tolist())
 
     def __len__(self) -> int:
@@ -117,6 +124,17 @@ def load_pairs(spec: str | Path, size: int, seed: int = 0, split: str = "train",
         raise RuntimeError(f"cannot load {spec}: dipp.data.dataset.PairDataset is not available ({e}); "
                            "use --data synthetic:N meanwhile") from None
     return PairDataset(path, split=split, augment=augment, seed=seed)
+
+
+def _draw_weights(data: Dataset, cfg: TrainConfig) -> np.ndarray | None:
+    """Each training pair's draw weight under TrainConfig.off_map_weight (None: every pair once an epoch)."""
+    if cfg.off_map_weight == 1.0:
+        return None
+    on_map = getattr(data, "goals_on_map", None)
+    if on_map is None:
+        raise ValueError(f"train.off_map_weight={cfg.off_map_weight} needs a dataset folder (it reads which pairs "
+                         f"have their goal on the map); {type(data).__name__} cannot say")
+    return np.where(on_map(), 1.0, cfg.off_map_weight)
 
 
 # ------------------------------------------------------------------------------------------- train
@@ -368,7 +386,7 @@ class _StageRun:
         self.nproc = accelerator.num_processes
         self.configs = model.config_dict() | {"train": to_dict(cfg)}
         self.t_call = time.perf_counter()
-        self.sampler = EpochSampler(len(train_data), derive_seed(cfg.seed, s))
+        self.sampler = EpochSampler(len(train_data), derive_seed(cfg.seed, s), _draw_weights(train_data, cfg))
         loader = DataLoader(train_data, batch_size=cfg.batch_size, sampler=self.sampler,
                             num_workers=cfg.num_workers, collate_fn=PairCollator(model_cfg.input_size,
                                                                                  model_cfg.map_channels),

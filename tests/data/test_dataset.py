@@ -97,6 +97,43 @@ def test_the_trainer_loads_the_folder(built):
     assert batch["map"].shape == (2, 19, 64, 64) and batch["target"].shape == (2, 2, 64, 64)
 
 
+def test_goals_on_map_says_for_each_pair_what_its_map_shows(built):
+    from dipp.categories import goal_on_map
+
+    ds = PairDataset(built.out_dir, augment=False)
+    flags = ds.goals_on_map()
+    assert flags.shape == (len(ds),) and flags.dtype == bool
+    assert [goal_on_map(ds[i]["map"].numpy(), int(ds[i]["goal"])) for i in range(len(ds))] == flags.tolist()
+
+
+def test_off_map_weight_draws_the_unseen_goal_pairs_more_often(built):
+    import dataclasses
+
+    from dipp.config import TrainConfig
+    from dipp.train import EpochSampler, _draw_weights
+
+    ds = PairDataset(built.out_dir, augment=False)
+    flags = ds.goals_on_map()
+    assert _draw_weights(ds, TrainConfig()) is None  # the default: every pair once an epoch
+    w = _draw_weights(ds, dataclasses.replace(TrainConfig(), off_map_weight=3.0))
+    assert np.array_equal(w, np.where(flags, 1.0, 3.0))
+    big = np.tile(w, 200)
+    order = list(EpochSampler(len(big), seed=4, weights=big))
+    assert order == list(EpochSampler(len(big), seed=4, weights=big))  # seeded
+    off = ~np.tile(flags, 200)
+    if off.any() and (~off).any():  # the share drawn from off-map pairs moves towards 3 / (3 + on / off)
+        expected = 3 * off.sum() / (3 * off.sum() + (~off).sum())
+        assert abs(off[order].mean() - expected) < 0.05
+    with pytest.raises(ValueError, match="weights"):
+        EpochSampler(3, seed=0, weights=np.zeros(3))
+    from dipp.model.synthetic import SyntheticPairs
+
+    with pytest.raises(ValueError, match="off_map_weight"):
+        _draw_weights(SyntheticPairs(2, 16, 0), dataclasses.replace(TrainConfig(), off_map_weight=2.0))
+    with pytest.raises(ValueError, match="off_map_weight"):
+        TrainConfig(off_map_weight=0.0)
+
+
 def test_corrupt_shard_is_named_on_load(built, tmp_path):
     import shutil
 

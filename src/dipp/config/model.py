@@ -205,6 +205,10 @@ class TrainConfig:
     # a one-step decision (DiffusionConfig.cpu()) starts from pure noise: under t uniform on 0..T-1 (the
     # paper, 0 here) a sample that near pure noise is rare, and min-SNR weighting of an x0 loss mutes it
     top_t_fraction: float = 0.0
+    # not in the paper: pairs whose goal is not yet on the partial map are drawn this many times as
+    # often as the others (with replacement, an epoch's worth per epoch); 1: every pair once an epoch.
+    # Where the goal is unseen the fields must come from a learned prior, and such pairs are the fewer
+    off_map_weight: float = 1.0
     mixed_precision: str | None = None  # None: accelerate's launch config ("no" in a plain run); "bf16"/"fp16"
     num_workers: int = 0  # DataLoader workers per process
     seed: int = 0
@@ -219,6 +223,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.top_t_fraction <= 1.0:
             raise ValueError(f"TrainConfig.top_t_fraction must be in [0, 1], got {self.top_t_fraction!r}")
+        if not self.off_map_weight > 0:
+            raise ValueError(f"TrainConfig.off_map_weight must be > 0, got {self.off_map_weight!r}")
 
     @classmethod
     def paper(cls) -> TrainConfig:
@@ -230,6 +236,12 @@ class TrainConfig:
         that tracks within the few thousand steps a CPU run affords."""
         return cls(learning_rate=3e-4, ema_decay=0.999, checkpoint_every_steps=200, sample_every_steps=500,
                    num_log_samples=2)
+
+    @classmethod
+    def cpu_recipe(cls) -> TrainConfig:
+        """The ``cpu`` preset's training: ``cpu()`` with half of each batch at the last timestep, where
+        the preset's one-step decision starts (docs/model-recipe.md has the measurement behind it)."""
+        return dataclasses.replace(cls.cpu(), top_t_fraction=0.5)
 
     @classmethod
     def regression_cpu(cls) -> TrainConfig:

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from dipp.categories import GOAL_CATEGORIES, MAP_CHANNELS
+from dipp.categories import GOAL_CATEGORIES, MAP_CHANNELS, goal_on_map
 from dipp.data.shards import MANIFEST, DatasetError, Shard, ShardError, read_manifest, read_shard
 
 SPLITS = ("train", "val")
@@ -148,6 +148,21 @@ class PairDataset(Dataset):
         """The goal of every pair, without reading pair data (loads each shard's small arrays)."""
         return np.concatenate([self._shard(j).arrays["pair_goal"].astype(np.int64)
                                for j in range(len(self._files))]) if self._files else np.zeros(0, np.int64)
+
+    def goals_on_map(self) -> np.ndarray:
+        """Whether each pair's goal is already marked on its partial map (bool, one per pair; as
+        stored, symmetries do not change it). Decodes every snapshot's goal channels once."""
+        out = []
+        for j in range(len(self._files)):
+            shard = self._shard(j)
+            a = shard.arrays
+            maps = {}
+            for snap, goal in zip(a["pair_snapshot"], a["pair_goal"], strict=True):
+                snap = int(snap)
+                if snap not in maps:
+                    maps[snap] = shard.map(snap)
+                out.append(goal_on_map(maps[snap], int(goal)))
+        return np.asarray(out, dtype=bool)
 
     # ------------------------------------------------------------------------------- internals
     def _index(self, i) -> int:

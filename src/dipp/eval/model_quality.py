@@ -37,7 +37,7 @@ import numpy as np
 from scipy import ndimage
 from skimage.feature import peak_local_max
 
-from dipp.categories import CH_EXPLORED, CH_OBSTACLE, category_channel
+from dipp.categories import CH_EXPLORED, CH_OBSTACLE, category_channel, goal_on_map
 from dipp.config import PotentialsConfig
 from dipp.eval.metrics import node_recall
 
@@ -63,10 +63,6 @@ def near_zone(target_nav: np.ndarray, cutoff_nav: float, within_m: float = HIT_W
 def traversable(target: np.ndarray) -> np.ndarray:
     """Cells the targets call traversable (either potential above 0 there)."""
     return (target[0] > 0) | (target[1] > 0)
-
-
-def goal_on_map(map_: np.ndarray, goal: int) -> bool:
-    return bool(np.asarray(map_)[category_channel(int(goal))].max() > 0)
 
 
 def hand_rule_pick(map_: np.ndarray, goal: int, metres_per_cell: float,

@@ -24,14 +24,14 @@ def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionC
     - ``cpu-paper``: the paper's layout at a 2-core CPU's size (the map reaches the UNet through the
       ResNet vector and cross-attention only; epsilon prediction);
     - ``cpu``: the CPU recipe (docs/model-recipe.md): map and goal planes stacked onto the UNet input,
-      x0 prediction, 48 x 48;
+      x0 prediction, 48 x 48, half of each batch at the last timestep;
     - ``cpu-concat``: cpu-paper with the map stacked onto the UNet input (the first side experiment);
     - ``regress-cpu``: the regression twin (dipp.model.regressor) on the Stage-2 objective.
     """
     if name == "paper":
         return ModelConfig.paper(), DiffusionConfig(), TrainConfig.paper()
     if name == "cpu":
-        return ModelConfig.cpu(), DiffusionConfig.cpu(), TrainConfig.cpu()
+        return ModelConfig.cpu(), DiffusionConfig.cpu(), TrainConfig.cpu_recipe()
     if name == "cpu-paper":
         return ModelConfig.cpu_paper(), DiffusionConfig(), TrainConfig.cpu()
     if name == "cpu-concat":
