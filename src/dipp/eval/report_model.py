@@ -210,6 +210,7 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
                 rows.append([name.replace("_", " "), data, str(q.pairs), fmt(r["goal_hit"]), fmt(r["goal_hit_on_map"]),
                              fmt(r["goal_hit_off_map"]), "", "", "", "", ""])
     lines += markdown_table(header, rows, "llr" + "r" * (len(header) - 3))
+    lines += ["", "From " + ", ".join(f"quality file `{p}`" for p in paths) + "."]  # a rerun finds them here
     for q in records:
         if q.kind != "diffusion":
             continue
