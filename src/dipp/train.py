@@ -361,10 +361,10 @@ def _stage_start(s: int, model: Any, run_dir: Path, model_cfg: ModelConfig | Reg
         raw = _check_compatible(src, model_cfg, diffusion_cfg)
         # live weights: fine-tuning continues training; an inference export (the shipped checkpoints)
         # holds the EMA weights only, which then are where training goes on from
-        weights = MODEL_WEIGHTS if (src / MODEL_WEIGHTS).is_file() or not (src / EMA_WEIGHTS).is_file() else EMA_WEIGHTS
-        if weights != MODEL_WEIGHTS and main:
+        ema_only = not (src / MODEL_WEIGHTS).is_file() and (src / EMA_WEIGHTS).is_file()
+        if ema_only and main:
             log.info("%s holds no live weights: training goes on from its EMA weights", src)
-        model.load_weights_file(src, weights, raw)
+        model.load_weights_file(src, EMA_WEIGHTS if ema_only else MODEL_WEIGHTS, raw)
         start.position.step = int(raw.get("step", 0)) if init == "auto" else 0
         start.seconds_before = float(raw.get("train_seconds", 0.0))
         start.last_good, start.init_from = src, str(src)

@@ -325,13 +325,14 @@ class DippAgent(MapAgent):
         self.name = name or f"dipp-{mode}"
         self.graph_cfg = graph_cfg or GraphConfig()
         self.graph_dir = None if graph_dir is None else Path(graph_dir)
-        p, d = self.cfg.planner, self.dipp_cfg
-        self.alpha, self.shortcut, self.frontier_fallback = p.alpha, p.hier_shortcut, p.frontier_fallback
-        self.unexplored_only, self.explored_fraction = d.unexplored_only, d.explored_fraction
-        self.give_up_radius_m, self.stall_steps = d.give_up_radius_m, d.stall_steps
         self.hier = HierarchicalPlanner(self.cfg.planner)
         self.reactive = ReactivePlanner(self.cfg.planner)
         self.graph = TopoGraph(self.graph_cfg)
+
+    # the planner choices in effect, read where they live (PlannerConfig)
+    alpha = property(lambda self: self.cfg.planner.alpha)
+    shortcut = property(lambda self: self.cfg.planner.hier_shortcut)
+    frontier_fallback = property(lambda self: self.cfg.planner.frontier_fallback)
 
     def settings(self) -> dict[str, Any]:
         """The mode, the planner choices and the DippConfig in effect."""
@@ -451,7 +452,8 @@ class DippAgent(MapAgent):
                 xy = nearest_frontier(smap, pose, self.cfg.sim.task.agent_radius,
                                       min_distance=c.subgoal_reach_m + FRONTIER_REACH_MARGIN_M,
                                       min_cells=FrontierConfig().min_frontier_cells, exclude=self.given_up,
-                                      exclude_radius=self.give_up_radius_m, clear_radius_m=c.agent_clear_radius_m)
+                                      exclude_radius=self.dipp_cfg.give_up_radius_m,
+                                      clear_radius_m=c.agent_clear_radius_m)
                 if xy is not None:
                     out, source = GoalEstimate(np.asarray(xy, dtype=float), "frontier"), "frontier"
         self.estimate_sources[source] = self.estimate_sources.get(source, 0) + 1
@@ -554,12 +556,13 @@ class DippAgent(MapAgent):
     def _allowed(self, smap: SemanticMap, spec: GridSpec) -> np.ndarray:
         """Field cells a goal estimate or waypoint may lie on (see the module docstring)."""
         allowed = np.ones(spec.shape, dtype=bool)
-        if self.unexplored_only:
-            allowed &= cell_fraction(self.window.crop(smap.explored), self.window.spec, spec) < self.explored_fraction
-        if self.given_up and self.give_up_radius_m > 0:
+        if self.dipp_cfg.unexplored_only:
+            explored = cell_fraction(self.window.crop(smap.explored), self.window.spec, spec)
+            allowed &= explored < self.dipp_cfg.explored_fraction
+        if self.given_up and self.dipp_cfg.give_up_radius_m > 0:
             xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
             for p in self.given_up:
-                allowed &= np.hypot(xy[..., 0] - p[0], xy[..., 1] - p[1]) > self.give_up_radius_m
+                allowed &= np.hypot(xy[..., 0] - p[0], xy[..., 1] - p[1]) > self.dipp_cfg.give_up_radius_m
         if not allowed.any():
             self.given_up.clear()  # everything has been tried: start over rather than stand still
             allowed[:] = True
@@ -574,7 +577,7 @@ class DippAgent(MapAgent):
         if self.target is None:
             return
         since_progress = self.note_progress(plan.distance_to_goal)
-        failed = plan.reason in ("unreachable", "at_goal") or since_progress >= self.stall_steps
+        failed = plan.reason in ("unreachable", "at_goal") or since_progress >= self.dipp_cfg.stall_steps
         if plan.reached and not failed:
             self._reached = True
             if self.target_kind != "node":  # the estimated goal place, and no goal there

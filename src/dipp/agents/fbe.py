@@ -49,12 +49,9 @@ class FrontierAgent(MapAgent):
     def __init__(self, cfg: AgentConfig | None = None, frontier_cfg: FrontierConfig | None = None, **overrides):
         """``overrides``: FrontierConfig fields, each replacing ``frontier_cfg``'s (a wrong name is an error)."""
         super().__init__(cfg)
-        self.frontier_cfg = replace(frontier_cfg or FrontierConfig(), **overrides)
-        f = self.frontier_cfg
-        self.retarget_every, self.min_frontier_cells = f.retarget_every, f.min_frontier_cells
-        self.give_up_radius_m, self.stall_steps = f.give_up_radius_m, f.stall_steps
+        self.frontier_cfg = f = replace(frontier_cfg or FrontierConfig(), **overrides)
         self.min_frontier_m = (self.cfg.planner.subgoal_reach_m + FRONTIER_REACH_MARGIN_M if f.min_frontier_m is None
-                               else float(f.min_frontier_m))
+                               else float(f.min_frontier_m))  # resolved: the one field that depends on the planner
 
     def settings(self) -> dict[str, Any]:
         """The FrontierConfig in effect, min_frontier_m resolved."""
@@ -68,7 +65,7 @@ class FrontierAgent(MapAgent):
 
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation):
         self.since_target += 1
-        if self.target is None or self.since_target >= self.retarget_every:
+        if self.target is None or self.since_target >= self.frontier_cfg.retarget_every:
             if self.target is not None:
                 self.count_replan("cadence")  # a target given up was counted by its cause
             self._set_target(self.pick_frontier(smap, pose))
@@ -95,8 +92,9 @@ class FrontierAgent(MapAgent):
     def pick_frontier(self, smap: SemanticMap, pose: np.ndarray) -> tuple[float, float] | None:
         """The frontier target now (the list of given-up targets is cleared once when it hides all)."""
         kw = dict(agent_radius=self.cfg.sim.task.agent_radius, min_distance=self.min_frontier_m,
-                  min_cells=self.min_frontier_cells, clear_radius_m=self.cfg.planner.agent_clear_radius_m)
-        target = nearest_frontier(smap, pose, exclude=self.given_up, exclude_radius=self.give_up_radius_m, **kw)
+                  min_cells=self.frontier_cfg.min_frontier_cells, clear_radius_m=self.cfg.planner.agent_clear_radius_m)
+        target = nearest_frontier(smap, pose, exclude=self.given_up,
+                                  exclude_radius=self.frontier_cfg.give_up_radius_m, **kw)
         if target is None and self.given_up:
             self.given_up.clear()
             target = nearest_frontier(smap, pose, **kw)
@@ -116,7 +114,7 @@ class FrontierAgent(MapAgent):
             self._give_up("reached")
         elif plan.reason in ("unreachable", "at_goal"):
             self._give_up(plan.reason)
-        elif since_progress >= self.stall_steps:
+        elif since_progress >= self.frontier_cfg.stall_steps:
             self._give_up("no_progress")
 
     def give_up_target(self, cause: str) -> None:

@@ -169,7 +169,7 @@ class FrontierNodesAgent(NodePlacementAgent):
         mask = frontier_mask(smap.explored, smap.obstacle)
         if not mask.any():
             return
-        for group in frontier_clusters(mask, min_size=self.min_frontier_cells):
+        for group in frontier_clusters(mask, min_size=self.frontier_cfg.min_frontier_cells):
             xy = smap.spec.cell_to_world(group.nearest_cell(group.centroid))
             pts = self.frontier_points
             if len(pts) and np.min(np.hypot(pts[:, 0] - xy[0], pts[:, 1] - xy[1])) <= self.frontier_merge_m:
