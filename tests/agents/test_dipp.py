@@ -264,3 +264,31 @@ def test_a_flat_nav_field_gives_way_to_the_nearest_frontier(flat, fallback):
         assert sources.get("frontier", 0) > 0 and sources.get("potential", 0) == 0
     else:
         assert sources.get("frontier", 0) == 0 and sources.get("potential", 0) > 0
+
+
+@pytest.mark.parametrize("verify", [True, False])
+def test_a_goal_estimate_is_visited_and_looked_round_before_it_is_given_up(verify):
+    from dipp.planning import TURN_LEFT
+
+    world = _corridor_world()
+    ep = Episode("c0", "corridor.json", (0.8, 1.0), 0.0, "bed", 10.0)
+    # the field peaks in the corridor, which the agent sees whole from its start: explored at once
+    agent = DippAgent(FixedPotentials(peak=(5.0, 1.0)), "hier", verify_estimates=verify)
+    poses = []
+    _, actions = run(world, agent, ep, max_steps=60, on_step=lambda obs, a: poses.append(obs["pose"][:2].copy()))
+    runs, k = [], 0  # TURN_LEFT runs: (length, index of the first turn)
+    for i, a in enumerate(actions + [None]):
+        if a == TURN_LEFT:
+            k += 1
+        elif k:
+            runs.append((k, i - k))
+            k = 0
+    full = round(360 / agent.cfg.sim.task.turn_angle_deg)
+    looked = [start for n, start in runs if n >= full]
+    if verify:
+        assert agent.look_arounds >= 1 and looked
+        # where it turned round: at the estimate (within the subgoal reach and a step)
+        assert math.dist(poses[looked[0]], (5.0, 1.0)) <= agent.cfg.planner.subgoal_reach_m + 0.25
+        assert agent.diagnostics()["look_arounds"] == agent.look_arounds
+    else:
+        assert agent.look_arounds == 0 and not looked

@@ -54,6 +54,17 @@ def test_score_pair_counts_hits_nodes_and_the_references():
     wrong = score_pair(topo, np.roll(nav, 10, axis=1), off, 0.25, 10.0)
     assert not wrong["on_map"] and not wrong["hit"] and wrong["hand_rule_hit"] == wrong["chance"]
     assert pearson(np.ones((3, 3)), np.eye(3)) != pearson(np.ones((3, 3)), np.eye(3))  # NaN: a constant field
+    assert wrong["unseen_hit"] == wrong["chance"]  # all explored: nothing unseen to pick from
+
+
+def test_the_unseen_chance_picks_among_traversable_cells_not_yet_explored():
+    pair = _pair(False)
+    pair["map"][CH_EXPLORED, :, 10:] = 0  # the goal's half of the room not yet seen
+    topo, nav = pair["target"]
+    row = score_pair(topo, nav, pair, 0.25, 10.0)
+    near, trav = near_zone(nav, 10.0), (topo > 0) | (nav > 0)
+    assert row["unseen_hit"] == pytest.approx(near[trav & (pair["map"][CH_EXPLORED] == 0)].mean())
+    assert row["unseen_hit"] > row["chance"]  # the goal lies in the unseen half
 
 
 def test_summary_splits_by_goal_on_map_and_names_the_figures():
@@ -80,6 +91,7 @@ def test_summary_splits_by_goal_on_map_and_names_the_figures():
     assert res["goal_hit"] == 1.0 and res["node_recall"] == 1.0
     chance = res["references"]["chance"]
     assert chance["goal_hit"] == pytest.approx(res["goal_hit_chance"]) and chance["corr_topo"] is None
+    assert res["references"]["unseen_chance"]["pairs"] == 3
     hand = res["references"]["hand_rule"]
     assert hand["goal_hit_on_map"] == 1.0 and hand["goal_hit_off_map"] == pytest.approx(res["goal_hit_off_map_chance"])
     assert summarize([], [])["pairs"] == 0

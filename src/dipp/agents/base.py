@@ -25,6 +25,8 @@ Stalls and loops are caught here for every agent (docs/agents.md; thresholds in 
   explores (FBE with nothing left to explore tries the goal again at once);
 - ``note_target`` keeps the targets chosen in turn; a target chosen again with one other in between
   ``oscillation_returns`` times running (A B A B) is an oscillation, and the subclass gives it up.
+A subclass may ask for a look round (``look_around``): the agent turns in place through a full
+circle before it chooses its next target, unless the goal comes on the map meanwhile.
 ``diagnostics()`` reports them: blocked forwards (total and longest run), replans by cause, targets
 given up, and the longest run of steps without progress towards the target of the moment.
 
@@ -49,7 +51,7 @@ from dipp.geometry.grid import GridSpec
 from dipp.graph.candidates import dilate
 from dipp.mapping.mapper import SemanticMap, SemanticMapper
 from dipp.mapping.projection import camera_intrinsics
-from dipp.planning.fmm_local import MOVE_FORWARD, STOP, FMMLocalPlanner, LocalPlan
+from dipp.planning.fmm_local import MOVE_FORWARD, STOP, TURN_LEFT, FMMLocalPlanner, LocalPlan
 from dipp.sim.episodes import Episode
 
 
@@ -148,6 +150,8 @@ class MapAgent:
         self.targets_given_up = 0
         self._target_history: list[tuple[float, float]] = []
         self.oscillations = 0
+        self._turns_left = 0  # of a look round in progress
+        self.look_arounds = 0
 
     # --------------------------------------------------------------------------------------- API
     def reset(self, episode: Episode) -> None:
@@ -185,6 +189,7 @@ class MapAgent:
         action = plan = None
         if goal_cells.any():
             # The goal is on the map: go to it and stop in its success zone (every agent alike).
+            self._turns_left = 0  # a look round has found it
             if not self._on_goal:
                 self._goal_best, self._goal_since, self._goal_blocked = math.inf, 0, 0
                 self._goal_visited.clear()
@@ -202,10 +207,15 @@ class MapAgent:
             self._on_goal = False
             if blocked:
                 self.give_up_target("blocked")
-            target = self.choose_target(smap, pose, observation)
-            with self.stage("local"):
-                action, plan = self.local.plan(smap.data, pose, target)
-            self.after_plan(plan)
+            if self._turns_left > 0:
+                self._turns_left -= 1
+                action, plan = TURN_LEFT, LocalPlan(TURN_LEFT, None, math.inf, None, False, "look_around",
+                                                    (0, 0, 0, 0))
+            else:
+                target = self.choose_target(smap, pose, observation)
+                with self.stage("local"):
+                    action, plan = self.local.plan(smap.data, pose, target)
+                self.after_plan(plan)
         if action != STOP and self._goal_in_reach(observation):
             action, plan = STOP, _stopped(plan)
             self.stop_reason = StopReason.VIEW
@@ -228,7 +238,7 @@ class MapAgent:
                 "blocked_forwards": self.blocked_forwards, "longest_blocked_run": self.longest_blocked_run,
                 "replan_causes": dict(sorted(self.replan_causes.items())),
                 "targets_given_up": self.targets_given_up, "oscillations": self.oscillations,
-                "longest_no_progress": self.longest_no_progress}
+                "longest_no_progress": self.longest_no_progress, "look_arounds": self.look_arounds}
 
     # ------------------------------------------------------------------ progress towards a target
     def restart_progress_if_new(self, old, new, same_target_m: float | None = None) -> None:
@@ -297,6 +307,13 @@ class MapAgent:
 
     def after_plan(self, plan: LocalPlan) -> None:
         pass
+
+    def look_around(self) -> None:
+        """Turn in place through a full circle (TURN_LEFT steps) before the next target is chosen:
+        the detector finds small goals only from close by (docs/perception.md), so a place the agent
+        came to for the goal is looked at from every side before it is given up."""
+        self._turns_left = max(1, round(360.0 / self.cfg.sim.task.turn_angle_deg))
+        self.look_arounds += 1
 
     def give_up_target(self, cause: str) -> None:
         """Drop the current exploration target (the forward moves towards it were blocked, ``cause``

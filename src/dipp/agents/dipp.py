@@ -32,7 +32,12 @@ Where the waypoint may lie (our choices; the paper names none):
 - a target the agent reached without the goal appearing, or could not make progress towards, is
   given up: field cells within ``give_up_radius_m`` of it are no longer chosen. A graph node
   subgoal that fails is skipped in favour of the goal estimate until the next replanning step.
-  When nothing is left, every cell is allowed again.
+  When nothing is left, every cell is allowed again;
+- with ``verify_estimates`` (default), the latest goal estimate taken from the potential (not the
+  frontier fallback) stays allowed when its cells become explored, until the agent reaches it or
+  gives it up: seeing the floor round a place is not seeing the goal there (the detector finds small
+  goals only from close by, docs/perception.md). Reached with the goal still not on the map, it is
+  looked round once (a full turn in place) and then given up.
 
 ``diagnostics()`` returns steps, the number of replanning steps, the graph's node positions (world
 metres, for Node Recall) and edges, and the time per stage: mapping, sampling, graph, planning,
@@ -354,6 +359,7 @@ class DippAgent(MapAgent):
         self.last_potentials: Potentials | None = None
         self.last_update = None
         self.given_up: list[tuple[float, float]] = []
+        self.pending: tuple[float, float] | None = None  # the goal estimate from the potential not yet visited
         self._reached = False
         self._replan_now = False
         self._replan_cause = "initial"
@@ -429,6 +435,9 @@ class DippAgent(MapAgent):
                 sub = self.reactive.plan(u_nav, u_topo, pots.spec, pose[:2], trav, self.alpha)
                 self.goal_estimate = sub.xy if frontier is None else frontier.xy
                 self._set_target(self.goal_estimate, "waypoint")
+            if self.dipp_cfg.verify_estimates:
+                self.pending = None if frontier is not None else (float(self.goal_estimate[0]),
+                                                                  float(self.goal_estimate[1]))
             self.subgoal = sub
             if self.note_target(self.target):  # A B A B: give this one up and choose again next step
                 self.give_up_target("oscillation")
@@ -556,11 +565,13 @@ class DippAgent(MapAgent):
     def _allowed(self, smap: SemanticMap, spec: GridSpec) -> np.ndarray:
         """Field cells a goal estimate or waypoint may lie on (see the module docstring)."""
         allowed = np.ones(spec.shape, dtype=bool)
+        xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
         if self.dipp_cfg.unexplored_only:
             explored = cell_fraction(self.window.crop(smap.explored), self.window.spec, spec)
             allowed &= explored < self.dipp_cfg.explored_fraction
+            if self.pending is not None:  # not visited yet: explored round it is not looked at
+                allowed |= np.hypot(xy[..., 0] - self.pending[0], xy[..., 1] - self.pending[1]) <= spec.resolution
         if self.given_up and self.dipp_cfg.give_up_radius_m > 0:
-            xy = spec.cell_to_world(np.indices(spec.shape).transpose(1, 2, 0))
             for p in self.given_up:
                 allowed &= np.hypot(xy[..., 0] - p[0], xy[..., 1] - p[1]) > self.dipp_cfg.give_up_radius_m
         if not allowed.any():
@@ -581,10 +592,17 @@ class DippAgent(MapAgent):
         if plan.reached and not failed:
             self._reached = True
             if self.target_kind != "node":  # the estimated goal place, and no goal there
+                if self._is_pending(self.target) and plan.reason != "fallback_nearest":
+                    self.look_around()  # at the estimate itself, not at the known cell nearest it
                 self.given_up.append(self.target)
+                self.pending = None
             return
         if failed:
             self.give_up_target(plan.reason if plan.reason in ("unreachable", "at_goal") else "no_progress")
+
+    def _is_pending(self, xy) -> bool:
+        """Whether ``xy`` is the goal estimate from the potential that is waiting to be visited."""
+        return self.pending is not None and math.dist(self.pending, xy) <= self.cfg.planner.same_target_m
 
     def give_up_target(self, cause: str) -> None:
         """A node it cannot get to: head for the goal estimate until the next replanning step; the
@@ -595,6 +613,8 @@ class DippAgent(MapAgent):
         if self.target_kind == "node" and self.goal_estimate is not None:
             self._set_target(self.goal_estimate, "goal")
         else:
+            if self._is_pending(self.target):
+                self.pending = None
             self.given_up.append(self.target)
             self._replan_now = True
 

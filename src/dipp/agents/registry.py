@@ -26,7 +26,7 @@ agent's config class (``AgentSpec.config``, in dipp.config) are options: make_ag
 instance from them, the agent records it (``settings()``) and an evaluation compares it on resume.
 
 - dipp-hier, dipp-fusion, dipp-regress: DippConfig's fields (``unexplored_only``,
-  ``explored_fraction``, ``give_up_radius_m``, ``stall_steps``); ``sampler``, ``steps``,
+  ``explored_fraction``, ``give_up_radius_m``, ``stall_steps``, ``verify_estimates``); ``sampler``, ``steps``,
   ``guidance``, ``seed``, ``device``, ``weights``, ``samples`` (for ``ModelPotentials``; the twin
   ignores the sampler's); ``graph_cfg``, ``graph_dir``, and ``alpha``, ``shortcut``,
   ``frontier_fallback`` in place of PlannerConfig's (both False: the paper's planner);

@@ -37,7 +37,9 @@ class PerceptionConfig:
     recall_max: float = 0.85
     size_half_px: float = 40.0
     distance_free_m: float = 0.5  # no loss of recall up to this range ...
-    distance_scale_m: float = 1.25  # ... then recall falls as exp(-(d - free) / scale)
+    # ... then recall falls as exp(-(d - free) / scale); the scale sets how near a goal must be to be
+    # reported, and was chosen so that FBE's SR on val-v2 lands at Gibson's (docs/perception.md)
+    distance_scale_m: float = 0.75
     # Temporal flicker: each instance keeps its detection draw from frame to frame and redraws it
     # with this probability per frame (1: independent frames; the per-frame recall is unchanged)
     redraw_prob: float = 0.35

@@ -254,6 +254,9 @@ class DippConfig:
     explored_fraction: float = 0.5  # ... that is, with less than this fraction of their map cells explored
     give_up_radius_m: float = 1.0  # candidates this close to a given-up target are skipped
     stall_steps: int = 30  # no progress towards the target for this long: give it up
+    # A goal estimate from the potential stays a candidate when its cells become explored, until the
+    # agent has been there; reached without the goal on the map, it is looked round once, then given up
+    verify_estimates: bool = True
 
     def __post_init__(self) -> None:
         if not 0.0 < self.explored_fraction <= 1.0:

@@ -22,7 +22,11 @@ References on the same pairs:
 - ``chance``: the random pick above (its goal hit is the chance rate; it has no fields);
 - ``hand_rule``: when the goal is on the map, the seen free cell within 1 m of the goal's marks with
   the most clearance from obstacles (a random traversable cell when there is none); otherwise a random
-  traversable cell. A random pick is scored by its expected hit rate (the chance rate), not a draw.
+  traversable cell. A random pick is scored by its expected hit rate (the chance rate), not a draw;
+- ``unseen_chance``: a random traversable cell not yet explored, scored the same way. It is
+  privileged (it knows the house's true extent beyond the map, which no model sees) and blind to the
+  goal: off the map, it is what knowing where the house goes on would give without any room prior,
+  a scale for ``goal_hit_off_map``.
 """
 
 from __future__ import annotations
@@ -95,12 +99,14 @@ def score_pair(topo: np.ndarray, nav: np.ndarray, item: dict[str, Any], metres_p
     target = np.asarray(item["target"])
     near, trav = near_zone(target[1], cutoff_nav), traversable(target)
     chance = float(near[trav].mean()) if trav.any() else 0.0
+    unseen = trav & ~(np.asarray(item["map"])[CH_EXPLORED] > 0)
     r, c = np.unravel_index(int(np.argmax(nav)), nav.shape)
     pick = hand_rule_pick(item["map"], int(item["goal"]), metres_per_cell)
     gt = np.asarray(item["nodes"], dtype=float).reshape(-1, 2) * metres_per_cell
     pred = peaks(topo) * metres_per_cell
     return {"on_map": goal_on_map(item["map"], int(item["goal"])), "hit": bool(near[r, c]), "chance": chance,
             "hand_rule_hit": chance if pick is None else float(near[pick]),
+            "unseen_hit": float(near[unseen].mean()) if unseen.any() else chance,
             "corr_topo": pearson(topo, target[0]), "corr_nav": pearson(nav, target[1]),
             "gt_nodes": len(gt), "peaks": len(pred),
             "recalled": node_recall(gt, pred) * len(gt) if len(gt) else 0.0,
@@ -155,7 +161,8 @@ def summarize(rows: Sequence[dict[str, Any]], seconds: Sequence[float]) -> dict[
             "goal_hit_off_map_chance": split["off_map"].get("goal_hit_chance"),
             "on_map_fraction": len(on) / len(rows) if rows else None,
             **split,
-            "references": {"chance": _reference(rows, "chance"), "hand_rule": _reference(rows, "hand_rule_hit")}}
+            "references": {"chance": _reference(rows, "chance"), "hand_rule": _reference(rows, "hand_rule_hit"),
+                           "unseen_chance": _reference(rows, "unseen_hit")}}
 
 
 # ------------------------------------------------------------------------------------------ run
@@ -233,8 +240,10 @@ def quality_lines(res: dict[str, Any]) -> list[str]:
              f"{f(res.get('goal_hit_off_map')):>10s}{f(res.get('corr_topo')):>11s}{f(res.get('corr_nav')):>10s}"
              f"{f(res.get('node_recall')):>7s}{f(res.get('node_precision')):>7s}"
              f"{f(res.get('seconds_per_decision')):>8s}"]
-    for name in ("chance", "hand_rule"):
-        r = refs.get(name, {})
+    for name in ("chance", "hand_rule", "unseen_chance"):
+        if name not in refs:
+            continue
+        r = refs[name]
         lines.append(f"{name.replace('_', ' '):22s}{f(r.get('goal_hit')):>10s}{f(r.get('goal_hit_on_map')):>10s}"
                      f"{f(r.get('goal_hit_off_map')):>10s}")
     return lines

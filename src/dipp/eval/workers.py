@@ -31,7 +31,7 @@ from dipp.seeding import derive_seed
 
 # what an agent's diagnostics add to each episode's record (dipp.agents.base; None where it has none)
 DIAGNOSTIC_KEYS = ("blocked_forwards", "longest_blocked_run", "replan_causes", "targets_given_up", "oscillations",
-                   "longest_no_progress", "estimate_sources")
+                   "longest_no_progress", "estimate_sources", "look_arounds")
 
 
 # ------------------------------------------------------------------------------- ground truth
