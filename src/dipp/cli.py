@@ -357,7 +357,8 @@ def eval_command(
     mode: Annotated[str | None, typer.Option(help="oracle-potential: the planner, hier or fusion")] = None,
     paper_planner: Annotated[bool, typer.Option(
         "--paper-planner", help="DIPP and oracle agents: the paper's planner (next node on the graph path, goal "
-                                "estimate always the argmax of U_nav), no shortcuts nor frontier fallback")] = False,
+                                "estimate always the argmax of U_nav), no shortcuts, frontier fallback nor "
+                                "verified estimates")] = False,
     workers: Annotated[int | None, typer.Option(
         min=1, help="worker processes, one thread each (default 1; with --ray: actors, default one per CPU of the "
                     "cluster)")] = None,
@@ -390,7 +391,7 @@ def eval_command(
         raise ValueError(f"--mode is for oracle-potential (dipp-hier and dipp-fusion name their mode), not {agent}")
     given = {"sampler": sampler, "steps": steps, "guidance": guidance, "samples": samples, "alpha": alpha,
              "mode": mode, "num_nodes": num_nodes,
-             **({"shortcut": False, "frontier_fallback": False} if paper_planner else {}),
+             **({"shortcut": False, "frontier_fallback": False, "verify_estimates": False} if paper_planner else {}),
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
                  workers=workers or 1, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,

@@ -323,7 +323,7 @@ def test_cli_oracle_mode_and_the_paper_planner_are_recorded(episodes_file, tmp_p
                                  str(out), "--mode", "fusion", "--paper-planner", "--limit", "1", "--max-steps", "20"])
     assert r.exit_code == 0, r.output
     s = _summary(out)["settings"]
-    assert (s["mode"], s["shortcut"], s["frontier_fallback"]) == ("fusion", False, False)
+    assert (s["mode"], s["shortcut"], s["frontier_fallback"], s["verify_estimates"]) == ("fusion", False, False, False)
     rec = load_records(out / "episodes.jsonl")[0]
     assert rec["settings"]["mode"] == "fusion"
     r = CliRunner().invoke(app, ["eval", "--agent", "fbe", "--episodes", str(episodes_file), "--out",
