@@ -5,10 +5,13 @@
 - an agent decision without the model: every stage of one ``act()`` call but the potential
   source's, for ``oracle-potential`` (DIPP's hierarchical agent on ground-truth fields: mapping,
   the model window, the graph, planning, the local planner) and ``fbe``, over an episode to the
-  farthest goal of that house; the target is at most 50 ms;
+  farthest goal of that house; the target is at most 50 ms. The episode is deterministic, so it is
+  run ``--repeats`` times and each step's stage times are the least over the runs (the shared
+  machine's speed drifts by tens of per cent from one run to the next; the least is what the code
+  costs). The replanning steps (the graph and the planners run) are the dearest decisions;
 - the model window: how often it moved.
 
-    python benchmarks/bench_large_house.py [--steps 300]
+    python benchmarks/bench_large_house.py [--steps 300] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from dipp.sim.world import load_world
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=300, help="steps of each timed episode")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each timed episode (per step, the least counts)")
     args = ap.parse_args()
     one_core()
     path = shipped("v2") / "episodes.json.gz"
@@ -70,26 +74,37 @@ def main() -> None:
     sim = SimConfig()
     cfg = AgentConfig(sim=dataclasses.replace(sim, grid=dataclasses.replace(sim.grid, map_size_cells=size)))
     for name in ("oracle-potential", "fbe"):
-        agent = make_agent(name, cfg=cfg, world=world if name == "oracle-potential" else None)
-        env = ObjectNavEnv(world, world.config)
-        obs, info = env.reset(options={"episode": ep})
-        agent.reset(ep)
-        for _ in range(args.steps):
-            obs, _, done, trunc, info = env.step(agent.act(obs))
-            if done or trunc:
-                break
-        steps = [sum(v for k, v in e.items() if k not in ("step", "sampling")) for e in agent.step_log]
-        decisions = [sum(v for k, v in e.items() if k not in ("step", "sampling")) for e in agent.step_log
+        runs = []
+        for _ in range(max(1, args.repeats)):
+            agent = make_agent(name, cfg=cfg, world=world if name == "oracle-potential" else None)
+            env = ObjectNavEnv(world, world.config)
+            obs, info = env.reset(options={"episode": ep})
+            agent.reset(ep)
+            actions = []
+            for _ in range(args.steps):
+                actions.append(agent.act(obs))
+                obs, _, done, trunc, info = env.step(actions[-1])
+                if done or trunc:
+                    break
+            runs.append((actions, agent.step_log))
+        if any(a != runs[0][0] for a, _ in runs):
+            raise SystemExit(f"{name}: the repeated runs took different actions (the episode is not deterministic)")
+        # per step and stage, the least time over the runs
+        log = [{k: min(r[1][i][k] for r in runs) for k in e} for i, e in enumerate(runs[0][1])]
+        steps = [sum(v for k, v in e.items() if k not in ("step", "sampling")) for e in log]
+        decisions = [sum(v for k, v in e.items() if k not in ("step", "sampling")) for e in log
                      if "sampling" in e or "graph" in e]
         d = agent.diagnostics()
-        print(f"\n{name}: {info['steps']} steps, success {info['success']}, window moves {d.get('window_moves', '-')}")
+        print(f"\n{name}: {info['steps']} steps, success {info['success']}, window moves {d.get('window_moves', '-')}, "
+              f"least of {len(runs)} runs per step")
         print(f"  every step (not the model)      {_ms(steps)}")
         if decisions:
             print(f"  replanning steps (not the model) {_ms(decisions)}   <- target <= 50 ms: "
                   f"{'met' if 1000 * statistics.median(decisions) <= 50 else 'NOT met'} (median)")
-        for k, v in sorted(d["timing"].items()):
-            print(f"  {k:<9} mean {v['mean_ms']:7.1f} ms over {v['calls']} calls")
-
+        stages = sorted({k for e in log for k in e} - {"step"})
+        for k in stages:
+            v = [e[k] for e in log if k in e]
+            print(f"  {k:<9} mean {1000 * statistics.fmean(v):7.1f} ms over {len(v)} calls")
 
 if __name__ == "__main__":
     main()

@@ -3,6 +3,7 @@ agents and an evaluation's whole setting."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from dipp.config.sim import SimConfig
@@ -162,6 +163,13 @@ class PlannerConfig:
     turn_penalty_m: float = 0.06  # ... where each turn to that heading costs this much progress
     stop_margin_m: float = 0.1  # STOP within success_distance minus this (cell size, pose within a cell, FMM error)
     fmm_window_margin_m: float | None = 3.0  # FMM runs on the agent-goal box plus this margin; None: whole map
+    # Coarse-to-fine marching (ours, a speed-up for far targets on large houses; the module docstring of
+    # dipp.planning.fmm_local says how): a target farther than coarse_beyond_m in straight line is
+    # marched on blocks of coarse_factor x coarse_factor cells, and at full resolution only within
+    # fine_radius_m of the agent. None: always at full resolution.
+    coarse_beyond_m: float | None = 3.0
+    coarse_factor: int = 4
+    fine_radius_m: float = 2.0
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
     agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)
     collision_depth_m: float = 0.1  # a failed forward move closes to the agent's centre a strip this deep ...
@@ -217,6 +225,14 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.fmm_window_margin_m is not None and self.fmm_window_margin_m < 0:
             raise ValueError(f"PlannerConfig.fmm_window_margin_m must be >= 0 or None, got {self.fmm_window_margin_m}")
+        if self.coarse_factor < 2:
+            raise ValueError(f"PlannerConfig.coarse_factor must be >= 2, got {self.coarse_factor!r}")
+        if not self.fine_radius_m > self.lookahead_m:
+            raise ValueError(f"PlannerConfig.fine_radius_m must be > lookahead_m ({self.lookahead_m}), got "
+                             f"{self.fine_radius_m!r}")
+        if self.coarse_beyond_m is not None and not self.coarse_beyond_m >= math.sqrt(2) * self.fine_radius_m:
+            raise ValueError(f"PlannerConfig.coarse_beyond_m must be None or >= sqrt(2) x fine_radius_m "
+                             f"({math.sqrt(2) * self.fine_radius_m:.2f}), got {self.coarse_beyond_m!r}")
 
 
 # ------------------------------------------------------------------------------------- agents

@@ -196,10 +196,16 @@ def block_fraction(mask: np.ndarray, factor: int) -> np.ndarray:
     if factor == 1:
         return mask.astype(np.float32)
     rows, cols = -(-mask.shape[0] // factor), -(-mask.shape[1] // factor)
-    padded = np.zeros((rows * factor, cols * factor), dtype=np.uint8)
+    padded = np.zeros((rows * factor, cols * factor), dtype=np.uint16 if factor * factor < 2 ** 16 else np.uint32)
     padded[:mask.shape[0], :mask.shape[1]] = mask
-    # integer sums (exact, and faster than a float mean)
-    total = padded.reshape(rows, factor, cols, factor).sum(axis=3, dtype=np.uint32).sum(axis=1, dtype=np.uint32)
+    # integer sums (exact), one strided slice at a time: several times faster than summing the
+    # (rows, f, cols, f) view along its short axes
+    across = padded[:, 0::factor].copy()
+    for k in range(1, factor):
+        across += padded[:, k::factor]
+    total = across[0::factor].copy()
+    for k in range(1, factor):
+        total += across[k::factor]
     return total.astype(np.float32) / (factor * factor)
 
 

@@ -53,6 +53,7 @@ from dipp.categories import CH_EXPLORED, CH_OBSTACLE
 from dipp.config import PlannerConfig, TaskConfig
 from dipp.geometry.geodesic import geodesic_distance
 from dipp.geometry.grid import GridSpec
+from dipp.graph.astar import block_fraction
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
 from dipp.mapping.window import WINDOW_CELLS  # maps up to the model's 24 m are planned on whole
 
@@ -315,7 +316,59 @@ class FMMLocalPlanner:
             sources = np.zeros_like(trav)
             sources[np.unravel_index(k, trav.shape)] = True
             reason = "fallback_nearest"
-        return geodesic_distance(trav, sources, res), trav, reason
+        return self._march(trav, sources, a), trav, reason
+
+    def _march(self, trav: np.ndarray, sources: np.ndarray, a) -> np.ndarray:
+        """Fast-marching distance (m) from ``sources`` over ``trav``, where the agent (cell ``a``)
+        needs it: everywhere at full resolution, or, for a target farther than ``coarse_beyond_m``,
+        coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond."""
+        cfg, res = self.cfg, self.spec.resolution
+        if cfg.coarse_beyond_m is None:
+            return geodesic_distance(trav, sources, res)
+        src = np.argwhere(sources)
+        if len(src) == 0 or np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min() * res <= cfg.coarse_beyond_m:
+            return geodesic_distance(trav, sources, res)
+        coarse = None
+        f = cfg.coarse_factor
+        while coarse is None and f >= 2:
+            coarse = self._coarse_distance(trav, sources, a, f)
+            if coarse is None:
+                f //= 2  # blocks this large close a narrow way: try finer ones
+        if coarse is None:
+            return geodesic_distance(trav, sources, res)
+        n = int(math.ceil(cfg.fine_radius_m / res))
+        r0, r1 = max(0, a[0] - n), min(trav.shape[0], a[0] + n + 1)
+        c0, c1 = max(0, a[1] - n), min(trav.shape[1], a[1] + n + 1)
+        near = trav[r0:r1, c0:c1]
+        la = np.zeros_like(near)
+        la[a[0] - r0, a[1] - c0] = True
+        from_agent = geodesic_distance(near, la, res)
+        # The way out of the fine square: the border cell with the least distance from the agent
+        # (fine) plus to the target (coarse, from its block).
+        ring = np.zeros_like(near)
+        ring[[0, -1], :] = ring[:, [0, -1]] = True
+        rr, cc = np.nonzero(ring & np.isfinite(from_agent))
+        cost = from_agent[rr, cc] + coarse[(rr + r0) // f, (cc + c0) // f]
+        if len(cost) == 0 or not np.isfinite(cost.min()):
+            return geodesic_distance(trav, sources, res)
+        k = int(np.argmin(cost))
+        exit_ = np.zeros_like(near)
+        exit_[rr[k], cc[k]] = True
+        out = np.full(trav.shape, np.inf)
+        out[r0:r1, c0:c1] = geodesic_distance(near, exit_, res) + coarse[(rr[k] + r0) // f, (cc[k] + c0) // f]
+        return out
+
+    def _coarse_distance(self, trav: np.ndarray, sources: np.ndarray, a, f: int) -> np.ndarray | None:
+        """Fast-marching distance (m) from ``sources`` over the blocks of f x f cells that are wholly
+        traversable (so a coarse path is a fine one too, never a way through a gap the agent cannot
+        pass); None when such blocks do not join the agent's block to the target."""
+        # past the window's edge counts as traversable: an edge block is one whose cells in the window all are
+        domain = np.pad(trav | sources, ((0, -trav.shape[0] % f), (0, -trav.shape[1] % f)), constant_values=True)
+        blocks = block_fraction(domain, f) >= 1.0 - 1e-6
+        ab = (a[0] // f, a[1] // f)
+        blocks[ab] = True
+        coarse = geodesic_distance(blocks, block_fraction(sources, f) > 0, self.spec.resolution * f)
+        return coarse if np.isfinite(coarse[ab]) else None
 
     def _short_term_goal(self, dist: np.ndarray, trav: np.ndarray, a, yaw: float,
                          exact: tuple[float, float]) -> tuple[int, int] | None:
