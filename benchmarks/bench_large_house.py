@@ -73,10 +73,15 @@ def main() -> None:
 
     sim = SimConfig()
     cfg = AgentConfig(sim=dataclasses.replace(sim, grid=dataclasses.replace(sim.grid, map_size_cells=size)))
-    for name in ("oracle-potential", "fbe"):
+    # the same agent with the local planner marching every target at full resolution: the reference
+    # for what coarse-to-fine marching saves (PlannerConfig.coarse_beyond_m)
+    fine = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, coarse_beyond_m=None))
+    for label, name, agent_cfg in (("oracle-potential", "oracle-potential", cfg),
+                                   ("oracle-potential, fine marching only", "oracle-potential", fine),
+                                   ("fbe", "fbe", cfg)):
         runs = []
         for _ in range(max(1, args.repeats)):
-            agent = make_agent(name, cfg=cfg, world=world if name == "oracle-potential" else None)
+            agent = make_agent(name, cfg=agent_cfg, world=world if name == "oracle-potential" else None)
             env = ObjectNavEnv(world, world.config)
             obs, info = env.reset(options={"episode": ep})
             agent.reset(ep)
@@ -88,15 +93,15 @@ def main() -> None:
                     break
             runs.append((actions, agent.step_log))
         if any(a != runs[0][0] for a, _ in runs):
-            raise SystemExit(f"{name}: the repeated runs took different actions (the episode is not deterministic)")
+            raise SystemExit(f"{label}: the repeated runs took different actions (the episode is not deterministic)")
         # per step and stage, the least time over the runs
         log = [{k: min(r[1][i][k] for r in runs) for k in e} for i, e in enumerate(runs[0][1])]
         steps = [sum(v for k, v in e.items() if k not in ("step", "sampling")) for e in log]
         decisions = [sum(v for k, v in e.items() if k not in ("step", "sampling")) for e in log
                      if "sampling" in e or "graph" in e]
         d = agent.diagnostics()
-        print(f"\n{name}: {info['steps']} steps, success {info['success']}, window moves {d.get('window_moves', '-')}, "
-              f"least of {len(runs)} runs per step")
+        print(f"\n{label}: {info['steps']} steps, success {info['success']}, "
+              f"window moves {d.get('window_moves', '-')}, least of {len(runs)} runs per step")
         print(f"  every step (not the model)      {_ms(steps)}")
         if decisions:
             print(f"  replanning steps (not the model) {_ms(decisions)}   <- target <= 50 ms: "

@@ -147,3 +147,14 @@ def test_batch_segments_match_single_segments():
     batch = pairs_clear(mask, spec, a, b)
     assert batch.tolist() == [segment_clear(mask, spec, p, q) for p, q in zip(a, b)]
     assert 0 < batch.mean() < 1
+
+
+def test_block_fraction_is_the_mean_over_each_block():
+    rng = np.random.default_rng(5)
+    for factor in (2, 3, 4, 7):
+        mask = rng.random((int(rng.integers(5, 60)), int(rng.integers(5, 60)))) < 0.4
+        rows, cols = -(-mask.shape[0] // factor), -(-mask.shape[1] // factor)
+        padded = np.zeros((rows * factor, cols * factor))
+        padded[:mask.shape[0], :mask.shape[1]] = mask
+        want = padded.reshape(rows, factor, cols, factor).mean(axis=(1, 3))
+        assert np.allclose(block_fraction(mask, factor), want, atol=1e-6)

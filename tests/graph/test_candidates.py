@@ -128,3 +128,21 @@ def test_candidates_need_explored_free_space():
     u[10, 5] = 0.8  # ... and one in explored space
     c = extract_candidates(u, fs, trav, GraphConfig(), coverage=1.0)
     assert len(c) >= 1 and np.all(c.xy[:, 0] < 2.0)
+
+
+def test_dilate_is_binary_dilation_by_the_disk():
+    # dilate runs as running maxima over rectangles; the cells must be those of the disk's dilation
+    from scipy import ndimage
+
+    from dipp.graph.candidates import disk
+
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        h, w = rng.integers(3, 120, size=2)
+        mask = rng.random((h, w)) < rng.uniform(0.002, 0.3)
+        for radius in (0.02, 0.05, 0.18, 0.23, 0.4, 1.0):
+            want = ndimage.binary_dilation(mask, structure=disk(radius / 0.05 + 0.5)) if mask.any() else mask
+            assert np.array_equal(dilate(mask, radius, 0.05), want), (h, w, radius)
+    view = np.zeros((50, 50), dtype=bool)
+    view[20, 30] = True
+    assert np.array_equal(dilate(view[10:40, 15:45], 0.18, 0.05), dilate(view, 0.18, 0.05)[10:40, 15:45])

@@ -7,6 +7,7 @@ from dipp.categories import CH_OBSTACLE, category_channel, category_index
 from dipp.config import PlannerConfig, TaskConfig
 from dipp.geometry.geodesic import geodesic_distance, success_zone
 from dipp.geometry.grid import GridSpec
+from dipp.graph.candidates import dilate
 from dipp.planning import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT, FMMLocalPlanner
 from tests.graph.helpers import agent_map, box_room, load_example, on_map
 from tests.planning.kinematic import drive, fewest_steps, step
@@ -206,3 +207,62 @@ def test_kinematic_step_stops_at_walls():
     nav[:, 10:] = False  # x >= 0.5 m is blocked
     pose, hit = step(np.array([0.3, 0.5, 0.0]), MOVE_FORWARD, nav, spec)
     assert hit and pose[0] == pytest.approx(0.45)  # three 5 cm pieces, the fourth would enter the wall
+
+
+def _two_rooms(gap_m: float, size=(24.0, 10.0)):
+    """An obstacle mask (H, W) of ``size`` m at 5 cm: a wall across x = 12 m with one gap of ``gap_m``
+    centred at y = 7 m."""
+    spec = GridSpec((0.0, 0.0), 0.05, (int(size[1] / 0.05), int(size[0] / 0.05)))
+    obstacle = np.zeros(spec.shape, dtype=bool)
+    obstacle[[0, -1], :] = obstacle[:, [0, -1]] = True
+    wall = spec.world_to_cell((12.0, 0.0))[1]
+    obstacle[:, wall:wall + 3] = True
+    lo, hi = spec.world_to_cell((12.0, 7.0 - gap_m / 2))[0], spec.world_to_cell((12.0, 7.0 + gap_m / 2))[0]
+    obstacle[lo:hi, wall:wall + 3] = False
+    return obstacle, spec
+
+
+def test_far_targets_are_marched_coarse_to_fine_close_to_the_fine_march():
+    obstacle, spec = _two_rooms(gap_m=1.0)
+    goal = np.array([20.0, 2.0])  # beyond the wall: the way leads up through the door at y = 7 m
+    c2f = FMMLocalPlanner(PlannerConfig(), spec)
+    fine = FMMLocalPlanner(PlannerConfig(coarse_beyond_m=None), spec)
+    for pose in [(2.0, 2.0, 0.0), (6.0, 8.0, math.pi / 2), (10.0, 3.0, -2.0), (14.0, 8.0, 0.0)]:
+        a1, i1 = c2f.plan(obstacle, pose, goal)
+        a2, i2 = fine.plan(obstacle, pose, goal)
+        assert i1.reason == i2.reason
+        assert i1.distance_to_goal == pytest.approx(i2.distance_to_goal, rel=0.05), pose
+        assert a1 == a2, pose
+    # driven all the way, the coarse-to-fine agent takes as many steps as the fine one, within 3 %
+    nav = ~dilate(obstacle, TaskConfig().agent_radius, 0.05)
+    arrive = []
+    for planner in (c2f, fine):
+        poses, actions, collisions = drive(planner, obstacle, nav, (2.0, 2.0, 0.0), goal, stop_allowed=False,
+                                           max_steps=300)
+        near = np.flatnonzero(np.hypot(*(np.array(poses)[:, :2] - goal).T) < 0.5)
+        assert collisions == 0 and len(near)
+        arrive.append(int(near[0]))
+    assert abs(arrive[0] - arrive[1]) <= 0.03 * arrive[1], arrive
+
+
+def test_a_gap_too_narrow_for_coarse_blocks_is_marched_finely():
+    # The gap leaves the agent's centre a path one or two cells wide: no block of 2 x 2 cells, let
+    # alone 4 x 4, is wholly traversable in it, so the coarse grids see no way and the planner
+    # marches the window finely, exactly as with coarse-to-fine off.
+    obstacle, spec = _two_rooms(gap_m=0.5)
+    goal = np.array([20.0, 2.0])
+    c2f = FMMLocalPlanner(PlannerConfig(), spec)
+    fine = FMMLocalPlanner(PlannerConfig(coarse_beyond_m=None), spec)
+    a1, i1 = c2f.plan(obstacle, (2.0, 2.0, 0.0), goal)
+    a2, i2 = fine.plan(obstacle, (2.0, 2.0, 0.0), goal)
+    assert i2.reason in ("forward", "turn") and np.isfinite(i2.distance_to_goal)
+    assert (a1, i1.distance_to_goal) == (a2, i2.distance_to_goal)
+
+
+def test_coarse_to_fine_settings_are_checked():
+    with pytest.raises(ValueError, match="coarse_factor"):
+        PlannerConfig(coarse_factor=1)
+    with pytest.raises(ValueError, match="fine_radius_m"):
+        PlannerConfig(fine_radius_m=0.5)
+    with pytest.raises(ValueError, match="coarse_beyond_m"):
+        PlannerConfig(coarse_beyond_m=1.0)

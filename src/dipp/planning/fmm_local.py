@@ -33,6 +33,19 @@ ran into again after its marks were forgotten is no way through, and forgetting 
 send the agent into it again and again (an obstacle the mapper cannot see, e.g. one below the
 obstacle band, stalls it there for the rest of the episode).
 
+A target farther than ``coarse_beyond_m`` (3 m, straight line) is marched coarse-to-fine, as large
+houses need (fast marching costs about half a microsecond per cell here, and a goal estimate 25 m
+away makes a window of some 200 000 cells): the window is marched on blocks of ``coarse_factor`` x
+``coarse_factor`` cells (20 cm) that are wholly traversable, so a coarse path is always one the agent
+can drive; at full resolution only the square within ``fine_radius_m`` (2 m) of the agent is, from
+the agent, and the way out of that square is the border cell with the least distance from the agent
+plus coarse distance to the target. The field the short-term goal reads (step 4, within
+``lookahead_m`` of the agent) is the fine march inside the square from that cell, plus its coarse
+distance. When no wholly traversable blocks join the agent to the target (a gap narrower than a
+block is the only way), blocks half as large are tried, then the window is marched finely. On the
+largest val-v2 house this cuts the local planner's median step by about half
+(benchmarks/bench_large_house.py); distances differ from the fine march by a few per cent.
+
 Step 3's window is only a speed-up: when the target cannot be reached inside it (the way round
 leaves the window, e.g. through a door behind the agent) the whole map is planned on; only when the
 target cannot be reached there either does the agent settle for the window's cell nearest the goal.
