@@ -109,7 +109,8 @@ def main() -> None:
         stages = sorted({k for e in log for k in e} - {"step"})
         for k in stages:
             v = [e[k] for e in log if k in e]
-            print(f"  {k:<9} mean {1000 * statistics.fmean(v):7.1f} ms over {len(v)} calls")
+            print(f"  {k:<9} mean {1000 * statistics.fmean(v):7.1f} ms per step, over the {len(v)} steps it ran in")
+
 
 if __name__ == "__main__":
     main()

@@ -35,20 +35,6 @@ from dipp.config import RayConfig
 
 INSTALL_HINT = "pip install -e '.[ray]'"
 
-# A local Ray for one command: workers at this process's priority, as local worker processes run
-# (Ray's default is nice 15), and Ray's own bookkeeping off (metrics, task events for its dashboard,
-# event statistics, the timeline, idle workers started ahead): on a small machine it takes CPU from
-# the actors, and nobody looks at it during a run.
-LOCAL_SYSTEM_CONFIG = {
-    "worker_niceness": 0,
-    "enable_metrics_collection": False,
-    "task_events_report_interval_ms": 0,
-    "event_stats": False,
-    "enable_timeline": False,
-    "emit_main_service_metrics": False,
-    "enable_worker_prestart": False,
-}
-
 
 class RayUnavailable(ValueError):
     """Ray is asked for but not installed (one line: how to install it)."""
@@ -217,8 +203,9 @@ def session(cfg: RayConfig) -> Iterator[Session]:
     started = not ray.is_initialized()
     if started:
         if cfg.address is None:
+            # workers at this process's priority, as local worker processes run (Ray's default is nice 15)
             ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False, logging_level="WARNING",
-                     _system_config=LOCAL_SYSTEM_CONFIG)
+                     _system_config={"worker_niceness": 0})
         else:
             ray.init(address=cfg.address, logging_level="WARNING")
     try:

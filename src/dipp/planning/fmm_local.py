@@ -43,7 +43,7 @@ plus coarse distance to the target. The field the short-term goal reads (step 4,
 ``lookahead_m`` of the agent) is the fine march inside the square from that cell, plus its coarse
 distance. When no wholly traversable blocks join the agent to the target (a gap narrower than a
 block is the only way), blocks half as large are tried, then the window is marched finely. On the
-largest val-v2 house this cuts the local planner's median step by about half
+largest val-v2 house this cuts the local planner's mean step to about a third
 (benchmarks/bench_large_house.py); distances differ from the fine march by a few per cent.
 
 Step 3's window is only a speed-up: when the target cannot be reached inside it (the way round
