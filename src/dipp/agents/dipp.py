@@ -104,15 +104,12 @@ def cell_fraction(mask: np.ndarray, map_spec: GridSpec, spec: GridSpec) -> np.nd
     mask = np.asarray(mask, dtype=bool)
     if mask.shape != tuple(map_spec.shape):
         raise ValueError(f"cell_fraction: mask {mask.shape} does not match its grid {map_spec.shape}")
+    integral = np.pad(mask.cumsum(0, dtype=np.int64).cumsum(1), ((1, 0), (1, 0)))
     re = np.rint(np.arange(spec.shape[0] + 1) * mask.shape[0] / spec.shape[0]).astype(int)
     ce = np.rint(np.arange(spec.shape[1] + 1) * mask.shape[1] / spec.shape[1]).astype(int)
+    total = (integral[re[1:]][:, ce[1:]] - integral[re[:-1]][:, ce[1:]]
+             - integral[re[1:]][:, ce[:-1]] + integral[re[:-1]][:, ce[:-1]])
     area = np.diff(re)[:, None] * np.diff(ce)[None, :]
-    if area.min() > 0:  # every coarse cell takes some map cells: sums over the index ranges
-        total = np.add.reduceat(np.add.reduceat(mask.astype(np.int32), re[:-1], axis=0), ce[:-1], axis=1)
-    else:
-        integral = np.pad(mask.cumsum(0, dtype=np.int64).cumsum(1), ((1, 0), (1, 0)))
-        total = (integral[re[1:]][:, ce[1:]] - integral[re[:-1]][:, ce[1:]]
-                 - integral[re[1:]][:, ce[:-1]] + integral[re[:-1]][:, ce[:-1]])
     return total / np.maximum(area, 1)
 
 

@@ -335,20 +335,25 @@ class FMMLocalPlanner:
         """Fast-marching distance (m) from ``sources`` over ``trav``, where the agent (cell ``a``)
         needs it: everywhere at full resolution, or, for a target farther than ``coarse_beyond_m``,
         coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond."""
+        beyond = self.cfg.coarse_beyond_m
+        out = None
+        if beyond is not None:
+            src = np.argwhere(sources)
+            if len(src) and np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min() * self.spec.resolution > beyond:
+                out = self._coarse_to_fine(trav, sources, a)
+        return geodesic_distance(trav, sources, self.spec.resolution) if out is None else out
+
+    def _coarse_to_fine(self, trav: np.ndarray, sources: np.ndarray, a) -> np.ndarray | None:
+        """The coarse-to-fine field of ``_march``; None when no coarse grid joins the agent to the
+        target or no border cell of the fine square leads on to it."""
         cfg, res = self.cfg, self.spec.resolution
-        if cfg.coarse_beyond_m is None:
-            return geodesic_distance(trav, sources, res)
-        src = np.argwhere(sources)
-        if len(src) == 0 or np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min() * res <= cfg.coarse_beyond_m:
-            return geodesic_distance(trav, sources, res)
-        coarse = None
-        f = cfg.coarse_factor
+        coarse, f = None, cfg.coarse_factor
         while coarse is None and f >= 2:
             coarse = self._coarse_distance(trav, sources, a, f)
             if coarse is None:
                 f //= 2  # blocks this large close a narrow way: try finer ones
         if coarse is None:
-            return geodesic_distance(trav, sources, res)
+            return None
         n = int(math.ceil(cfg.fine_radius_m / res))
         r0, r1 = max(0, a[0] - n), min(trav.shape[0], a[0] + n + 1)
         c0, c1 = max(0, a[1] - n), min(trav.shape[1], a[1] + n + 1)
@@ -363,7 +368,7 @@ class FMMLocalPlanner:
         rr, cc = np.nonzero(ring & np.isfinite(from_agent))
         cost = from_agent[rr, cc] + coarse[(rr + r0) // f, (cc + c0) // f]
         if len(cost) == 0 or not np.isfinite(cost.min()):
-            return geodesic_distance(trav, sources, res)
+            return None
         k = int(np.argmin(cost))
         exit_ = np.zeros_like(near)
         exit_[rr[k], cc[k]] = True
