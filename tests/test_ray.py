@@ -105,6 +105,28 @@ def test_pool_retries_a_lost_task_and_reports_one_lost_every_time(tmp_path):
             list(s.run(setup, (0,), ["raise"], files_of=lambda _: None, label=str))
 
 
+def test_actors_made_ahead_run_the_first_tasks_and_report_a_failed_setup():
+    from dipp.distributed import ray_pool
+    from dipp.distributed.ray_pool import WorkerStartError, session, started_beside
+
+    def setup(fail):
+        if fail:
+            raise ValueError("no such checkpoint")
+        return lambda item, files: (item, os.getpid(), "colorsys" in __import__("sys").modules)
+
+    with started_beside(LOCAL, lambda: "checked", ("colorsys",)) as checked:
+        ahead = list(ray_pool._AHEAD)
+        pids = set(ray.get([a.pid.remote() for a in ahead]))
+        with session(LOCAL) as s:
+            got = dict(s.run(setup, (False,), list("abcd"), files_of=lambda _: None, label=str))
+        assert checked == "checked" and len(ahead) == 2 and not ray_pool._AHEAD
+        assert {pid for _, pid, _ in got.values()} == pids and all(imported for _, _, imported in got.values())
+    with started_beside(LOCAL, lambda: None):
+        with session(LOCAL) as s, pytest.raises(WorkerStartError, match="failed to start: ValueError: no such"):
+            list(s.run(setup, (True,), ["a"], files_of=lambda _: None, label=str))
+    assert not ray_pool._AHEAD  # the one not taken (one item, two made) was ended
+
+
 def test_files_reach_the_actors_through_the_object_store(tmp_path):
     from dipp.distributed.ray_pool import beside, session
 

@@ -21,15 +21,17 @@ Ray is imported only when a run asks for it (the optional ``ray`` extra).
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
 import shutil
 import tempfile
+import threading
 from collections import deque
 from collections.abc import Callable, Generator, Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from dipp.config import RayConfig
 
@@ -98,23 +100,54 @@ def beside(folder: str | Path, name: str) -> tuple[str, ...]:
 
 
 # ----------------------------------------------------------------------------------------- actors
+class WorkerStartError(RuntimeError):
+    """A worker whose setup raised: the run cannot go on (every worker would fail the same way)."""
+
+
 class DippWorker:
     """A Ray actor: ``setup(*args)`` once (a callable keeping its state, e.g. a loaded model), then
-    ``run(item, files)`` per task, with the local folder of the task's files (or None)."""
+    ``run(item, files)`` per task, with the local folder of the task's files (or None). Made ahead
+    of its run (no ``setup`` yet: it imports ``imports`` meanwhile), it is set up by ``start``."""
 
-    def __init__(self, setup: Callable[..., Callable[[Any, Path | None], Any]], args: tuple):
-        self._fn = setup(*args)
+    def __init__(self, setup: Callable[..., Callable[[Any, Path | None], Any]] | None = None, args: tuple = (),
+                 imports: tuple[str, ...] = ()):
+        for name in imports:
+            importlib.import_module(name)
+        self._fn, self._start_error = None, "not started"
+        if setup is not None:
+            self._fn = setup(*args)
+
+    def start(self, setup: Callable[..., Callable[[Any, Path | None], Any]], args: tuple) -> None:
+        """The setup of an actor made ahead; its error is raised by the first ``run``."""
+        try:
+            self._fn = setup(*args)
+        except Exception as e:  # noqa: BLE001 - kept for run(), whose result the caller reads
+            self._start_error = f"{type(e).__name__}: {e}"
 
     def pid(self) -> int:
         return os.getpid()
 
     def run(self, item: Any, files: Files | None) -> Any:
+        if self._fn is None:
+            raise WorkerStartError(f"a Ray worker failed to start: {self._start_error}")
         return self._fn(item, None if files is None else files.local())
 
     def close(self) -> None:
         """Remove the shipped files' copies (the actor is killed next)."""
         for d in _PRIVATE:
             shutil.rmtree(d, ignore_errors=True)
+
+
+#: actors made by started_beside while its run is being checked, for the run's first Session.run
+_AHEAD: list = []
+
+
+def _actor_class(ray):
+    return ray.remote(num_cpus=1, max_restarts=0)(DippWorker)
+
+
+def _actors_wanted(ray, cfg: RayConfig) -> int:
+    return cfg.actors or max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 
 class Session:
@@ -147,10 +180,16 @@ class Session:
         on each of its 1 + max_retries tries. The actors end with the generator."""
         ray, exc = self.ray, self.ray.exceptions
         lost_errors = (exc.RayActorError, exc.WorkerCrashedError, exc.ObjectLostError, exc.NodeDiedError)
-        remote = ray.remote(num_cpus=1, max_restarts=0)(DippWorker)
-        n = self.cfg.actors or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        remote = _actor_class(ray)
         todo = deque((item, 0) for item in items)
-        idle = [remote.remote(setup, args) for _ in range(min(n, len(todo)))]
+        want = min(_actors_wanted(ray, self.cfg), len(todo))
+        ahead = _AHEAD[:want]
+        for actor in _AHEAD[want:]:  # made for more work than there is
+            ray.kill(actor)
+        _AHEAD.clear()
+        for actor in ahead:
+            actor.start.remote(setup, args)  # queued before its first task
+        idle = ahead + [remote.remote(setup, args) for _ in range(want - len(ahead))]
         running: dict[Any, tuple[Any, Any, int]] = {}
         try:
             while todo or running:
@@ -168,7 +207,7 @@ class Session:
                     raise
                 except lost_errors as e:
                     if isinstance(e, exc.RayActorError) and getattr(e, "actor_init_failed", False):
-                        raise RuntimeError(f"a Ray worker failed to start: {_first_line(e)}") from e
+                        raise WorkerStartError(f"a Ray worker failed to start: {_first_line(e)}") from e
                     ray.kill(actor)
                     idle.append(remote.remote(setup, args))  # a fresh actor in its place
                     if tries < self.cfg.max_retries:
@@ -195,21 +234,88 @@ def _first_line(e: BaseException) -> str:
     return next((line.strip() for line in text.splitlines() if line.strip()), type(e).__name__)[:300]
 
 
+def _start(ray, cfg: RayConfig) -> bool:
+    """Connect this process to Ray (a new local Ray, or the cluster at ``cfg.address``) unless it is
+    connected already; whether it was started here."""
+    if ray.is_initialized():
+        return False
+    if cfg.address is None:
+        # workers at this process's priority, as local worker processes run (Ray's default is nice 15)
+        ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False, logging_level="WARNING",
+                 _system_config={"worker_niceness": 0})
+    else:
+        ray.init(address=cfg.address, logging_level="WARNING")
+    return True
+
+
 @contextmanager
 def session(cfg: RayConfig) -> Iterator[Session]:
     """Ray for one run: the running one if this process is connected already (it is left as it
     is), else a new local Ray (no address) or the cluster at ``cfg.address``, shut down after."""
     ray = import_ray()
-    started = not ray.is_initialized()
-    if started:
-        if cfg.address is None:
-            # workers at this process's priority, as local worker processes run (Ray's default is nice 15)
-            ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False, logging_level="WARNING",
-                     _system_config={"worker_niceness": 0})
-        else:
-            ray.init(address=cfg.address, logging_level="WARNING")
+    started = _start(ray, cfg)
     try:
         yield Session(ray, cfg)
     finally:
         if started:
-            ray.shutdown()
+            _shutdown(ray)
+
+
+T = TypeVar("T")
+
+
+@contextmanager
+def started_beside(cfg: RayConfig, work: Callable[[], T], imports: tuple[str, ...] = ()) -> Iterator[T]:
+    """Ray connected as :func:`session` connects it, while ``work()`` runs in a helper thread; yields
+    what ``work`` returned and shuts down a Ray started here on leaving. A local Ray takes seconds to
+    come up, mostly waiting for its processes, and a run's own checks (imports, reading the inputs)
+    take seconds too: side by side they overlap. Once Ray is up, the first Session.run's actors are
+    made, importing ``imports`` while ``work`` goes on (those it does not take are ended on leaving).
+    ``work``'s error is raised as it is, before Ray's.
+    ray.init stays in the calling thread: Ray's processes are tied to the thread that starts them (a
+    Ray started from a helper thread lost its GCS when that thread ended)."""
+    ray = import_ray()
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            box["result"] = work()
+        except BaseException as e:  # noqa: BLE001 - raised again in the calling thread
+            box["error"] = e
+
+    helper = threading.Thread(target=run, name="dipp-prepare", daemon=True)
+    helper.start()
+    started, start_error = False, None
+    try:
+        try:
+            started = _start(ray, cfg)
+            remote = _actor_class(ray)
+            _AHEAD[:] = [remote.remote(imports=imports) for _ in range(_actors_wanted(ray, cfg))]
+        except Exception as e:  # noqa: BLE001 - raised after work's own error, if it has one
+            start_error = e
+        helper.join()
+        if "error" in box:
+            raise box["error"]
+        if start_error is not None:
+            raise start_error
+        yield box["result"]
+    finally:
+        helper.join()
+        for actor in _AHEAD:
+            ray.kill(actor)
+        _AHEAD.clear()
+        if started:
+            _shutdown(ray)
+
+
+def _shutdown(ray) -> None:
+    """ray.shutdown of a Ray started here, its autoscaler monitor killed first. Ray stops the monitor
+    after the GCS, and on SIGTERM the monitor tries to tell the GCS it is ending, until Ray kills it a
+    second later: 1.0 of the 1.35 s a local shutdown took here. A run has no use for it at its end."""
+    node = getattr(getattr(getattr(ray, "_private", None), "worker", None), "_global_node", None)
+    for info in (getattr(node, "all_processes", None) or {}).get("monitor", []):
+        process = getattr(info, "process", None)
+        if process is not None and process.poll() is None:
+            process.kill()
+            process.wait(timeout=5)
+    ray.shutdown()

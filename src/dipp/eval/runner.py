@@ -72,6 +72,7 @@ from dipp.eval.workers import (
     agent_config,
     agent_kwargs,
     episode_results,
+    first_imports,
     grouped,
     jsonable,
 )
@@ -325,11 +326,31 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     not navigable, goal absent or unreachable) are refused before any episode runs, listed by id;
     with ``skip_invalid`` they are left out and listed in the summary (``invalid``), so a scored
     failure is always the agent's."""
-    from dipp import __version__
-
     t_start = time.perf_counter()
     max_steps, options = _check_arguments(agent, workers, limit, max_steps, options, seed)
-    episodes_path, out = Path(episodes).resolve(), Path(out)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: exists and is not a folder")
+
+    def prepare() -> tuple[dict[str, Any], Job, Worker, _Plan]:
+        return _prepare(agent, Path(episodes).resolve(), checkpoint, options, max_steps, per_category, limit,
+                        skip_invalid, benchmark_noise, seed)
+
+    if ray is None:
+        return _evaluate_prepared(out, *prepare(), workers, None, progress, t_start, videos)
+    from dipp.distributed.ray_pool import started_beside
+
+    with started_beside(ray, prepare, first_imports(agent)) as prepared:  # Ray comes up while the inputs are checked
+        return _evaluate_prepared(out, *prepared, workers, ray, progress, t_start, videos)
+
+
+def _prepare(agent: str, episodes_path: Path, checkpoint, options: dict[str, Any], max_steps: int,
+             per_category: int | None, limit: int | None, skip_invalid: bool, benchmark_noise: bool,
+             seed: int) -> tuple[dict[str, Any], Job, Worker, _Plan]:
+    """What a run needs before its first episode, every input checked: the folder's config, the
+    job, this process's worker and the episodes."""
+    from dipp import __version__
+
     plan = _plan_episodes(episodes_path, per_category, limit, skip_invalid)
     settings: dict[str, Any] = {"agent": agent, "checkpoint": None}
     ckpt_dir = _checked_checkpoint(agent, checkpoint, options, plan.window, episodes_path, settings)
@@ -343,8 +364,12 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     config = {"format": FORMAT, "agent": agent, "settings": settings, "configs": jsonable(to_dict(eval_config)),
               "episodes": str(episodes_path), "episodes_sha256": file_sha256(episodes_path),
               "num_episodes": len(plan.all), "dipp_version": __version__}
-    if out.exists() and not out.is_dir():
-        raise ValueError(f"{out}: exists and is not a folder")
+    return config, job, parent, plan
+
+
+def _evaluate_prepared(out: Path, config: dict[str, Any], job: Job, parent: Worker, plan: _Plan, workers: int, ray,
+                       progress: bool, t_start: float, videos: int) -> dict[str, Any]:
+    """The episodes the folder lacks, run and written (and the videos asked for); the summary."""
     with folder_lock(out, "dipp eval"):  # one writer per result folder, held for the run
         summary, done = _run_into(out, config, job, parent, plan, workers, ray, progress, t_start)
         if videos:

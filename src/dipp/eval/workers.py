@@ -138,6 +138,13 @@ def _init_worker(job: Job) -> None:
     _WORKER = Worker(job)
 
 
+def first_imports(agent: str) -> tuple[str, ...]:
+    """The modules a worker imports for its first episode of ``agent`` (the model's: seconds): a Ray
+    actor made while the run is still being checked imports them meanwhile."""
+    names = ("dipp.sim.world", "dipp.agents.dipp", "dipp.agents.fbe", "dipp.agents.node_baselines")
+    return names + (("dipp.model.inference",) if agent in CHECKPOINT_AGENTS else ())
+
+
 def _run_in_worker(ep) -> dict[str, Any]:
     assert _WORKER is not None, "worker not initialised"
     return _WORKER.run(ep)
