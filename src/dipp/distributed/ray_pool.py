@@ -15,6 +15,10 @@ actor, at most ``RayConfig.max_retries`` times; after that it comes back as a :c
 for the caller to record. An exception raised by the task itself is raised here, as a local pool
 would raise it.
 
+A run that starts its own local Ray (:func:`started_beside`) starts it while the run checks its
+inputs in a helper thread, and makes its actors as soon as Ray is up, each importing what its first
+task needs while the checks go on: on two cores a local Ray's start is then mostly hidden.
+
 Ray is imported only when a run asks for it (the optional ``ray`` extra).
 """
 
