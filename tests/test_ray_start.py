@@ -1,6 +1,6 @@
 """How a run starts and stops its own Ray (dipp.distributed.ray_pool.started_beside, _shutdown): the
 run's checks beside ray.init, errors in the order a user should see them, nothing left running. The
-first tests use a stand-in for Ray; the last starts a real local Ray (skipped without the ray extra)."""
+first tests use a stand-in for Ray; the last two start a real local Ray (skipped without the ray extra)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,11 @@ from types import SimpleNamespace
 import pytest
 
 from dipp.config import RayConfig
+from dipp.data import build_dataset
 from dipp.distributed import ray_pool
 from dipp.eval.runner import evaluate, load_records
+from tests.data.conftest import TINY, scenes_dir  # noqa: F401 - a fixture used below
+from tests.data.test_build import SEED, shard_hashes
 from tests.eval.test_runner import MAX_STEPS, _stable, episodes_file, flat  # noqa: F401 - fixtures
 
 
@@ -154,4 +157,15 @@ def test_eval_starts_and_stops_its_own_local_ray(episodes_file, tmp_path):  # no
     with pytest.raises(ValueError, match="no such file"):  # the run's own error, and Ray stopped after it
         evaluate("random-nodes", tmp_path / "missing.json.gz", tmp_path / "bad", options=opts,
                  ray=RayConfig(num_cpus=2), progress=False, max_steps=MAX_STEPS)
+    assert not ray.is_initialized()
+
+
+def test_dataset_build_starts_and_stops_its_own_local_ray(scenes_dir, tmp_path):  # noqa: F811
+    ray = pytest.importorskip("ray")
+    if ray.is_initialized():
+        pytest.skip("a Ray is running in this process already")
+    one = build_dataset(scenes_dir, tmp_path / "one", 40, seed=SEED, cfg=TINY, progress=False)
+    res = build_dataset(scenes_dir, tmp_path / "ray", 40, seed=SEED, cfg=TINY, progress=False,
+                        ray=RayConfig(num_cpus=2))
+    assert shard_hashes(res.manifest) == shard_hashes(one.manifest) and res.manifest["complete"]
     assert not ray.is_initialized()

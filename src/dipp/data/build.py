@@ -387,13 +387,22 @@ def build_dataset(scenes_dir: str | Path, out_dir: str | Path, samples: int, wor
         raise DatasetError(f"workers must be a positive integer, got {workers!r}")
     if split is not None and split not in SPLITS:
         raise DatasetError(f"split {split!r}: expected one of {', '.join(SPLITS)}")
-    plan = plan_build(scenes_dir, samples, seed, cfg)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"{out}: exists and is not a folder")
-    with folder_lock(out, "dipp dataset build", DatasetError):  # one writer per dataset folder, held for the build
-        return _build_locked(plan, scenes_dir, out, cfg, part, parts, workers, progress, after_shard, t_start,
-                             split, ray)
+
+    def build(plan: BuildPlan) -> BuildResult:
+        with folder_lock(out, "dipp dataset build", DatasetError):  # one writer per dataset folder, held for the build
+            return _build_locked(plan, scenes_dir, out, cfg, part, parts, workers, progress, after_shard, t_start,
+                                 split, ray)
+
+    if ray is None:
+        return build(plan_build(scenes_dir, samples, seed, cfg))
+    from dipp.distributed.ray_pool import started_beside
+
+    # Ray comes up while the scenes are read; its actors import the shard maker meanwhile
+    with started_beside(ray, lambda: plan_build(scenes_dir, samples, seed, cfg), (__name__,)) as plan:
+        return build(plan)
 
 
 def _build_locked(plan: BuildPlan, scenes_dir, out: Path, cfg: DataConfig, part: int, parts: int, workers: int,
