@@ -9,7 +9,19 @@ import pytest
 import torch
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE, NUM_MAP_CHANNELS, category_channel
-from dipp.eval.model_quality import evaluate_model, hand_rule_pick, near_zone, pearson, score_pair, summarize
+from dipp.eval.model_quality import (
+    NODE_THRESHOLDS,
+    evaluate_model,
+    hand_rule_pick,
+    near_zone,
+    node_counts,
+    node_sweep,
+    peaks,
+    pearson,
+    ranking_auc,
+    score_pair,
+    summarize,
+)
 
 S = 20  # a 20 x 20 pair grid at 0.25 m
 
@@ -67,6 +79,55 @@ def test_the_unseen_chance_picks_among_traversable_cells_not_yet_explored():
     assert row["unseen_hit"] > row["chance"]  # the goal lies in the unseen half
 
 
+def test_ranking_auc_reads_how_a_field_orders_the_cells():
+    rng = np.random.default_rng(0)
+    score = rng.random((10, 10))
+    among = np.ones((10, 10), bool)
+    among[0] = False  # cells outside the set do not count
+    top = score >= np.quantile(score[among], 0.8)
+    assert ranking_auc(score, top & among, among) == pytest.approx(1.0)
+    assert ranking_auc(-score, top & among, among) == pytest.approx(0.0)
+    assert ranking_auc(np.zeros((10, 10)), top & among, among) == pytest.approx(0.5)  # ties count half
+    big = np.ones((60, 60), bool)
+    assert 0.45 < ranking_auc(rng.random((60, 60)), rng.random((60, 60)) < 0.2, big) < 0.55  # a blind field
+    assert np.isnan(ranking_auc(score, np.zeros((10, 10), bool), among))
+
+
+def test_node_counts_cut_once_found_peaks_as_a_search_at_each_height_would():
+    from scipy import ndimage
+    rng = np.random.default_rng(1)
+    field = ndimage.gaussian_filter(rng.random((40, 40)), 2)
+    field = (field - field.min()) / (field.max() - field.min())
+    gt = rng.random((12, 2)) * 40 * 0.25
+    counts = node_counts(field, gt, 0.25)
+    for t, c in zip(NODE_THRESHOLDS, counts):
+        assert c[2] == len(peaks(field, t))
+    assert [c[2] for c in counts] == sorted((c[2] for c in counts), reverse=True)  # fewer peaks as they rise
+    assert [c[0] for c in counts] == sorted((c[0] for c in counts), reverse=True)  # and recall falls
+
+
+def test_node_sweep_takes_the_best_recall_whose_precision_is_high_enough():
+    # one pair with 10 ground-truth nodes; per height (recalled, precise, peaks)
+    counts = [(9, 5, 20), (8, 7, 10), (6, 6, 7), (4, 4, 4)] + [(0, 0, 0)] * (len(NODE_THRESHOLDS) - 4)
+    sweep = node_sweep([{"gt_nodes": 10, "counts": counts}], "counts")
+    at = sweep["node_recall_at_precision"]
+    assert at["threshold"] == NODE_THRESHOLDS[1] and at["node_recall"] == 0.8 and at["node_precision"] == 0.7
+    assert sweep["node_pr"][0]["node_precision"] == 0.25 and sweep["node_pr"][-1]["node_precision"] is None
+    strict = node_sweep([{"gt_nodes": 10, "counts": counts}], "counts", min_precision=1.01)
+    assert strict["node_recall_at_precision"]["node_recall"] is None
+
+
+def test_off_the_map_the_field_ranks_the_unseen_cells_and_the_explorer_reference_too():
+    pair = _pair(False)
+    pair["map"][CH_EXPLORED, :, 6:] = 0  # seen: columns 0..5; the goal's cells (columns 9..19) are farther
+    topo, nav = pair["target"]
+    row = score_pair(topo, nav, pair, 0.25, 10.0)
+    assert row["goal_auc"] == pytest.approx(1.0)  # the true field ranks the goal's cells first
+    assert 0 <= row["near_seen_auc"] < 0.5  # nearest the seen area first puts columns 6..8 ahead
+    assert score_pair(topo, 1 - nav, pair, 0.25, 10.0)["goal_auc"] == pytest.approx(0.0)  # the reverse order
+    assert np.isnan(score_pair(topo, nav, _pair(True), 0.25, 10.0)["goal_auc"])  # on the map: not asked
+
+
 def test_summary_splits_by_goal_on_map_and_names_the_figures():
     class Pairs:
         def __init__(self):
@@ -94,6 +155,11 @@ def test_summary_splits_by_goal_on_map_and_names_the_figures():
     assert res["references"]["unseen_chance"]["pairs"] == 3
     hand = res["references"]["hand_rule"]
     assert hand["goal_hit_on_map"] == 1.0 and hand["goal_hit_off_map"] == pytest.approx(res["goal_hit_off_map_chance"])
+    assert [c["threshold"] for c in res["node_pr"]] == list(NODE_THRESHOLDS)
+    assert res["node_recall_at_precision"]["node_recall"] == 1.0
+    assert res["references"]["target_field"]["node_recall_at_precision"]["node_recall"] == 1.0
+    assert res["references"]["chance"]["goal_auc_off_map"] == 0.5  # one pair off the map
+    assert "near_seen" in res["references"]
     assert summarize([], [])["pairs"] == 0
 
 
@@ -118,3 +184,26 @@ def test_the_command_scores_a_checkpoint_of_either_kind(tmp_path):
     q = json.loads(out.read_text())
     assert q["pairs"] >= 1 and q["setting"]["kind"] == "regression" and q["setting"]["sampler"] is None
     assert 0 <= q["goal_hit_chance"] <= 1 and q["references"]["hand_rule"]["pairs"] == q["pairs"]
+
+
+def test_a_dataset_without_val_pairs_is_refused_with_the_command_that_builds_them(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from dipp.cli import main
+    from dipp.config import RegressorConfig
+    from dipp.data import build_dataset
+    from dipp.model.regressor import PotentialRegressor
+    from tests.data.conftest import TINY, write_scenes
+
+    build_dataset(write_scenes(tmp_path / "scenes"), tmp_path / "ds", 24, seed=3, cfg=TINY, progress=False,
+                  split="train")
+    PotentialRegressor(RegressorConfig(input_size=16, widths=(8, 16), norm_num_groups=4)).save_pretrained(
+        tmp_path / "reg")
+    monkeypatch.setattr(sys, "argv", ["dipp", "model", "quality", "--checkpoint", str(tmp_path / "reg"), "--data",
+                                      str(tmp_path / "ds"), "--out", str(tmp_path / "q.json")])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert "no val pairs to score (its build has not finished)" in err and "--split val" in err
+    assert not (tmp_path / "q.json").exists()

@@ -268,6 +268,28 @@ def test_quality_table_with_references_and_targets(tmp_path, full):
         build_report(full[:1], quality=[bad])
 
 
+def test_quality_files_with_the_node_sweep_and_the_goal_ranking(tmp_path, full):
+    q = quality_file(tmp_path / "new.json")
+    d = json.loads(q.read_text())
+    d["goal_auc_off_map"] = 0.61
+    d["node_recall_at_precision"] = {"min_precision": 0.6, "threshold": 0.3, "node_recall": 0.72,
+                                     "node_precision": 0.64}
+    d["references"]["near_seen"] = {"goal_auc_off_map": 0.58, "pairs": 200}
+    d["references"]["target_field"] = {"node_recall_at_precision": {"min_precision": 0.6, "threshold": 0.1,
+                                                                     "node_recall": 0.97, "node_precision": 0.9}}
+    q.write_text(json.dumps(d))
+    md = build_report(full[:1], quality=[q])
+    assert "| `diffusion` (ddim 1, w 1.0) | `ds` | 0.610 | 0.580 | 0.720 | 0.640 | 0.3 | 0.970 at 0.900 |" in md
+    # the claim reads the sweep (0.72 at height 0.3), not the fixed-height figure (0.8 at 0.7)
+    assert ("Node Recall >= 0.75 at precision >= 0.6 (the best peak height): **NOT met** (0.720 at 0.640, "
+            "peaks >= 0.3)") in md
+    d["node_recall_at_precision"].update(threshold=None, node_recall=None, node_precision=None)
+    q.write_text(json.dumps(d))
+    assert "no peak height reaches that precision" in build_report(full[:1], quality=[q])
+    old = build_report(full[:1], quality=[quality_file(tmp_path / "old.json")])
+    assert "goal ranking off map" not in old and "Node Recall >= 0.75 at precision >= 0.6: **met**" in old
+
+
 def test_cli_report_reads_quality_files(tmp_path, full):
     q = quality_file(tmp_path / "q.json")
     r = CliRunner().invoke(app, ["report", str(full[0]), "--quality", str(q)])

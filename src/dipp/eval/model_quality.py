@@ -12,6 +12,14 @@ and scored on the pair's grid:
 - ``corr_topo`` / ``corr_nav``: Pearson correlation of each field with its target;
 - ``node_recall`` / ``node_precision`` / ``peaks_per_map``: the peaks of Û_topo (local maxima >= 0.5,
   2 cells apart) against the ground-truth nodes at 1.5 m (paper Sec. V-A), both ways;
+- ``node_pr``: the same at each peak height in ``NODE_THRESHOLDS`` (recall rises and precision falls as
+  lower peaks count), and ``node_recall_at_precision``: the best recall among those heights whose
+  precision is at least ``MIN_NODE_PRECISION``, with the height that gives it;
+- ``goal_auc_off_map``: where the goal is not yet on the map, how Û_nav ranks the cells near the
+  success zone against the other unseen traversable cells (the area under the ROC curve: 0.5 is a
+  field that knows nothing of where the goal is, 1 one that ranks every near cell first). The argmax
+  hit rewards only a committed guess; this reads the whole field's ordering of the unseen house,
+  which is what an agent following the field's direction uses;
 - ``seconds_per_decision``: wall time of one call (one map; one thread unless told otherwise).
 
 Every figure is also given split by whether the goal is on the map (any cell of the goal's category
@@ -26,7 +34,11 @@ References on the same pairs:
 - ``unseen_chance``: a random traversable cell not yet explored, scored the same way. It is
   privileged (it knows the house's true extent beyond the map, which no model sees) and blind to the
   goal: off the map, it is what knowing where the house goes on would give without any room prior,
-  a scale for ``goal_hit_off_map``.
+  a scale for ``goal_hit_off_map``;
+- ``near_seen``: for ``goal_auc_off_map``, the unseen cells ranked by how close they are to the
+  explored area (nearest first), a frontier explorer's order, blind to the goal;
+- ``target_field``: the peaks of the true U_topo scored like Û_topo's: the most the peak readout can
+  recall at each height.
 """
 
 from __future__ import annotations
@@ -38,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, stats
 from skimage.feature import peak_local_max
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE, category_channel, goal_on_map
@@ -49,6 +61,8 @@ HIT_WITHIN_M = 0.5  # a goal guess this close (geodesic) to the success zone is 
 HAND_RULE_RADIUS_M = 1.0  # the hand rule looks this far from the goal's marks
 PEAK_THRESHOLD = 0.5  # Û_topo peaks at least this high count as nodes
 PEAK_MIN_DISTANCE = 2  # cells between peaks
+NODE_THRESHOLDS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)  # peak heights of the node sweep
+MIN_NODE_PRECISION = 0.6  # the precision the sweep's recall is read at
 
 
 # ------------------------------------------------------------------------------------ per pair
@@ -89,8 +103,36 @@ def hand_rule_pick(map_: np.ndarray, goal: int, metres_per_cell: float,
     return int(r), int(c)
 
 
-def peaks(field: np.ndarray) -> np.ndarray:
-    return peak_local_max(field, min_distance=PEAK_MIN_DISTANCE, threshold_abs=PEAK_THRESHOLD, exclude_border=False)
+def peaks(field: np.ndarray, threshold: float = PEAK_THRESHOLD) -> np.ndarray:
+    return peak_local_max(field, min_distance=PEAK_MIN_DISTANCE, threshold_abs=threshold, exclude_border=False)
+
+
+def node_counts(field: np.ndarray, gt_m: np.ndarray, metres_per_cell: float,
+                thresholds: Sequence[float] = NODE_THRESHOLDS) -> list[tuple[float, float, int]]:
+    """(ground-truth nodes recalled, peaks near a ground-truth node, peaks) at each peak height.
+
+    The peaks are found once at the lowest height and cut at each higher one: a peak is removed only
+    by a higher one within the minimum distance, so this is the set ``peaks(field, t)`` finds."""
+    rc = peaks(field, min(thresholds))
+    values = field[rc[:, 0], rc[:, 1]] if len(rc) else np.zeros(0)
+    out = []
+    for t in thresholds:
+        pred = rc[values >= t] * metres_per_cell
+        recalled = node_recall(gt_m, pred) * len(gt_m) if len(gt_m) else 0.0
+        precise = node_recall(pred, gt_m) * len(pred) if len(pred) and len(gt_m) else 0.0
+        out.append((recalled, precise, len(pred)))
+    return out
+
+
+def ranking_auc(score: np.ndarray, positive: np.ndarray, among: np.ndarray) -> float:
+    """The chance that a ``positive`` cell of ``among`` outranks a negative one of ``among`` (ties count
+    half): the area under the ROC curve of ``score``. NaN when either side is empty."""
+    s, pos = np.asarray(score, dtype=float)[among], np.asarray(positive)[among]
+    n_pos, n_neg = int(pos.sum()), int((~pos).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    ranks = stats.rankdata(s)
+    return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
 def score_pair(topo: np.ndarray, nav: np.ndarray, item: dict[str, Any], metres_per_cell: float,
@@ -104,13 +146,22 @@ def score_pair(topo: np.ndarray, nav: np.ndarray, item: dict[str, Any], metres_p
     pick = hand_rule_pick(item["map"], int(item["goal"]), metres_per_cell)
     gt = np.asarray(item["nodes"], dtype=float).reshape(-1, 2) * metres_per_cell
     pred = peaks(topo) * metres_per_cell
-    return {"on_map": goal_on_map(item["map"], int(item["goal"])), "hit": bool(near[r, c]), "chance": chance,
+    on_map = goal_on_map(item["map"], int(item["goal"]))
+    explored = np.asarray(item["map"])[CH_EXPLORED] > 0
+    auc = auc_near_seen = float("nan")
+    if not on_map and explored.any():  # the prior's ordering of the unseen house
+        auc = ranking_auc(nav, near, unseen)
+        auc_near_seen = ranking_auc(-ndimage.distance_transform_edt(~explored), near, unseen)
+    return {"on_map": on_map, "hit": bool(near[r, c]), "chance": chance,
             "hand_rule_hit": chance if pick is None else float(near[pick]),
             "unseen_hit": float(near[unseen].mean()) if unseen.any() else chance,
             "corr_topo": pearson(topo, target[0]), "corr_nav": pearson(nav, target[1]),
             "gt_nodes": len(gt), "peaks": len(pred),
             "recalled": node_recall(gt, pred) * len(gt) if len(gt) else 0.0,
-            "precise": node_recall(pred, gt) * len(pred) if len(pred) and len(gt) else 0.0}
+            "precise": node_recall(pred, gt) * len(pred) if len(pred) and len(gt) else 0.0,
+            "node_counts": node_counts(topo, gt, metres_per_cell),
+            "target_node_counts": node_counts(target[0], gt, metres_per_cell),
+            "goal_auc": auc, "near_seen_auc": auc_near_seen}
 
 
 # ------------------------------------------------------------------------------------- summary
@@ -132,8 +183,32 @@ def summarize_pairs(rows: Sequence[dict[str, Any]], seconds: Sequence[float] = (
         "node_recall": sum(r["recalled"] for r in rows) / gt if gt else None,
         "node_precision": sum(r["precise"] for r in rows) / n_peaks if n_peaks else None,
         "peaks_per_map": n_peaks / len(rows), "gt_nodes_per_map": gt / len(rows),
+        **node_sweep(rows, "node_counts"),
+        "goal_auc_off_map": _nanmean([r["goal_auc"] for r in rows]),
         "seconds_per_decision": float(np.mean(seconds)) if len(seconds) else None,
     }
+
+
+def node_sweep(rows: Sequence[dict[str, Any]], key: str, thresholds: Sequence[float] = NODE_THRESHOLDS,
+               min_precision: float = MIN_NODE_PRECISION) -> dict[str, Any]:
+    """``node_pr`` (recall, precision and peaks per map at each peak height, pooled over the pairs) and
+    ``node_recall_at_precision`` (the best recall whose precision is at least ``min_precision``)."""
+    gt = sum(r["gt_nodes"] for r in rows)
+    curve = []
+    for i, t in enumerate(thresholds):
+        recalled = sum(r[key][i][0] for r in rows)
+        precise = sum(r[key][i][1] for r in rows)
+        n = sum(r[key][i][2] for r in rows)
+        curve.append({"threshold": t, "node_recall": recalled / gt if gt else None,
+                      "node_precision": precise / n if n else None,
+                      "peaks_per_map": n / len(rows) if rows else None})
+    ok = [c for c in curve if c["node_recall"] is not None and c["node_precision"] is not None
+          and c["node_precision"] >= min_precision]
+    best = max(ok, key=lambda c: (c["node_recall"], c["threshold"])) if ok else None
+    at = {"min_precision": min_precision, "threshold": None, "node_recall": None, "node_precision": None}
+    if best is not None:
+        at.update(threshold=best["threshold"], node_recall=best["node_recall"], node_precision=best["node_precision"])
+    return {"node_pr": curve, "node_recall_at_precision": at}
 
 
 def _reference(rows: Sequence[dict[str, Any]], hit_key: str) -> dict[str, Any]:
@@ -161,8 +236,13 @@ def summarize(rows: Sequence[dict[str, Any]], seconds: Sequence[float]) -> dict[
             "goal_hit_off_map_chance": split["off_map"].get("goal_hit_chance"),
             "on_map_fraction": len(on) / len(rows) if rows else None,
             **split,
-            "references": {"chance": _reference(rows, "chance"), "hand_rule": _reference(rows, "hand_rule_hit"),
-                           "unseen_chance": _reference(rows, "unseen_hit")}}
+            "references": {"chance": {**_reference(rows, "chance"),
+                                      "goal_auc_off_map": 0.5 if off else None},
+                           "hand_rule": _reference(rows, "hand_rule_hit"),
+                           "unseen_chance": _reference(rows, "unseen_hit"),
+                           "near_seen": {"goal_auc_off_map": _nanmean([r["near_seen_auc"] for r in rows]),
+                                         "pairs": len(off)},
+                           "target_field": {"pairs": len(rows), **node_sweep(rows, "target_node_counts")}}}
 
 
 # ------------------------------------------------------------------------------------------ run
@@ -200,6 +280,7 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sa
     from tqdm.auto import tqdm
 
     from dipp.data.dataset import PairDataset
+    from dipp.data.shards import DatasetError
     from dipp.fileio import atomic_write_text
     from dipp.model.inference import decision_setting, load_model, model_kind, predict_fields
 
@@ -208,6 +289,10 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sa
     model = load_model(checkpoint)
     decision = decision_setting(model, sampler, steps, guidance, samples)
     ds = PairDataset(data, split="val", augment=False)
+    if len(ds) == 0:
+        state = "" if ds.manifests[0].get("complete", True) else " (its build has not finished)"
+        raise DatasetError(f"{data}: no val pairs to score{state}; build them with 'dipp dataset build --scenes S "
+                           f"--out {data} --split val'")
     cfg = ds.manifests[0].get("config", {})
     mpc = float(cfg.get("cell_size", 0.25))
     cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
@@ -246,4 +331,14 @@ def quality_lines(res: dict[str, Any]) -> list[str]:
         r = refs[name]
         lines.append(f"{name.replace('_', ' '):22s}{f(r.get('goal_hit')):>10s}{f(r.get('goal_hit_on_map')):>10s}"
                      f"{f(r.get('goal_hit_off_map')):>10s}")
+    if "goal_auc_off_map" in res:
+        lines.append(f"goal ranking off the map (ROC area among the unseen cells): model "
+                     f"{f(res.get('goal_auc_off_map'))}, nearest the seen area first "
+                     f"{f(refs.get('near_seen', {}).get('goal_auc_off_map'))}, chance 0.500")
+    at = res.get("node_recall_at_precision")
+    if at:
+        target = refs.get("target_field", {}).get("node_recall_at_precision", {})
+        lines.append(f"Node Recall at precision >= {at['min_precision']:g} (best peak height): model "
+                     f"{f(at.get('node_recall'))} at {f(at.get('node_precision'))} (height {at.get('threshold')}), "
+                     f"the true U_topo's peaks {f(target.get('node_recall'))} at {f(target.get('node_precision'))}")
     return lines

@@ -4,6 +4,7 @@ the hand rule, with the targets the shipped checkpoint is held to)."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 from collections.abc import Sequence
@@ -120,6 +121,10 @@ class QualityRecord:
     setting: dict[str, Any]
     pairs: int
     on_map_fraction: float | None
+    #: the figures beyond the argmax, in files written since they were added (empty in older ones):
+    #: goal_auc_off_map, near_seen_auc (its reference), and the node sweep read at the precision
+    #: floor for the model (node_*) and for the true U_topo's peaks (target_node_*)
+    beyond: dict[str, float | None] = dataclasses.field(default_factory=dict)
 
     @property
     def kind(self) -> str:
@@ -153,7 +158,22 @@ def load_quality(path: Path) -> QualityRecord:
                       for k in ("goal_hit", "goal_hit_on_map", "goal_hit_off_map")}
     pairs = number_field(d, "pairs", str(path))
     return QualityRecord(path, figures, refs, d["setting"], int(pairs or 0),  # type: ignore[arg-type]
-                         number_field(d, "on_map_fraction", str(path), optional=True))
+                         number_field(d, "on_map_fraction", str(path), optional=True), _beyond(d, str(path)))
+
+
+def _beyond(d: dict[str, Any], where: str) -> dict[str, float | None]:
+    if "goal_auc_off_map" not in d and "node_recall_at_precision" not in d:
+        return {}
+    refs = d["references"]
+    out = {"goal_auc_off_map": number_field(d, "goal_auc_off_map", where, optional=True),
+           "near_seen_auc": number_field(refs.get("near_seen") or {}, "goal_auc_off_map",
+                                         f"{where}: references.near_seen", optional=True)}
+    for prefix, at in (("node", d.get("node_recall_at_precision")),
+                       ("target_node", (refs.get("target_field") or {}).get("node_recall_at_precision"))):
+        at = at if isinstance(at, dict) else {}
+        for k in ("min_precision", "threshold", "node_recall", "node_precision"):
+            out[f"{prefix}_{k.removeprefix('node_')}"] = number_field(at, k, where, optional=True)
+    return out
 
 
 def quality_checks(q: QualityRecord) -> list[Claim]:
@@ -174,7 +194,14 @@ def quality_checks(q: QualityRecord) -> list[Claim]:
            at_least(f"U_topo correlation >= {QUALITY_CORR}", f["corr_topo"], QUALITY_CORR),
            at_least(f"U_nav correlation >= {QUALITY_CORR}", f["corr_nav"], QUALITY_CORR)]
     nr, prec = f["node_recall"], f["node_precision"]
-    if nr is None or prec is None:
+    b = q.beyond
+    if b.get("node_min_precision") is not None:  # the sweep over peak heights, read at the precision floor
+        nr, height = b.get("node_recall"), b.get("node_threshold")
+        text = f"Node Recall >= {QUALITY_NODE_RECALL} at precision >= {b['node_min_precision']:g}"
+        out.append(Claim(f"{text} (the best peak height)", None if nr is None else nr >= QUALITY_NODE_RECALL,
+                         "no peak height reaches that precision" if nr is None else
+                         f"{nr:.3f} at {b['node_precision']:.3f}, peaks >= {height:g}", ""))
+    elif nr is None or prec is None:
         out.append(Claim("Node Recall / precision", None, "not measured", ""))
     else:
         out.append(Claim(f"Node Recall >= {QUALITY_NODE_RECALL} at precision >= {QUALITY_NODE_PRECISION}",
@@ -210,6 +237,7 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
                 rows.append([name.replace("_", " "), data, str(q.pairs), fmt(r["goal_hit"]), fmt(r["goal_hit_on_map"]),
                              fmt(r["goal_hit_off_map"]), "", "", "", "", ""])
     lines += markdown_table(header, rows, "llr" + "r" * (len(header) - 3))
+    lines += _beyond_table(records)
     lines += ["", "From " + ", ".join(f"quality file `{p}`" for p in paths) + "."]  # a rerun finds them here
     for q in records:
         if q.kind != "diffusion":
@@ -217,3 +245,28 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
         lines += ["", f"Targets for {q.label} on `{Path(str(q.setting.get('data', '?'))).name}`:", ""]
         lines += [f"- {c.text}: **{c.verdict}** ({c.ours})" for c in quality_checks(q)]
     return lines
+
+
+def _beyond_table(records: Sequence[QualityRecord]) -> list[str]:
+    """The figures past the argmax, for the files that have them: how the field orders the unseen house
+    when the goal is not yet seen, and Node Recall at the precision floor over peak heights."""
+    have = [q for q in records if q.beyond]
+    if not have:
+        return []
+    lines = ["", "Off the map, goal ranking: the ROC area of Û_nav for the cells near the success zone against the "
+             "other unseen traversable cells (0.5 knows nothing); its reference orders the unseen cells nearest "
+             "the explored area first. Node Recall at the precision floor: the best recall over Û_topo peak heights "
+             "0.1-0.9 whose precision is at least the floor; beside it the true U_topo's peaks, the most the peak "
+             "readout recalls.", ""]
+    header = ["model", "data", "goal ranking off map", "nearest seen first", "NR at precision floor",
+              "precision", "peak height", "true U_topo peaks"]
+    rows = []
+    for q in have:
+        b = q.beyond
+        height = b.get("node_threshold")
+        target = "—" if b.get("target_node_recall") is None else \
+            f"{b['target_node_recall']:.3f} at {b['target_node_precision']:.3f}"
+        rows.append([q.label, f"`{Path(str(q.setting.get('data', '?'))).name}`", fmt(b.get("goal_auc_off_map")),
+                     fmt(b.get("near_seen_auc")), fmt(b.get("node_recall")), fmt(b.get("node_precision")),
+                     "—" if height is None else f"{height:g}", target])
+    return lines + markdown_table(header, rows, "ll" + "r" * (len(header) - 2))
