@@ -128,6 +128,19 @@ def test_off_the_map_the_field_ranks_the_unseen_cells_and_the_explorer_reference
     assert np.isnan(score_pair(topo, nav, _pair(True), 0.25, 10.0)["goal_auc"])  # on the map: not asked
 
 
+def test_node_recall_is_split_by_whether_the_node_is_on_an_explored_cell():
+    pair = _pair(True)
+    pair["nodes"] = np.array([[10.0, 3.0], [10.0, 16.0]], np.float32)  # one seen, one beyond column 9
+    pair["map"][CH_EXPLORED, :, 10:] = 0
+    rr, cc = np.mgrid[0:S, 0:S]
+    topo = np.clip(1 - np.hypot(rr - 10, cc - 3) * 0.25 / 2.0, 0, 1)  # a peak on the seen node only
+    row = score_pair(topo, pair["target"][1], pair, 0.25, 10.0)
+    assert row["gt_nodes"] == 2 and row["gt_nodes_seen"] == 1 and row["recalled_seen"] == 1 and row["recalled"] == 1
+    res = summarize([row], [0.0])
+    assert res["node_recall_seen"] == 1.0 and res["node_recall_unseen"] == 0.0
+    assert res["gt_nodes_seen_fraction"] == 0.5
+
+
 def test_summary_splits_by_goal_on_map_and_names_the_figures():
     class Pairs:
         def __init__(self):

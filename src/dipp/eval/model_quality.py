@@ -12,6 +12,8 @@ and scored on the pair's grid:
 - ``corr_topo`` / ``corr_nav``: Pearson correlation of each field with its target;
 - ``node_recall`` / ``node_precision`` / ``peaks_per_map``: the peaks of Û_topo (local maxima >= 0.5,
   2 cells apart) against the ground-truth nodes at 1.5 m (paper Sec. V-A), both ways;
+- ``node_recall_seen`` / ``node_recall_unseen``: that recall for the ground-truth nodes on explored
+  cells and for those beyond (``gt_nodes_seen_fraction`` of them are seen);
 - ``node_pr``: the same at each peak height in ``NODE_THRESHOLDS`` (recall rises and precision falls as
   lower peaks count), and ``node_recall_at_precision``: the best recall among those heights whose
   precision is at least ``MIN_NODE_PRECISION``, with the height that gives it;
@@ -61,7 +63,7 @@ HIT_WITHIN_M = 0.5  # a goal guess this close (geodesic) to the success zone is 
 HAND_RULE_RADIUS_M = 1.0  # the hand rule looks this far from the goal's marks
 PEAK_THRESHOLD = 0.5  # Û_topo peaks at least this high count as nodes
 PEAK_MIN_DISTANCE = 2  # cells between peaks
-NODE_THRESHOLDS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)  # peak heights of the node sweep
+NODE_THRESHOLDS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)  # peak heights of the sweep
 MIN_NODE_PRECISION = 0.6  # the precision the sweep's recall is read at
 
 
@@ -148,6 +150,8 @@ def score_pair(topo: np.ndarray, nav: np.ndarray, item: dict[str, Any], metres_p
     pred = peaks(topo) * metres_per_cell
     on_map = goal_on_map(item["map"], int(item["goal"]))
     explored = np.asarray(item["map"])[CH_EXPLORED] > 0
+    cells = np.clip(np.rint(gt / metres_per_cell).astype(int), 0, np.array(explored.shape) - 1)
+    seen_nodes = explored[cells[:, 0], cells[:, 1]] if len(gt) else np.zeros(0, bool)
     auc = auc_near_seen = float("nan")
     if not on_map and explored.any():  # the prior's ordering of the unseen house
         auc = ranking_auc(nav, near, unseen)
@@ -158,6 +162,8 @@ def score_pair(topo: np.ndarray, nav: np.ndarray, item: dict[str, Any], metres_p
             "corr_topo": pearson(topo, target[0]), "corr_nav": pearson(nav, target[1]),
             "gt_nodes": len(gt), "peaks": len(pred),
             "recalled": node_recall(gt, pred) * len(gt) if len(gt) else 0.0,
+            "gt_nodes_seen": int(seen_nodes.sum()),
+            "recalled_seen": node_recall(gt[seen_nodes], pred) * int(seen_nodes.sum()) if seen_nodes.any() else 0.0,
             "precise": node_recall(pred, gt) * len(pred) if len(pred) and len(gt) else 0.0,
             "node_counts": node_counts(topo, gt, metres_per_cell),
             "target_node_counts": node_counts(target[0], gt, metres_per_cell),
@@ -181,12 +187,22 @@ def summarize_pairs(rows: Sequence[dict[str, Any]], seconds: Sequence[float] = (
         "goal_hit": _nanmean([r["hit"] for r in rows]), "goal_hit_chance": _nanmean([r["chance"] for r in rows]),
         "corr_topo": _nanmean([r["corr_topo"] for r in rows]), "corr_nav": _nanmean([r["corr_nav"] for r in rows]),
         "node_recall": sum(r["recalled"] for r in rows) / gt if gt else None,
+        **_seen_split(rows),
         "node_precision": sum(r["precise"] for r in rows) / n_peaks if n_peaks else None,
         "peaks_per_map": n_peaks / len(rows), "gt_nodes_per_map": gt / len(rows),
         **node_sweep(rows, "node_counts"),
         "goal_auc_off_map": _nanmean([r["goal_auc"] for r in rows]),
         "seconds_per_decision": float(np.mean(seconds)) if len(seconds) else None,
     }
+
+
+def _seen_split(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Node Recall of the ground-truth nodes on explored cells and of those beyond them (the prior's part)."""
+    gt, seen = sum(r["gt_nodes"] for r in rows), sum(r.get("gt_nodes_seen", 0) for r in rows)
+    rec, rec_seen = sum(r["recalled"] for r in rows), sum(r.get("recalled_seen", 0.0) for r in rows)
+    return {"node_recall_seen": rec_seen / seen if seen else None,
+            "node_recall_unseen": (rec - rec_seen) / (gt - seen) if gt > seen else None,
+            "gt_nodes_seen_fraction": seen / gt if gt else None}
 
 
 def node_sweep(rows: Sequence[dict[str, Any]], key: str, thresholds: Sequence[float] = NODE_THRESHOLDS,
@@ -341,4 +357,8 @@ def quality_lines(res: dict[str, Any]) -> list[str]:
         lines.append(f"Node Recall at precision >= {at['min_precision']:g} (best peak height): model "
                      f"{f(at.get('node_recall'))} at {f(at.get('node_precision'))} (height {at.get('threshold')}), "
                      f"the true U_topo's peaks {f(target.get('node_recall'))} at {f(target.get('node_precision'))}")
+    if res.get("node_recall_seen") is not None:
+        lines.append(f"Node Recall (peaks >= {PEAK_THRESHOLD:g}) of the nodes on explored cells "
+                     f"{f(res['node_recall_seen'])}, beyond them {f(res.get('node_recall_unseen'))} "
+                     f"({f(res.get('gt_nodes_seen_fraction'))} of the nodes are on explored cells)")
     return lines

@@ -256,7 +256,7 @@ def _beyond_table(records: Sequence[QualityRecord]) -> list[str]:
     lines = ["", "Off the map, goal ranking: the ROC area of Û_nav for the cells near the success zone against the "
              "other unseen traversable cells (0.5 knows nothing); its reference orders the unseen cells nearest "
              "the explored area first. Node Recall at the precision floor: the best recall over Û_topo peak heights "
-             "0.1-0.9 whose precision is at least the floor; beside it the true U_topo's peaks, the most the peak "
+             "0.01-0.9 whose precision is at least the floor; beside it the true U_topo's peaks, the most the peak "
              "readout recalls.", ""]
     header = ["model", "data", "goal ranking off map", "nearest seen first", "NR at precision floor",
               "precision", "peak height", "true U_topo peaks"]
