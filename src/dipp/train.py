@@ -465,7 +465,7 @@ class _StageRun:
         gen = torch.Generator().manual_seed(derive_seed(cfg.seed, self.s, st.step))  # the same on every process
         self.model.train()
         out = model_loss(self.model, self.net, batch, self.stage_cfg, self.noise_scheduler, gen, cfg.snr_gamma,
-                         (acc.process_index, self.nproc), cfg.top_t_fraction)
+                         (acc.process_index, self.nproc), cfg.top_t_fraction, cfg.unseen_cell_weight)
         finite = torch.isfinite(out.loss.detach()).float().reshape(1)
         if self.nproc > 1:  # every process must take the same decision, or the others hang
             finite = acc.gather(finite)

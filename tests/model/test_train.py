@@ -309,3 +309,38 @@ def test_train_command_applies_set_and_records_it(tmp_path):
     raw = read_config(r.checkpoint)
     assert raw["model"]["goal_planes"] and raw["diffusion"]["prediction_type"] == "sample"
     assert raw["kind"] == "diffusion"
+
+
+def test_an_unseen_cell_weight_counts_the_unexplored_cells_more_in_both_kinds_of_loss(tiny_model):
+    from dipp.categories import CH_EXPLORED
+    from dipp.config import RegressorConfig, TrainConfig
+    from dipp.model.losses import regression_loss
+    from dipp.model.regressor import PotentialRegressor
+
+    sched = make_scheduler("ddpm", DiffusionConfig(prediction_type="sample"))
+    batch = _batch(4)
+    batch["map"][:, CH_EXPLORED] = 0
+    batch["map"][:, CH_EXPLORED, :, :8] = 1  # the left half explored
+    with torch.no_grad():
+        plain = compute_loss(tiny_model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6)
+        one = compute_loss(tiny_model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
+                           unseen_cell_weight=1.0)
+        three = compute_loss(tiny_model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
+                             unseen_cell_weight=3.0)
+    assert float(one.loss) == float(plain.loss)  # 1: the plain mean
+    err = (three.pred - three.target) ** 2
+    w = torch.ones_like(err[:, :1])
+    w[..., 8:] = 3.0
+    per = (err * w).sum(dim=(2, 3)) / w.sum(dim=(2, 3))
+    assert float(three.l_nav) == pytest.approx(float(per[:, 1].mean()), rel=1e-5)
+    assert float(three.l_topo) == pytest.approx(float(per[:, 0].mean()), rel=1e-5)
+    torch.manual_seed(0)
+    reg = PotentialRegressor(RegressorConfig(input_size=16, widths=(8, 16), norm_num_groups=4))
+    r1 = regression_loss(reg, batch, TINY_TRAIN.stage2, torch.Generator().manual_seed(3), 6)
+    r3 = regression_loss(reg, batch, TINY_TRAIN.stage2, torch.Generator().manual_seed(3), 6, unseen_cell_weight=3.0)
+    err = (r3.pred - r3.target).detach() ** 2
+    per = (err * w).sum(dim=(2, 3)) / w.sum(dim=(2, 3))
+    assert float(r3.l_nav) == pytest.approx(float(per[:, 1].mean()), rel=1e-5)
+    assert float(r1.l_nav) == pytest.approx(float(err[:, 1].mean()), rel=1e-5)
+    with pytest.raises(ValueError, match="unseen_cell_weight"):
+        TrainConfig(unseen_cell_weight=0.0)

@@ -209,6 +209,11 @@ class TrainConfig:
     # often as the others (with replacement, an epoch's worth per epoch); 1: every pair once an epoch.
     # Where the goal is unseen the fields must come from a learned prior, and such pairs are the fewer
     off_map_weight: float = 1.0
+    # not in the paper: the squared error at a cell not yet explored (the map's explored channel is 0)
+    # counts this many times an explored cell's, each sample's loss a weighted mean over its cells; 1:
+    # every cell alike. Beyond the explored area the fields (the goal's place, the unseen rooms' nodes)
+    # can only come from a learned prior, and under a plain mean the seen cells dominate the gradient
+    unseen_cell_weight: float = 1.0
     mixed_precision: str | None = None  # None: accelerate's launch config ("no" in a plain run); "bf16"/"fp16"
     num_workers: int = 0  # DataLoader workers per process
     seed: int = 0
@@ -225,6 +230,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.top_t_fraction must be in [0, 1], got {self.top_t_fraction!r}")
         if not self.off_map_weight > 0:
             raise ValueError(f"TrainConfig.off_map_weight must be > 0, got {self.off_map_weight!r}")
+        if not self.unseen_cell_weight > 0:
+            raise ValueError(f"TrainConfig.unseen_cell_weight must be > 0, got {self.unseen_cell_weight!r}")
 
     @classmethod
     def paper(cls) -> TrainConfig:

@@ -9,6 +9,7 @@ from typing import Any
 
 import torch
 
+from dipp.categories import CH_EXPLORED
 from dipp.config import StageConfig
 from dipp.model.regressor import PotentialRegressor
 
@@ -49,10 +50,26 @@ def _stage_inputs(batch: dict[str, torch.Tensor], stage: StageConfig, generator:
     return target, torch.where(drop, torch.full_like(batch["goal"], null_goal), batch["goal"])
 
 
+def unseen_cell_weights(map_: torch.Tensor, weight: float) -> torch.Tensor | None:
+    """(B, 1, H, W) loss weights of the pair grid's cells: ``weight`` where the map's explored channel
+    is 0, 1 where it is not (None when ``weight`` is 1: a plain mean). The map and the fields share a
+    grid (PairCollator brings both to the model's)."""
+    if weight == 1.0:
+        return None
+    explored = (map_[:, CH_EXPLORED:CH_EXPLORED + 1] > 0).float()
+    return weight - (weight - 1.0) * explored
+
+
 def _weighted_loss(pred: torch.Tensor, target: torch.Tensor, stage: StageConfig,
-                   weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-channel MSE (Eq. 5), each sample weighted by ``weights`` (B,) when given."""
-    per = ((pred - target) ** 2).mean(dim=(2, 3))  # (B, 2)
+                   weights: torch.Tensor | None = None,
+                   cell_weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-channel MSE (Eq. 5), each sample weighted by ``weights`` (B,) when given; with
+    ``cell_weights`` (B, 1, H, W) each sample's error is their weighted mean over its cells."""
+    err = (pred - target) ** 2
+    if cell_weights is None:
+        per = err.mean(dim=(2, 3))  # (B, 2)
+    else:
+        per = (err * cell_weights).sum(dim=(2, 3)) / cell_weights.sum(dim=(2, 3))
     if weights is not None:
         per = per * weights[:, None]
     l_topo, l_nav = per[:, 0].mean(), per[:, 1].mean()
@@ -78,10 +95,11 @@ def min_snr_weights(noise_scheduler: Any, t: torch.Tensor, gamma: float, predict
 
 def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
                  generator: torch.Generator, null_goal: int, snr_gamma: float | None = None,
-                 part: Part = (0, 1), top_t_fraction: float = 0.0) -> LossOutput:
+                 part: Part = (0, 1), top_t_fraction: float = 0.0, unseen_cell_weight: float = 1.0) -> LossOutput:
     """Per-channel MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout: on the noise
     (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted; t is
-    uniform, or T-1 for a ``top_t_fraction`` of the samples (TrainConfig.top_t_fraction). All
+    uniform, or T-1 for a ``top_t_fraction`` of the samples (TrainConfig.top_t_fraction); the cells
+    not yet explored weighted by ``unseen_cell_weight`` (TrainConfig.unseen_cell_weight). All
     random draws come from ``generator`` (CPU) so they do not depend on the device; ``part``: this
     batch is slice (index, of count) of a global batch drawn alike on every process."""
     target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
@@ -102,25 +120,28 @@ def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: 
     goal_of = {"epsilon": noise, "sample": x0}
     aim = goal_of[kind] if kind in goal_of else noise_scheduler.get_velocity(x0, noise, t)
     weights = min_snr_weights(noise_scheduler, t, snr_gamma, kind) if snr_gamma else None
-    loss, l_topo, l_nav = _weighted_loss(pred, aim, stage, weights)
+    cells = unseen_cell_weights(batch["map"], unseen_cell_weight)
+    loss, l_topo, l_nav = _weighted_loss(pred, aim, stage, weights, cells)
     return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
 
 
 def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
-                    generator: torch.Generator, null_goal: int, part: Part = (0, 1)) -> LossOutput:
+                    generator: torch.Generator, null_goal: int, part: Part = (0, 1),
+                    unseen_cell_weight: float = 1.0) -> LossOutput:
     """The regression twin's loss: per-channel MSE of the predicted fields (Eq. 5's weights), with the
-    same stage masking and goal dropout as the diffusion model."""
+    same stage masking, goal dropout and cell weights as the diffusion model."""
     target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
     pred = model(batch["map"], goal).float()
-    loss, l_topo, l_nav = _weighted_loss(pred, target, stage)
+    cells = unseen_cell_weights(batch["map"], unseen_cell_weight)
+    loss, l_topo, l_nav = _weighted_loss(pred, target, stage, None, cells)
     return LossOutput(loss, l_topo, l_nav, target, goal, pred, target)
 
 
 def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
                noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None,
-               part: Part = (0, 1), top_t_fraction: float = 0.0) -> LossOutput:
+               part: Part = (0, 1), top_t_fraction: float = 0.0, unseen_cell_weight: float = 1.0) -> LossOutput:
     """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper)."""
     if isinstance(net, PotentialRegressor):
-        return regression_loss(model, batch, stage, generator, net.null_goal, part)
+        return regression_loss(model, batch, stage, generator, net.null_goal, part, unseen_cell_weight)
     return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part,
-                        top_t_fraction)
+                        top_t_fraction, unseen_cell_weight)
