@@ -281,8 +281,10 @@ def train(
 @model_app.command("quality")
 def model_quality_command(
     checkpoint: Annotated[Path, typer.Option(help="checkpoint or run folder (diffusion or regression)")],
-    data: Annotated[Path, typer.Option(help="dataset folder (dipp dataset build); its val split is scored")],
-    pairs: Annotated[int, typer.Option(min=1, help="val pairs, spread evenly over the split")] = 200,
+    data: Annotated[Path, typer.Option(help="dataset folder (dipp dataset build)")],
+    pairs: Annotated[int, typer.Option(min=1, help="pairs, spread evenly over the split")] = 200,
+    split: Annotated[str, typer.Option(help="val (houses the model never saw) or train (how well it fits the "
+                                            "pairs it learned from)")] = "val",
     sampler: Annotated[str | None, typer.Option(help="ddpm, ddim or dpm++ (default: the checkpoint's decision "
                                                      "sampler)")] = None,
     steps: Annotated[int | None, typer.Option(min=1, help="sampler steps (default: the checkpoint's)")] = None,
@@ -294,13 +296,13 @@ def model_quality_command(
     threads: Annotated[int, typer.Option(min=1, help="torch threads (the timing is per decision)")] = 1,
     out: Annotated[Path | None, typer.Option(help="JSON file for the figures")] = None,
 ) -> None:
-    """The model's fields against their targets on val pairs, split by whether the goal is on the map,
-    beside chance and a hand rule on the same pairs."""
+    """The model's fields against their targets on a dataset's val (or train) pairs, split by whether the goal
+    is on the map, beside chance and a hand rule on the same pairs."""
     import json
 
     from dipp.eval.model_quality import model_quality, quality_lines
 
-    res = model_quality(checkpoint, data, pairs=pairs, sampler=sampler, steps=steps,
+    res = model_quality(checkpoint, data, pairs=pairs, split=split, sampler=sampler, steps=steps,
                         guidance="checkpoint" if guidance is None else guidance, samples=samples, seed=seed,
                         threads=threads, out=out)
     for line in quality_lines(res):

@@ -196,10 +196,12 @@ def test_the_command_scores_a_checkpoint_of_either_kind(tmp_path):
     assert "hand rule" in res.output and "chance" in res.output
     q = json.loads(out.read_text())
     assert q["pairs"] >= 1 and q["setting"]["kind"] == "regression" and q["setting"]["sampler"] is None
+    assert q["setting"]["split"] == "val" and f"{q['pairs']} val pairs" in res.output
     assert 0 <= q["goal_hit_chance"] <= 1 and q["references"]["hand_rule"]["pairs"] == q["pairs"]
 
 
-def test_a_dataset_without_val_pairs_is_refused_with_the_command_that_builds_them(tmp_path, monkeypatch, capsys):
+def test_a_dataset_without_val_pairs_is_refused_with_the_command_that_builds_them_and_its_train_pairs_score(
+        tmp_path, monkeypatch, capsys):
     import sys
 
     from dipp.cli import main
@@ -220,3 +222,17 @@ def test_a_dataset_without_val_pairs_is_refused_with_the_command_that_builds_the
     err = capsys.readouterr().err
     assert "no val pairs to score (its build has not finished)" in err and "--split val" in err
     assert not (tmp_path / "q.json").exists()
+
+    # the pairs it was built with score with --split train; a split that does not exist is refused
+    monkeypatch.setattr(sys, "argv", sys.argv[:-2] + ["--split", "train", "--pairs", "4", "--out",
+                                                      str(tmp_path / "q.json")])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    q = json.loads((tmp_path / "q.json").read_text())
+    assert q["setting"]["split"] == "train" and q["pairs"] == 4 and "4 train pairs" in out
+    monkeypatch.setattr(sys, "argv", sys.argv[:-4] + ["--split", "test"])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2 and "split must be 'val' or 'train'" in capsys.readouterr().err

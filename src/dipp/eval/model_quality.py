@@ -286,12 +286,15 @@ def evaluate_model(predict: Callable[[Any, int, int], tuple[np.ndarray, np.ndarr
     return summarize(rows, seconds)
 
 
-def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sampler: str | None = None,
+def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, split: str = "val",
+                  sampler: str | None = None,
                   steps: int | None = None, guidance: float | None | str = "checkpoint", samples: int | None = None,
                   seed: int = 0,
                   threads: int | None = 1, out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
     """``dipp model quality``: load the model and the dataset's val split, score, optionally write JSON.
-    The sampler settings not given are the checkpoint's decision setting, as the agents use it."""
+    The sampler settings not given are the checkpoint's decision setting, as the agents use it. ``split="train"``
+    scores pairs the model learned from instead: a figure at chance there too means the model does not fit what
+    it was shown, where a val figure at chance alone means what it learned does not carry to new houses."""
     import torch
     from tqdm.auto import tqdm
 
@@ -300,15 +303,18 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sa
     from dipp.fileio import atomic_write_text
     from dipp.model.inference import decision_setting, load_model, model_kind, predict_fields
 
+    if split not in ("val", "train"):
+        raise ValueError(f"split must be 'val' or 'train', not {split!r}")
     if threads:
         torch.set_num_threads(threads)
     model = load_model(checkpoint)
     decision = decision_setting(model, sampler, steps, guidance, samples)
-    ds = PairDataset(data, split="val", augment=False)
+    ds = PairDataset(data, split=split, augment=False)
     if len(ds) == 0:
         state = "" if ds.manifests[0].get("complete", True) else " (its build has not finished)"
-        raise DatasetError(f"{data}: no val pairs to score{state}; build them with 'dipp dataset build --scenes S "
-                           f"--out {data} --split val'")
+        flag = " --split val" if split == "val" else ""
+        raise DatasetError(f"{data}: no {split} pairs to score{state}; build them with 'dipp dataset build --scenes S "
+                           f"--out {data}{flag}'")
     cfg = ds.manifests[0].get("config", {})
     mpc = float(cfg.get("cell_size", 0.25))
     cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
@@ -321,8 +327,8 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sa
     finally:
         bar.close()
     res["setting"] = {"checkpoint": str(model.checkpoint_info.get("path", checkpoint)), "kind": model_kind(model),
-                      "data": str(data), "sampler": None, "steps": None, "guidance": None, "samples": None,
-                      **decision, "seed": seed, "threads": threads, "metres_per_cell": mpc}
+                      "data": str(data), "split": split, "sampler": None, "steps": None, "guidance": None,
+                      "samples": None, **decision, "seed": seed, "threads": threads, "metres_per_cell": mpc}
     if out is not None:
         atomic_write_text(Path(out), json.dumps(res, indent=1) + "\n")
     return res
@@ -334,7 +340,8 @@ def quality_lines(res: dict[str, Any]) -> list[str]:
         return "-" if v is None else f"{v:.3f}"
 
     refs = res.get("references", {})
-    lines = [f"{res.get('pairs', 0)} val pairs, goal on the map in {f(res.get('on_map_fraction'))} of them",
+    split = res.get("setting", {}).get("split", "val")
+    lines = [f"{res.get('pairs', 0)} {split} pairs, goal on the map in {f(res.get('on_map_fraction'))} of them",
              f"{'':22s}{'goal hit':>10s}{'on map':>10s}{'off map':>10s}{'corr topo':>11s}{'corr nav':>10s}"
              f"{'NR':>7s}{'prec':>7s}{'s/dec':>8s}",
              f"{'model':22s}{f(res.get('goal_hit')):>10s}{f(res.get('goal_hit_on_map')):>10s}"
