@@ -22,6 +22,12 @@ def _batch(n, seed=0):
     return PairCollator(16, 19)([d[i] for i in range(n)])
 
 
+def _stage2_loss(model, batch, **options):
+    """One x0 stage-2 loss with fixed draws (seed 3, goal 6), so two calls differ only by ``options``."""
+    sched = make_scheduler("ddpm", DiffusionConfig(prediction_type="sample"))
+    return compute_loss(model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6, **options)
+
+
 def test_stage1_zeroes_the_nav_loss_and_always_uses_the_null_goal(tiny_model):
     tiny_model.train()
     out = compute_loss(tiny_model, _batch(6), TINY_TRAIN.stage1, make_scheduler("ddpm", DiffusionConfig()),
@@ -256,15 +262,12 @@ def test_min_snr_weights_cap_the_x0_weight_at_gamma():
 def test_a_top_t_fraction_trains_that_share_at_the_last_timestep_and_leaves_the_rest_alone(tiny_model):
     from dipp.config import TrainConfig
 
-    sched = make_scheduler("ddpm", DiffusionConfig(prediction_type="sample"))
     batch = _batch(4)
     big = {k: v.repeat(64, *([1] * (v.dim() - 1))) for k, v in batch.items()}  # 256 samples
     with torch.no_grad():
-        plain = compute_loss(tiny_model, big, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6)
-        again = compute_loss(tiny_model, big, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
-                             top_t_fraction=0.0)
-        top = compute_loss(tiny_model, big, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
-                           top_t_fraction=0.5)
+        plain = _stage2_loss(tiny_model, big)
+        again = _stage2_loss(tiny_model, big, top_t_fraction=0.0)
+        top = _stage2_loss(tiny_model, big, top_t_fraction=0.5)
     assert torch.equal(plain.t, again.t)  # off: the paper recipe's draws, untouched
     at_top = top.t == 999
     assert 0.38 < float(at_top.float().mean()) < 0.62
@@ -317,16 +320,13 @@ def test_an_unseen_cell_weight_counts_the_unexplored_cells_more_in_both_kinds_of
     from dipp.model.losses import regression_loss
     from dipp.model.regressor import PotentialRegressor
 
-    sched = make_scheduler("ddpm", DiffusionConfig(prediction_type="sample"))
     batch = _batch(4)
     batch["map"][:, CH_EXPLORED] = 0
     batch["map"][:, CH_EXPLORED, :, :8] = 1  # the left half explored
     with torch.no_grad():
-        plain = compute_loss(tiny_model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6)
-        one = compute_loss(tiny_model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
-                           unseen_cell_weight=1.0)
-        three = compute_loss(tiny_model, batch, TINY_TRAIN.stage2, sched, torch.Generator().manual_seed(3), 6,
-                             unseen_cell_weight=3.0)
+        plain = _stage2_loss(tiny_model, batch)
+        one = _stage2_loss(tiny_model, batch, unseen_cell_weight=1.0)
+        three = _stage2_loss(tiny_model, batch, unseen_cell_weight=3.0)
     assert float(one.loss) == float(plain.loss)  # 1: the plain mean
     err = (three.pred - three.target) ** 2
     w = torch.ones_like(err[:, :1])
