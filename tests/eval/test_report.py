@@ -290,6 +290,18 @@ def test_quality_files_with_the_node_sweep_and_the_goal_ranking(tmp_path, full):
     assert "goal ranking off map" not in old and "Node Recall >= 0.75 at precision >= 0.6: **met**" in old
 
 
+def test_a_quality_file_of_training_pairs_is_labelled_so_and_not_held_to_the_targets(tmp_path, full):
+    val = quality_file(tmp_path / "val.json")
+    train = quality_file(tmp_path / "train.json", off=0.4)
+    d = json.loads(train.read_text())
+    d["setting"]["split"] = "train"
+    train.write_text(json.dumps(d))
+    md = build_report(full[:1], quality=[val, train])
+    assert "| `diffusion` (ddim 1, w 1.0) | `ds` train pairs | 200 | 0.600 | 0.850 | 0.400 |" in md
+    assert md.count("| hand rule |") == 2  # the training pairs are other pairs: their own references
+    assert md.count("Targets for") == 1 and "Targets for `diffusion` (ddim 1, w 1.0) on `ds`:" in md
+
+
 def test_cli_report_reads_quality_files(tmp_path, full):
     q = quality_file(tmp_path / "q.json")
     r = CliRunner().invoke(app, ["report", str(full[0]), "--quality", str(q)])

@@ -131,6 +131,16 @@ class QualityRecord:
         return str(self.setting.get("kind") or "diffusion")
 
     @property
+    def on_train_pairs(self) -> bool:
+        """Scored on pairs the model learned from (``--split train``): a fit, not a figure on unseen houses."""
+        return self.setting.get("split") == "train"
+
+    @property
+    def data(self) -> str:
+        name = f"`{Path(str(self.setting.get('data', '?'))).name}`"
+        return f"{name} train pairs" if self.on_train_pairs else name
+
+    @property
     def label(self) -> str:
         ck = Path(str(self.setting.get("checkpoint") or self.path.stem))
         name = ck.parent.parent.name if ck.parent.name == "checkpoints" else ck.name
@@ -225,7 +235,7 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
     rows, seen_refs = [], set()
     for q in records:
         f = q.figures
-        data = f"`{Path(str(q.setting.get('data', '?'))).name}`"
+        data = q.data
         rows.append([q.label, data, str(q.pairs), fmt(f["goal_hit"]), fmt(f["goal_hit_on_map"]),
                      fmt(f["goal_hit_off_map"]), fmt(f["corr_topo"]), fmt(f["corr_nav"]), fmt(f["node_recall"]),
                      fmt(f["node_precision"]), fmt(f["seconds_per_decision"])])
@@ -240,9 +250,9 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
     lines += _beyond_table(records)
     lines += ["", "From " + ", ".join(f"quality file `{p}`" for p in paths) + "."]  # a rerun finds them here
     for q in records:
-        if q.kind != "diffusion":
+        if q.kind != "diffusion" or q.on_train_pairs:  # the targets are for houses the model never saw
             continue
-        lines += ["", f"Targets for {q.label} on `{Path(str(q.setting.get('data', '?'))).name}`:", ""]
+        lines += ["", f"Targets for {q.label} on {q.data}:", ""]
         lines += [f"- {c.text}: **{c.verdict}** ({c.ours})" for c in quality_checks(q)]
     return lines
 
@@ -266,7 +276,7 @@ def _beyond_table(records: Sequence[QualityRecord]) -> list[str]:
         height = b.get("node_threshold")
         target = "—" if b.get("target_node_recall") is None else \
             f"{b['target_node_recall']:.3f} at {b['target_node_precision']:.3f}"
-        rows.append([q.label, f"`{Path(str(q.setting.get('data', '?'))).name}`", fmt(b.get("goal_auc_off_map")),
+        rows.append([q.label, q.data, fmt(b.get("goal_auc_off_map")),
                      fmt(b.get("near_seen_auc")), fmt(b.get("node_recall")), fmt(b.get("node_precision")),
                      "—" if height is None else f"{height:g}", target])
     return lines + markdown_table(header, rows, "ll" + "r" * (len(header) - 2))
