@@ -251,7 +251,8 @@ def train(
                                            "(Table III's 'Only Stage 2'), or a checkpoint path")] = "auto",
     epochs_scale: Annotated[float, typer.Option(help="multiply both stages' epochs (the paper: 200 + 150)")] = 1.0,
     val: Annotated[str | None, typer.Option(help="validation dataset folder")] = None,
-    max_steps: Annotated[int | None, typer.Option(help="stop after this many optimiser steps")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="stop after this many optimiser steps of this call "
+                                                       "(with --resume: this many more)")] = None,
     max_minutes: Annotated[float | None, typer.Option(min=0.01, help="stop after training this long (wall "
                                                                      "clock; resume with --resume)")] = None,
     mixed_precision: Annotated[str | None, typer.Option(help="no, fp16 or bf16 (GPUs)")] = None,
