@@ -298,12 +298,12 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sp
     import torch
     from tqdm.auto import tqdm
 
-    from dipp.data.dataset import PairDataset
+    from dipp.data.dataset import SPLITS, PairDataset
     from dipp.data.shards import DatasetError
     from dipp.fileio import atomic_write_text
     from dipp.model.inference import decision_setting, load_model, model_kind, predict_fields
 
-    if split not in ("val", "train"):
+    if split not in SPLITS:  # refused before the model is loaded
         raise ValueError(f"split must be 'val' or 'train', not {split!r}")
     if threads:
         torch.set_num_threads(threads)
