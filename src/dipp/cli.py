@@ -296,6 +296,9 @@ def model_quality_command(
     seed: Annotated[int, typer.Option(help="sampling seed")] = 0,
     threads: Annotated[int, typer.Option(min=1, help="torch threads (the timing is per decision)")] = 1,
     out: Annotated[Path | None, typer.Option(help="JSON file for the figures")] = None,
+    scenes: Annotated[Path | None, typer.Option(help="the scene folder the dataset was built from: adds, off the "
+                                                     "map, references handed the unseen rooms (their types, or "
+                                                     "which holds the goal)")] = None,
 ) -> None:
     """The model's fields against their targets on a dataset's val (or train) pairs, split by whether the goal
     is on the map, beside chance and a hand rule on the same pairs."""
@@ -305,7 +308,7 @@ def model_quality_command(
 
     res = model_quality(checkpoint, data, pairs=pairs, split=split, sampler=sampler, steps=steps,
                         guidance="checkpoint" if guidance is None else guidance, samples=samples, seed=seed,
-                        threads=threads, out=out)
+                        threads=threads, out=out, scenes=scenes)
     for line in quality_lines(res):
         typer.echo(line)
     if out is None:

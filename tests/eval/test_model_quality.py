@@ -236,3 +236,45 @@ def test_a_dataset_without_val_pairs_is_refused_with_the_command_that_builds_the
     with pytest.raises(SystemExit) as e:
         main()
     assert e.value.code == 2 and "split must be 'val' or 'train'" in capsys.readouterr().err
+
+
+def test_the_scene_folder_adds_the_room_references_off_the_map(tmp_path, monkeypatch, capsys):
+    import sys
+
+    from dipp.cli import main
+    from dipp.config import RegressorConfig
+    from dipp.data import build_dataset
+    from dipp.model.regressor import PotentialRegressor
+    from tests.data.conftest import TINY, write_scenes
+
+    scenes = write_scenes(tmp_path / "scenes")
+    build_dataset(scenes, tmp_path / "ds", 24, seed=3, cfg=TINY, progress=False)
+    PotentialRegressor(RegressorConfig(input_size=16, widths=(8, 16), norm_num_groups=4)).save_pretrained(
+        tmp_path / "reg")
+    args = ["dipp", "model", "quality", "--checkpoint", str(tmp_path / "reg"), "--data", str(tmp_path / "ds"),
+            "--split", "train", "--pairs", "18", "--out", str(tmp_path / "q.json")]
+    monkeypatch.setattr(sys, "argv", args + ["--scenes", str(scenes)])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    q = json.loads((tmp_path / "q.json").read_text())
+    off = round((1 - q["on_map_fraction"]) * q["pairs"])
+    assert off >= 1  # the tiny build's training pairs have the goal off the map in most of them
+    room, goal_room = q["references"]["room_type"], q["references"]["goal_room"]
+    assert room["pairs"] == goal_room["pairs"] == off
+    assert 0 <= room["goal_hit_off_map"] <= 1 and 0 <= goal_room["goal_hit_off_map"] <= 1
+    assert 0 <= room["goal_auc_off_map"] <= 1 and q["setting"]["scenes"] == str(scenes)
+    assert "room types known" in out and "goal's room known" in out and "privileged" in out
+
+    # without the folder the references are not there; a folder without the build's scenes is refused
+    monkeypatch.setattr(sys, "argv", args)
+    with pytest.raises(SystemExit):
+        main()
+    assert "room types known" not in capsys.readouterr().out
+    assert "room_type" not in json.loads((tmp_path / "q.json").read_text())["references"]
+    (tmp_path / "empty").mkdir()
+    monkeypatch.setattr(sys, "argv", args + ["--scenes", str(tmp_path / "empty")])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2 and "training scenes of" in capsys.readouterr().err

@@ -302,6 +302,26 @@ def test_a_quality_file_of_training_pairs_is_labelled_so_and_not_held_to_the_tar
     assert md.count("Targets for") == 1 and "Targets for `diffusion` (ddim 1, w 1.0) on `ds`:" in md
 
 
+def test_the_room_references_are_rows_of_their_own_once_per_set_of_pairs(tmp_path, full):
+    files = []
+    for name in ("a", "b"):
+        q = quality_file(tmp_path / f"{name}.json")
+        d = json.loads(q.read_text())
+        d["goal_auc_off_map"] = 0.55
+        d["references"]["room_type"] = {"goal_hit_off_map": 0.22, "goal_auc_off_map": 0.77}
+        d["references"]["goal_room"] = {"goal_hit_off_map": 0.24}
+        if name == "b":  # a shipped checkpoint is named by itself, not by the folder above it
+            d["setting"]["checkpoint"] = "src/dipp/assets/checkpoints/topodiff-cpu"
+        q.write_text(json.dumps(d))
+        files.append(q)
+    md = build_report(full[:1], quality=files)
+    assert md.count("| room types known (privileged) | `ds` | 200 |  |  | 0.220 |") == 1
+    assert md.count("| goal's room known (privileged) | `ds` | 200 |  |  | 0.240 |") == 1
+    assert md.count("| room types known (privileged) | `ds` | 0.770 |") == 1  # the ranking table
+    assert "| `topodiff-cpu` (ddim 1, w 1.0) |" in md and "`assets`" not in md
+    assert "privileged" not in build_report(full[:1], quality=[quality_file(tmp_path / "plain.json")])
+
+
 def test_cli_report_reads_quality_files(tmp_path, full):
     q = quality_file(tmp_path / "q.json")
     r = CliRunner().invoke(app, ["report", str(full[0]), "--quality", str(q)])

@@ -88,3 +88,38 @@ def test_room_type_field_paints_each_room_with_its_type_rate_and_zero_outside():
     field = room_type_field(rooms, [r.type for r in scene.rooms], room_type_rates([scene])[BED])
     assert field[0, 0] == 0.0 and field[3, 5] == pytest.approx(0.5) and field[3, 22] == 0.0
     assert field[3, 12] == pytest.approx(0.5)  # the other bedroom: the type's rate, not its contents
+
+
+def _pair_in_three_rooms(explored_cols: int) -> tuple[dict, dict]:
+    """A pair on a 0.5 m grid over the three rooms: the first ``explored_cols`` columns explored, the toilet
+    the goal, its success zone (U_nav = 1) the bathroom's right half, U_nav 0.5 on every other room cell."""
+    from dipp.categories import CH_EXPLORED, NUM_MAP_CHANNELS
+
+    m = np.zeros((NUM_MAP_CHANNELS, 6, 24), np.float32)
+    m[CH_EXPLORED, :, :explored_cols] = 1
+    nav = np.full((6, 24), 0.5, np.float32)
+    nav[:, 20:] = 1.0
+    item = {"map": m, "goal": TOILET, "target": np.stack([np.zeros_like(nav), nav])}
+    info = {"map_origin": (0.0, 0.0), "cell_size": 0.5, "pose": np.array([1.0, 1.5, 0.0])}
+    return item, info
+
+
+def test_scored_guesses_read_the_zone_at_the_guess_and_over_its_room():
+    from dipp.eval.room_prior import room_guesses, score_guesses
+
+    scene = three_rooms()
+    item, info = _pair_in_three_rooms(8)  # the first bedroom explored
+    g = room_guesses(item, info, scene, room_type_rates([scene]), cutoff_nav=10.0)
+    assert g.picks["room_type"] == g.picks["goal_room"] == (2, 19)  # the bathroom's middle, left of the zone
+    assert g.goal_room_unseen and not g.unseen[:, :8].any()
+    row = score_guesses(g, fallback=0.1)
+    assert row["room_type_hit"] == 0.0 and row["goal_room_hit"] == 0.0
+    assert row["room_type_room_mean"] == pytest.approx(0.5)  # half the bathroom is in the zone
+    # the zone (score 1) against the other unseen cells: the second bedroom scores 0, the bathroom's left half ties
+    assert row["room_type_auc"] == pytest.approx((48 + 0.5 * 24) / 72)
+    assert not row["room_type_no_room"]
+
+    item, info = _pair_in_three_rooms(24)  # everything explored: no room to guess in, the fallback is scored
+    row = score_guesses(room_guesses(item, info, scene, room_type_rates([scene]), 10.0), fallback=0.1)
+    assert row["room_type_no_room"] and row["goal_room_no_room"]
+    assert row["room_type_hit"] == row["goal_room_room_mean"] == 0.1

@@ -40,7 +40,10 @@ References on the same pairs:
 - ``near_seen``: for ``goal_auc_off_map``, the unseen cells ranked by how close they are to the
   explored area (nearest first), a frontier explorer's order, blind to the goal;
 - ``target_field``: the peaks of the true U_topo scored like Û_topo's: the most the peak readout can
-  recall at each height.
+  recall at each height;
+- ``room_type`` / ``goal_room`` (with the scene folder the dataset was built from, ``--scenes``): off the
+  map, a guess handed the unseen rooms' types, or which room holds the goal (``dipp.eval.room_prior``):
+  what a room prior could give, a scale for ``goal_hit_off_map`` and ``goal_auc_off_map``.
 """
 
 from __future__ import annotations
@@ -258,7 +261,22 @@ def summarize(rows: Sequence[dict[str, Any]], seconds: Sequence[float]) -> dict[
                            "unseen_chance": _reference(rows, "unseen_hit"),
                            "near_seen": {"goal_auc_off_map": _nanmean([r["near_seen_auc"] for r in rows]),
                                          "pairs": len(off)},
-                           "target_field": {"pairs": len(rows), **node_sweep(rows, "target_node_counts")}}}
+                           "target_field": {"pairs": len(rows), **node_sweep(rows, "target_node_counts")},
+                           **_room_references([rows[i] for i in off])}}
+
+
+def _room_references(off: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The privileged room references' off-map figures, where the pairs were scored with them."""
+    if not off or "room_type_hit" not in off[0]:
+        return {}
+    out = {}
+    for name in ("room_type", "goal_room"):
+        out[name] = {"goal_hit_off_map": _nanmean([r[f"{name}_hit"] for r in off]),
+                     "goal_hit_off_map_room_mean": _nanmean([r[f"{name}_room_mean"] for r in off]),
+                     "no_room": _nanmean([r[f"{name}_no_room"] for r in off]), "pairs": len(off)}
+    out["room_type"]["goal_auc_off_map"] = _nanmean([r["room_type_auc"] for r in off])
+    out["goal_room"]["goal_room_unseen"] = _nanmean([r["goal_room_unseen"] for r in off])
+    return out
 
 
 # ------------------------------------------------------------------------------------------ run
@@ -269,9 +287,13 @@ def pair_indices(n_total: int, n: int) -> np.ndarray:
 
 def evaluate_model(predict: Callable[[Any, int, int], tuple[np.ndarray, np.ndarray]], dataset, n: int,
                    metres_per_cell: float, cutoff_nav: float | None = None,
-                   progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+                   progress: Callable[[int, int], None] | None = None,
+                   off_map_references: Callable[[dict[str, Any], int, float], dict[str, Any]] | None = None,
+                   ) -> dict[str, Any]:
     """Score ``predict(map, goal, k) -> (topo, nav)`` (fields on the pair's grid; k the pair's number,
-    for seeding) on ``n`` of ``dataset``'s pairs."""
+    for seeding) on ``n`` of ``dataset``'s pairs. ``off_map_references(item, i, fallback)`` adds to the
+    row of each pair whose goal is not on the map (``dipp.eval.room_prior.room_references``; ``i`` the
+    dataset index, ``fallback`` the pair's unseen chance)."""
     cutoff = PotentialsConfig().cutoff_nav if cutoff_nav is None else cutoff_nav
     rows, seconds = [], []
     idx = pair_indices(len(dataset), n)
@@ -280,7 +302,10 @@ def evaluate_model(predict: Callable[[Any, int, int], tuple[np.ndarray, np.ndarr
         t0 = time.perf_counter()
         topo, nav = predict(item["map"], int(item["goal"]), k)
         seconds.append(time.perf_counter() - t0)
-        rows.append(score_pair(np.asarray(topo), np.asarray(nav), item, metres_per_cell, cutoff))
+        row = score_pair(np.asarray(topo), np.asarray(nav), item, metres_per_cell, cutoff)
+        if off_map_references is not None and not row["on_map"]:
+            row.update(off_map_references(item, int(i), row["unseen_hit"]))
+        rows.append(row)
         if progress is not None:
             progress(k + 1, len(idx))
     return summarize(rows, seconds)
@@ -290,11 +315,13 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sp
                   sampler: str | None = None,
                   steps: int | None = None, guidance: float | None | str = "checkpoint", samples: int | None = None,
                   seed: int = 0,
-                  threads: int | None = 1, out: str | Path | None = None, progress: bool = True) -> dict[str, Any]:
+                  threads: int | None = 1, out: str | Path | None = None, progress: bool = True,
+                  scenes: str | Path | None = None) -> dict[str, Any]:
     """``dipp model quality``: load the model and the dataset's val split, score, optionally write JSON.
     The sampler settings not given are the checkpoint's decision setting, as the agents use it. ``split="train"``
     scores pairs the model learned from instead: a figure at chance there too means the model does not fit what
-    it was shown, where a val figure at chance alone means what it learned does not carry to new houses."""
+    it was shown, where a val figure at chance alone means what it learned does not carry to new houses.
+    ``scenes`` (the folder the dataset was built from) adds the privileged room references off the map."""
     import torch
     from tqdm.auto import tqdm
 
@@ -318,17 +345,25 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sp
     cfg = ds.manifests[0].get("config", {})
     mpc = float(cfg.get("cell_size", 0.25))
     cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
+    rooms = None
+    if scenes is not None:  # read before the first pair: a wrong folder fails at once
+        from dipp.eval.room_prior import room_references
+
+        rooms = room_references(data, scenes, ds.info, cutoff)
+
     def predict(m, g, k):  # the fields on the pair's own grid
         return predict_fields(model, m, g, seed=seed + k, out_size=m.shape[-1], **decision)
 
     bar = tqdm(total=min(pairs, len(ds)), desc="pairs", disable=not progress, dynamic_ncols=True)
     try:
-        res = evaluate_model(predict, ds, pairs, mpc, cutoff, progress=lambda k, n: bar.update(1))
+        res = evaluate_model(predict, ds, pairs, mpc, cutoff, progress=lambda k, n: bar.update(1),
+                             off_map_references=rooms)
     finally:
         bar.close()
     res["setting"] = {"checkpoint": str(model.checkpoint_info.get("path", checkpoint)), "kind": model_kind(model),
                       "data": str(data), "split": split, "sampler": None, "steps": None, "guidance": None,
-                      "samples": None, **decision, "seed": seed, "threads": threads, "metres_per_cell": mpc}
+                      "samples": None, **decision, "seed": seed, "threads": threads, "metres_per_cell": mpc,
+                      "scenes": None if scenes is None else str(scenes)}
     if out is not None:
         atomic_write_text(Path(out), json.dumps(res, indent=1) + "\n")
     return res
@@ -348,16 +383,21 @@ def quality_lines(res: dict[str, Any]) -> list[str]:
              f"{f(res.get('goal_hit_off_map')):>10s}{f(res.get('corr_topo')):>11s}{f(res.get('corr_nav')):>10s}"
              f"{f(res.get('node_recall')):>7s}{f(res.get('node_precision')):>7s}"
              f"{f(res.get('seconds_per_decision')):>8s}"]
-    for name in ("chance", "hand_rule", "unseen_chance"):
+    for name, label in (("chance", "chance"), ("hand_rule", "hand rule"), ("unseen_chance", "unseen chance"),
+                        ("room_type", "room types known"), ("goal_room", "goal's room known")):
         if name not in refs:
             continue
         r = refs[name]
-        lines.append(f"{name.replace('_', ' '):22s}{f(r.get('goal_hit')):>10s}{f(r.get('goal_hit_on_map')):>10s}"
+        lines.append(f"{label:22s}{f(r.get('goal_hit')):>10s}{f(r.get('goal_hit_on_map')):>10s}"
                      f"{f(r.get('goal_hit_off_map')):>10s}")
     if "goal_auc_off_map" in res:
+        room = refs.get("room_type", {}).get("goal_auc_off_map")
         lines.append(f"goal ranking off the map (ROC area among the unseen cells): model "
                      f"{f(res.get('goal_auc_off_map'))}, nearest the seen area first "
-                     f"{f(refs.get('near_seen', {}).get('goal_auc_off_map'))}, chance 0.500")
+                     f"{f(refs.get('near_seen', {}).get('goal_auc_off_map'))}, chance 0.500"
+                     + ("" if room is None else f", room types known {f(room)}"))
+    if "room_type" in refs:
+        lines.append("(unseen chance and the rooms known are privileged: they are handed the house beyond the map)")
     at = res.get("node_recall_at_precision")
     if at:
         target = refs.get("target_field", {}).get("node_recall_at_precision", {})

@@ -113,11 +113,15 @@ _QUALITY_FIGURES = ("goal_hit", "goal_hit_on_map", "goal_hit_off_map", "corr_top
                     "node_precision", "peaks_per_map", "seconds_per_decision")
 
 
+#: the privileged references off the map (``dipp model quality --scenes``), with their row labels
+ROOM_REFERENCES = {"room_type": "room types known (privileged)", "goal_room": "goal's room known (privileged)"}
+
+
 @dataclass(frozen=True)
 class QualityRecord:
     path: Path
     figures: dict[str, float | None]
-    references: dict[str, dict[str, float | None]]  # chance, hand_rule
+    references: dict[str, dict[str, float | None]]  # chance, hand_rule; room_type, goal_room where scored
     setting: dict[str, Any]
     pairs: int
     on_map_fraction: float | None
@@ -143,7 +147,10 @@ class QualityRecord:
     @property
     def label(self) -> str:
         ck = Path(str(self.setting.get("checkpoint") or self.path.stem))
-        name = ck.parent.parent.name if ck.parent.name == "checkpoints" else ck.name
+        # a run's periodic checkpoint (RUN/checkpoints/stageS-stepN) is named by its run; a shipped one
+        # (src/dipp/assets/checkpoints/NAME) by itself
+        in_run = ck.parent.name == "checkpoints" and ck.name.startswith("stage")
+        name = ck.parent.parent.name if in_run else ck.name
         if self.kind == "regression":
             return f"`{name}` (regression, one pass)"
         how = [f"{self.setting.get('sampler')} {self.setting.get('steps')}", f"w {self.setting.get('guidance')}"]
@@ -166,6 +173,11 @@ def load_quality(path: Path) -> QualityRecord:
             raise ValueError(f"{path}: references: missing {name!r}")
         refs[name] = {k: number_field(r, k, f"{path}: references.{name}", optional=True)
                       for k in ("goal_hit", "goal_hit_on_map", "goal_hit_off_map")}
+    for name in ROOM_REFERENCES:  # off the map only, in files scored with --scenes
+        r = d["references"].get(name)
+        if isinstance(r, dict):
+            refs[name] = {k: number_field(r, k, f"{path}: references.{name}", optional=True)
+                          for k in ("goal_hit_off_map", "goal_auc_off_map")}
     pairs = number_field(d, "pairs", str(path))
     return QualityRecord(path, figures, refs, d["setting"], int(pairs or 0),  # type: ignore[arg-type]
                          number_field(d, "on_map_fraction", str(path), optional=True), _beyond(d, str(path)))
@@ -246,6 +258,10 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
                 r = q.references[name]
                 rows.append([name.replace("_", " "), data, str(q.pairs), fmt(r["goal_hit"]), fmt(r["goal_hit_on_map"]),
                              fmt(r["goal_hit_off_map"]), "", "", "", "", ""])
+            for name, label in ROOM_REFERENCES.items():
+                if name in q.references:
+                    rows.append([label, data, str(q.pairs), "", "", fmt(q.references[name]["goal_hit_off_map"]),
+                                 "", "", "", "", ""])
     lines += markdown_table(header, rows, "llr" + "r" * (len(header) - 3))
     lines += _beyond_table(records)
     lines += ["", "From " + ", ".join(f"quality file `{p}`" for p in paths) + "."]  # a rerun finds them here
@@ -270,7 +286,7 @@ def _beyond_table(records: Sequence[QualityRecord]) -> list[str]:
              "readout recalls.", ""]
     header = ["model", "data", "goal ranking off map", "nearest seen first", "NR at precision floor",
               "precision", "peak height", "true U_topo peaks"]
-    rows = []
+    rows, seen = [], set()
     for q in have:
         b = q.beyond
         height = b.get("node_threshold")
@@ -279,4 +295,8 @@ def _beyond_table(records: Sequence[QualityRecord]) -> list[str]:
         rows.append([q.label, q.data, fmt(b.get("goal_auc_off_map")),
                      fmt(b.get("near_seen_auc")), fmt(b.get("node_recall")), fmt(b.get("node_precision")),
                      "—" if height is None else f"{height:g}", target])
+        if "room_type" in q.references and (q.data, q.pairs) not in seen:  # depends only on the pairs
+            seen.add((q.data, q.pairs))
+            rows.append([ROOM_REFERENCES["room_type"], q.data, fmt(q.references["room_type"]["goal_auc_off_map"]),
+                         "", "", "", "", ""])
     return lines + markdown_table(header, rows, "ll" + "r" * (len(header) - 2))

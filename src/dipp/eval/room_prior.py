@@ -15,20 +15,30 @@ and are scored on the same pairs and with the same hit test as ``dipp model qual
   with unseen traversable cells. A room-level oracle: the most any room prior could give a one-cell
   guess, and how much is lost to where in the room the object stands.
 
-Pure functions over arrays and scenes; ``benchmarks/bench_room_prior.py`` runs them over a dataset.
+For each, a uniformly random unseen cell of the chosen room (its expected hit, ``*_room_mean``) is
+scored beside the middle, since one cell per pair is a noisy guess. Where a reference has no room to
+pick (the goal's rooms all explored and the goal still not marked), it guesses a random unseen
+traversable cell, scored by its expected hit (the pair's unseen chance; ``*_no_room`` counts it).
+
+``dipp model quality --scenes DIR`` adds both to its references; ``benchmarks/bench_room_prior.py``
+also draws them. Pure functions over arrays and scenes, except the loaders at the end.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import json
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
 from scipy import ndimage
 
-from dipp.categories import GOAL_CATEGORIES, ROOM_TYPES
+from dipp.categories import CH_EXPLORED, GOAL_CATEGORIES, ROOM_TYPES
 from dipp.geometry.grid import GridSpec
-from dipp.sim.scene import Scene
+from dipp.sim.scene import Scene, load_scene
 
 
 def room_type_rates(scenes: Iterable[Scene]) -> np.ndarray:
@@ -122,3 +132,90 @@ def room_type_field(rooms: np.ndarray, types: Sequence[str], rates: np.ndarray) 
     """``room_type``'s field: each cell scored by how often rooms of its room's type hold the goal (0 outside)."""
     per_room = np.array([rates[ROOM_TYPES.index(t)] for t in types] + [0.0])
     return per_room[rooms]  # index -1 reads the trailing 0
+
+
+# ------------------------------------------------------------------------------------ per pair
+@dataclass(frozen=True)
+class RoomGuesses:
+    """Both references on one pair, on the pair's grid."""
+
+    spec: GridSpec
+    rooms: np.ndarray  # room_raster
+    unseen: np.ndarray  # traversable (by the targets) and not explored: where the guesses may go
+    near: np.ndarray  # within 0.5 m of the success zone
+    field: np.ndarray  # room_type_field
+    picks: dict[str, tuple[int, int] | None]  # "room_type", "goal_room"
+    goal_room_unseen: bool  # no cell of any room holding the goal is explored
+
+
+def room_guesses(item: dict[str, Any], info: dict[str, Any], scene: Scene, rates: np.ndarray,
+                 cutoff_nav: float) -> RoomGuesses:
+    """Place a pair (``PairDataset`` item and info: map, goal, target; map_origin, cell_size, pose) in its
+    scene and make both references' guesses."""
+    from dipp.eval.model_quality import near_zone, traversable
+
+    target = np.asarray(item["target"])
+    explored = np.asarray(item["map"])[CH_EXPLORED] > 0
+    shape = target.shape[-2:]
+    spec = GridSpec(tuple(info["map_origin"]), float(info["cell_size"]), shape)
+    rooms = room_raster(scene, spec)
+    near, unseen = near_zone(target[1], cutoff_nav), traversable(target) & ~explored
+    agent = tuple(int(v) for v in np.clip(spec.world_to_cell(np.asarray(info["pose"])[:2]), 0, np.array(shape) - 1))
+    goal = int(item["goal"])
+    types = [r.type for r in scene.rooms]
+    holding = goal_rooms(scene, goal)
+    picks = {"room_type": room_type_pick(rooms, types, rates[goal], unseen, agent),
+             "goal_room": goal_room_pick(rooms, holding, unseen, agent)}
+    return RoomGuesses(spec, rooms, unseen, near, room_type_field(rooms, types, rates[goal]), picks,
+                       bool(holding) and not any(explored[rooms == i].any() for i in holding))
+
+
+def score_guesses(g: RoomGuesses, fallback: float) -> dict[str, Any]:
+    """The references' figures on one pair: each guess's hit (``fallback``, the expected hit of a random
+    unseen cell, where it has no room), the mean over its room's unseen cells, the field's ranking."""
+    from dipp.eval.model_quality import ranking_auc
+
+    row: dict[str, Any] = {"goal_room_unseen": g.goal_room_unseen}
+    for name, pick in g.picks.items():
+        cells = None if pick is None else (g.rooms == g.rooms[pick]) & g.unseen
+        row[f"{name}_hit"] = fallback if pick is None else float(g.near[pick])
+        row[f"{name}_room_mean"] = fallback if cells is None else float(g.near[cells].mean())
+        row[f"{name}_no_room"] = pick is None
+    row["room_type_auc"] = ranking_auc(g.field, g.near, g.unseen) if g.unseen.any() else float("nan")
+    return row
+
+
+# -------------------------------------------------------------------------------------- loaders
+def training_room_rates(data: str | Path, scenes: str | Path) -> np.ndarray:
+    """``room_type_rates`` over the training scenes a dataset was built from (its manifest names them;
+    ``scenes`` is the folder given to ``dipp dataset build --scenes``)."""
+    manifest = json.loads((Path(data) / "manifest.json").read_text())
+    names = manifest.get("splits", {}).get("train", {}).get("scenes") or []
+    if not names:
+        raise ValueError(f"{data}: the manifest names no training scenes to count the room-type rates over")
+    folder = Path(scenes)
+    missing = [n for n in names if not (folder / n).is_file()]
+    if missing:
+        raise FileNotFoundError(f"{folder}: {len(missing)} of the {len(names)} training scenes of {data} are not "
+                                f"there (first: {missing[0]}); give the folder the dataset was built from")
+    return room_type_rates(load_scene(folder / n) for n in names)
+
+
+def room_references(data: str | Path, scenes: str | Path, info: Callable[[int], dict[str, Any]],
+                    cutoff_nav: float) -> Callable[[dict[str, Any], int, float], dict[str, Any]]:
+    """``score(item, i, fallback)`` for ``dipp model quality``: both references' figures on the dataset's
+    pair ``i`` (``info(i)``: its ``PairDataset.info``), the scenes read once each."""
+    rates = training_room_rates(data, scenes)
+    folder, cache = Path(scenes), {}
+
+    def score(item: dict[str, Any], i: int, fallback: float) -> dict[str, Any]:
+        meta = info(i)
+        name = meta["scene"]
+        if name not in cache:
+            path = folder / name
+            if not path.is_file():
+                raise FileNotFoundError(f"{folder}: no scene {name} (pair {i} of {data} came from it)")
+            cache[name] = load_scene(path)
+        return score_guesses(room_guesses(item, meta, cache[name], rates, cutoff_nav), fallback)
+
+    return score
