@@ -2,18 +2,19 @@
 
 Where the goal is not yet on the map, a model's only lead is a prior over where such objects are.
 The houses are furnished by room type (docs/houses.md: beds in bedrooms, toilets in bathrooms), so
-the strongest prior one could learn from the map alone is bounded by what knowing the room types
-themselves gives. These references are handed what no model sees, the house's rooms beyond the map,
-and are scored on the same pairs and with the same hit test as ``dipp model quality``:
+what knowing the unseen rooms' types gives is a scale for what a prior learned from the map could
+give (not a strict bound: a guess could also use where in a room each object stands). These
+references are handed what no model sees, the house's rooms beyond the map, and are scored on the
+same pairs and with the same hit test as ``dipp model quality``:
 
 - ``room_type``: knows the type of every room and how often rooms of each type hold the goal category
   in the TRAINING houses (``room_type_rates``), not what this house's rooms hold. It picks the room
   with unseen traversable cells whose type most often holds the goal (the nearest one on a tie) and,
-  in it, the unseen traversable cell farthest from the room's border (its middle). Its field for the
-  ranking figure is that rate painted on every cell of a room of that type;
+  in it, the unseen traversable cell farthest from the room's border (its middle, ``room_middle``).
+  Its field for the ranking figure is that rate painted on every cell of a room of that type;
 - ``goal_room``: knows which rooms hold an instance of the goal; picks the middle of the nearest one
-  with unseen traversable cells. A room-level oracle: the most any room prior could give a one-cell
-  guess, and how much is lost to where in the room the object stands.
+  with unseen traversable cells. A room-level oracle: how far knowing the goal's room takes a guess
+  at the room's middle.
 
 For each, a uniformly random unseen cell of the chosen room (its expected hit, ``*_room_mean``) is
 scored beside the middle, since one cell per pair is a noisy guess. Where a reference has no room to
