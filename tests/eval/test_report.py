@@ -319,7 +319,10 @@ def test_the_room_references_are_rows_of_their_own_once_per_set_of_pairs(tmp_pat
     assert md.count("| goal's room known (privileged) | `ds` | 200 |  |  | 0.240 |") == 1
     assert md.count("| room types known (privileged) | `ds` | 0.770 |") == 1  # the ranking table
     assert "| `topodiff-cpu` (ddim 1, w 1.0) |" in md and "`assets`" not in md
-    assert "privileged" not in build_report(full[:1], quality=[quality_file(tmp_path / "plain.json")])
+    plain = quality_file(tmp_path / "plain.json")
+    assert "privileged" not in build_report(full[:1], quality=[plain])
+    md = build_report(full[:1], quality=[plain, files[0]])  # the first file of these pairs was scored without
+    assert md.count("| room types known (privileged) | `ds` | 200 |  |  | 0.220 |") == 1
 
 
 def test_cli_report_reads_quality_files(tmp_path, full):

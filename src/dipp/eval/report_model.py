@@ -244,7 +244,7 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
              "map).", ""]
     header = ["model", "data", "pairs", "goal hit", "on map", "off map", "corr topo", "corr nav", "NR", "precision",
               "s / decision"]
-    rows, seen_refs = [], set()
+    rows, seen_refs, seen_rooms = [], set(), set()
     for q in records:
         f = q.figures
         data = q.data
@@ -258,6 +258,8 @@ def quality_section(paths: Sequence[Path]) -> list[str]:
                 r = q.references[name]
                 rows.append([name.replace("_", " "), data, str(q.pairs), fmt(r["goal_hit"]), fmt(r["goal_hit_on_map"]),
                              fmt(r["goal_hit_off_map"]), "", "", "", "", ""])
+        if key not in seen_rooms and any(name in q.references for name in ROOM_REFERENCES):
+            seen_rooms.add(key)  # from the first file of these pairs scored with --scenes
             for name, label in ROOM_REFERENCES.items():
                 if name in q.references:
                     rows.append([label, data, str(q.pairs), "", "", fmt(q.references[name]["goal_hit_off_map"]),
