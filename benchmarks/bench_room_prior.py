@@ -40,9 +40,10 @@ from dipp.sim.scene import load_scene
 def score_off_map(item: dict, info: dict, scene, rates: np.ndarray, cutoff_nav: float) -> tuple[dict, rp.RoomGuesses]:
     """The references' figures on one pair whose goal is not on the map, and their guesses (for the figure)."""
     g = rp.room_guesses(item, info, scene, rates, cutoff_nav)
+    rp.check_scene_matches(g, info["scene"], f"pair {info['index']}")
     trav = traversable(item["target"])
     row = {"chance": float(g.near[trav].mean()), "unseen_chance": float(g.near[g.unseen].mean()) if g.unseen.any()
-           else None, "in_rooms": float((g.rooms[trav] >= 0).mean())}
+           else None, "in_rooms": g.in_rooms}
     row.update(rp.score_guesses(g, row["chance"] if row["unseen_chance"] is None else row["unseen_chance"]))
     return row, g
 

@@ -123,3 +123,16 @@ def test_scored_guesses_read_the_zone_at_the_guess_and_over_its_room():
     row = score_guesses(room_guesses(item, info, scene, room_type_rates([scene]), 10.0), fallback=0.1)
     assert row["room_type_no_room"] and row["goal_room_no_room"]
     assert row["room_type_hit"] == row["goal_room_room_mean"] == 0.1
+
+
+def test_a_scene_that_does_not_lie_under_the_pair_is_refused():
+    from dipp.eval.room_prior import check_scene_matches, room_guesses
+
+    scene = three_rooms()
+    item, info = _pair_in_three_rooms(8)
+    check_scene_matches(room_guesses(item, info, scene, room_type_rates([scene]), 10.0), "three", "pair 0")
+    info = {**info, "map_origin": (-3.0, 0.0)}  # the same pair placed 3 m off: a quarter of it outside the house
+    g = room_guesses(item, info, scene, room_type_rates([scene]), 10.0)
+    assert g.in_rooms == pytest.approx(0.75)
+    with pytest.raises(ValueError, match="scene three does not match the pair: 75%"):
+        check_scene_matches(g, "three", "pair 0")

@@ -136,6 +136,9 @@ def room_type_field(rooms: np.ndarray, types: Sequence[str], rates: np.ndarray) 
 
 
 # ------------------------------------------------------------------------------------ per pair
+MIN_IN_ROOMS = 0.95  # below this share of the traversable cells in the scene's rooms, scene and pair differ
+
+
 @dataclass(frozen=True)
 class RoomGuesses:
     """Both references on one pair, on the pair's grid."""
@@ -147,6 +150,7 @@ class RoomGuesses:
     field: np.ndarray  # room_type_field
     picks: dict[str, tuple[int, int] | None]  # "room_type", "goal_room"
     goal_room_unseen: bool  # no cell of any room holding the goal is explored
+    in_rooms: float  # share of the targets' traversable cells inside a room: ~1 when scene and pair match
 
 
 def room_guesses(item: dict[str, Any], info: dict[str, Any], scene: Scene, rates: np.ndarray,
@@ -160,7 +164,8 @@ def room_guesses(item: dict[str, Any], info: dict[str, Any], scene: Scene, rates
     shape = target.shape[-2:]
     spec = GridSpec(tuple(info["map_origin"]), float(info["cell_size"]), shape)
     rooms = room_raster(scene, spec)
-    near, unseen = near_zone(target[1], cutoff_nav), traversable(target) & ~explored
+    trav = traversable(target)
+    near, unseen = near_zone(target[1], cutoff_nav), trav & ~explored
     agent = tuple(int(v) for v in np.clip(spec.world_to_cell(np.asarray(info["pose"])[:2]), 0, np.array(shape) - 1))
     goal = int(item["goal"])
     types = [r.type for r in scene.rooms]
@@ -168,7 +173,16 @@ def room_guesses(item: dict[str, Any], info: dict[str, Any], scene: Scene, rates
     picks = {"room_type": room_type_pick(rooms, types, rates[goal], unseen, agent),
              "goal_room": goal_room_pick(rooms, holding, unseen, agent)}
     return RoomGuesses(spec, rooms, unseen, near, room_type_field(rooms, types, rates[goal]), picks,
-                       bool(holding) and not any(explored[rooms == i].any() for i in holding))
+                       bool(holding) and not any(explored[rooms == i].any() for i in holding),
+                       float((rooms[trav] >= 0).mean()) if trav.any() else 1.0)
+
+
+def check_scene_matches(g: RoomGuesses, scene_name: str, where: str) -> None:
+    """Refuse a scene that does not lie under the pair (a scene folder other than the one the dataset
+    was built from, with the same file names): its rooms would not cover the pair's traversable cells."""
+    if g.in_rooms < MIN_IN_ROOMS:
+        raise ValueError(f"{where}: scene {scene_name} does not match the pair: {g.in_rooms:.0%} of the pair's "
+                         "traversable cells lie in its rooms; give the scene folder the dataset was built from")
 
 
 def score_guesses(g: RoomGuesses, fallback: float) -> dict[str, Any]:
@@ -205,7 +219,8 @@ def training_room_rates(data: str | Path, scenes: str | Path) -> np.ndarray:
 def room_references(data: str | Path, scenes: str | Path, info: Callable[[int], dict[str, Any]],
                     cutoff_nav: float) -> Callable[[dict[str, Any], int, float], dict[str, Any]]:
     """``score(item, i, fallback)`` for ``dipp model quality``: both references' figures on the dataset's
-    pair ``i`` (``info(i)``: its ``PairDataset.info``), the scenes read once each."""
+    pair ``i`` (``info(i)``: its ``PairDataset.info``), the scenes read once each. A scene whose rooms do
+    not cover the pair (``check_scene_matches``) is refused."""
     rates = training_room_rates(data, scenes)
     folder, cache = Path(scenes), {}
 
@@ -217,6 +232,8 @@ def room_references(data: str | Path, scenes: str | Path, info: Callable[[int], 
             if not path.is_file():
                 raise FileNotFoundError(f"{folder}: no scene {name} (pair {i} of {data} came from it)")
             cache[name] = load_scene(path)
-        return score_guesses(room_guesses(item, meta, cache[name], rates, cutoff_nav), fallback)
+        g = room_guesses(item, meta, cache[name], rates, cutoff_nav)
+        check_scene_matches(g, name, f"pair {i} of {data}")
+        return score_guesses(g, fallback)
 
     return score
