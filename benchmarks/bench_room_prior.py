@@ -32,20 +32,16 @@ from dipp.categories import CH_EXPLORED, goal_on_map
 from dipp.config import PotentialsConfig
 from dipp.data.dataset import PairDataset
 from dipp.eval import room_prior as rp
-from dipp.eval.model_quality import pair_indices, ranking_auc, traversable
+from dipp.eval.model_quality import pair_indices, ranking_auc
 from dipp.geometry.grid import GridSpec
-from dipp.sim.scene import load_scene
 
 
-def score_off_map(item: dict, info: dict, scene, rates: np.ndarray, cutoff_nav: float) -> tuple[dict, rp.RoomGuesses]:
-    """The references' figures on one pair whose goal is not on the map, and their guesses (for the figure)."""
-    g = rp.room_guesses(item, info, scene, rates, cutoff_nav)
-    rp.check_scene_matches(g, info["scene"], f"pair {info['index']}")
-    trav = traversable(item["target"])
-    row = {"chance": float(g.near[trav].mean()), "unseen_chance": float(g.near[g.unseen].mean()) if g.unseen.any()
-           else None, "in_rooms": g.in_rooms}
+def score_off_map(g: rp.RoomGuesses) -> dict:
+    """The references' figures on one pair whose goal is not on the map, beside its chance rates."""
+    row = {"chance": float(g.near[g.traversable].mean()),
+           "unseen_chance": float(g.near[g.unseen].mean()) if g.unseen.any() else None, "in_rooms": g.in_rooms}
     row.update(rp.score_guesses(g, row["chance"] if row["unseen_chance"] is None else row["unseen_chance"]))
-    return row, g
+    return row
 
 
 def _cell_xy(spec: GridSpec, rc) -> tuple[float, float]:
@@ -157,29 +153,25 @@ def main() -> None:
         raise SystemExit(f"--rows must be >= 1, got {args.rows}")
 
     t0 = time.perf_counter()
-    manifest = json.loads((Path(args.data) / "manifest.json").read_text())
-    scenes_dir = Path(args.scenes)
-    rates = rp.training_room_rates(args.data, scenes_dir)
-    cutoff = float(manifest.get("config", {}).get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
-
     ds = PairDataset(args.data, split=args.split, augment=False)
-    scenes: dict[str, object] = {}
+    manifest = ds.manifests[0]
+    cutoff = float(manifest.get("config", {}).get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
+    refs = rp.RoomReferences(args.data, args.scenes, ds.info, cutoff)
     rows = []
     idx = pair_indices(len(ds), args.pairs)
     for i in idx:
         item = {k: np.asarray(v) for k, v in ds[int(i)].items()}
         if goal_on_map(item["map"], int(item["goal"])):
             continue
-        info = ds.info(int(i))
-        if info["scene"] not in scenes:
-            scenes[info["scene"]] = load_scene(scenes_dir / info["scene"])
-        row, guesses = score_off_map(item, info, scenes[info["scene"]], rates, cutoff)
+        g = refs.guesses(item, int(i))
+        row = score_off_map(g)
         if args.figure and len(rows) < args.rows:  # kept for the figure only
-            row.update(_guesses=guesses, _item=item, _info=info, _scene=scenes[info["scene"]])
+            info = ds.info(int(i))
+            row.update(_guesses=g, _item=item, _info=info, _scene=refs.scene(info["scene"], int(i)))
         rows.append(row)
     res = {"pairs": len(idx), **summarize(rows), "train_scenes": len(manifest["splits"]["train"]["scenes"]),
            "setting": {"data": args.data, "scenes": args.scenes, "split": args.split},
-           "room_type_rates": {"rows": "goals", "cols": "room types", "values": rates.round(4).tolist()},
+           "room_type_rates": {"rows": "goals", "cols": "room types", "values": refs.rates.round(4).tolist()},
            "seconds": round(time.perf_counter() - t0, 1)}
 
     def f(v):

@@ -292,7 +292,7 @@ def evaluate_model(predict: Callable[[Any, int, int], tuple[np.ndarray, np.ndarr
                    ) -> dict[str, Any]:
     """Score ``predict(map, goal, k) -> (topo, nav)`` (fields on the pair's grid; k the pair's number,
     for seeding) on ``n`` of ``dataset``'s pairs. ``off_map_references(item, i, fallback)`` adds to the
-    row of each pair whose goal is not on the map (``dipp.eval.room_prior.room_references``; ``i`` the
+    row of each pair whose goal is not on the map (``dipp.eval.room_prior.RoomReferences``; ``i`` the
     dataset index, ``fallback`` the pair's unseen chance)."""
     cutoff = PotentialsConfig().cutoff_nav if cutoff_nav is None else cutoff_nav
     rows, seconds = [], []
@@ -347,9 +347,9 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sp
     cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
     rooms = None
     if scenes is not None:  # read before the first pair: a wrong folder fails at once
-        from dipp.eval.room_prior import room_references
+        from dipp.eval.room_prior import RoomReferences
 
-        rooms = room_references(data, scenes, ds.info, cutoff)
+        rooms = RoomReferences(data, scenes, ds.info, cutoff)
 
     def predict(m, g, k):  # the fields on the pair's own grid
         return predict_fields(model, m, g, seed=seed + k, out_size=m.shape[-1], **decision)

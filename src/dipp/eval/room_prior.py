@@ -145,12 +145,17 @@ class RoomGuesses:
 
     spec: GridSpec
     rooms: np.ndarray  # room_raster
-    unseen: np.ndarray  # traversable (by the targets) and not explored: where the guesses may go
+    traversable: np.ndarray  # by the targets
+    unseen: np.ndarray  # traversable and not explored: where the guesses may go
     near: np.ndarray  # within 0.5 m of the success zone
     field: np.ndarray  # room_type_field
     picks: dict[str, tuple[int, int] | None]  # "room_type", "goal_room"
     goal_room_unseen: bool  # no cell of any room holding the goal is explored
-    in_rooms: float  # share of the targets' traversable cells inside a room: ~1 when scene and pair match
+
+    @property
+    def in_rooms(self) -> float:
+        """Share of the traversable cells inside a room: ~1 when scene and pair match."""
+        return float((self.rooms[self.traversable] >= 0).mean()) if self.traversable.any() else 1.0
 
 
 def room_guesses(item: dict[str, Any], info: dict[str, Any], scene: Scene, rates: np.ndarray,
@@ -172,9 +177,8 @@ def room_guesses(item: dict[str, Any], info: dict[str, Any], scene: Scene, rates
     holding = goal_rooms(scene, goal)
     picks = {"room_type": room_type_pick(rooms, types, rates[goal], unseen, agent),
              "goal_room": goal_room_pick(rooms, holding, unseen, agent)}
-    return RoomGuesses(spec, rooms, unseen, near, room_type_field(rooms, types, rates[goal]), picks,
-                       bool(holding) and not any(explored[rooms == i].any() for i in holding),
-                       float((rooms[trav] >= 0).mean()) if trav.any() else 1.0)
+    return RoomGuesses(spec, rooms, trav, unseen, near, room_type_field(rooms, types, rates[goal]), picks,
+                       bool(holding) and not any(explored[rooms == i].any() for i in holding))
 
 
 def check_scene_matches(g: RoomGuesses, scene_name: str, where: str) -> None:
@@ -216,24 +220,31 @@ def training_room_rates(data: str | Path, scenes: str | Path) -> np.ndarray:
     return room_type_rates(load_scene(folder / n) for n in names)
 
 
-def room_references(data: str | Path, scenes: str | Path, info: Callable[[int], dict[str, Any]],
-                    cutoff_nav: float) -> Callable[[dict[str, Any], int, float], dict[str, Any]]:
-    """``score(item, i, fallback)`` for ``dipp model quality``: both references' figures on the dataset's
-    pair ``i`` (``info(i)``: its ``PairDataset.info``), the scenes read once each. A scene whose rooms do
-    not cover the pair (``check_scene_matches``) is refused."""
-    rates = training_room_rates(data, scenes)
-    folder, cache = Path(scenes), {}
+class RoomReferences:
+    """Both references on a dataset's pairs: the rates counted once over its training scenes, each scene
+    read once. ``refs(item, i, fallback)`` is ``dipp model quality``'s hook (``score_guesses`` of the
+    dataset's pair ``i``, ``info(i)`` its ``PairDataset.info``); a scene whose rooms do not cover the pair
+    (``check_scene_matches``) is refused."""
 
-    def score(item: dict[str, Any], i: int, fallback: float) -> dict[str, Any]:
-        meta = info(i)
-        name = meta["scene"]
-        if name not in cache:
-            path = folder / name
+    def __init__(self, data: str | Path, scenes: str | Path, info: Callable[[int], dict[str, Any]],
+                 cutoff_nav: float):
+        self.data, self.folder, self.info, self.cutoff_nav = data, Path(scenes), info, cutoff_nav
+        self.rates = training_room_rates(data, scenes)
+        self._scenes: dict[str, Scene] = {}
+
+    def scene(self, name: str, i: int) -> Scene:
+        if name not in self._scenes:
+            path = self.folder / name
             if not path.is_file():
-                raise FileNotFoundError(f"{folder}: no scene {name} (pair {i} of {data} came from it)")
-            cache[name] = load_scene(path)
-        g = room_guesses(item, meta, cache[name], rates, cutoff_nav)
-        check_scene_matches(g, name, f"pair {i} of {data}")
-        return score_guesses(g, fallback)
+                raise FileNotFoundError(f"{self.folder}: no scene {name} (pair {i} of {self.data} came from it)")
+            self._scenes[name] = load_scene(path)
+        return self._scenes[name]
 
-    return score
+    def guesses(self, item: dict[str, Any], i: int) -> RoomGuesses:
+        meta = self.info(i)
+        g = room_guesses(item, meta, self.scene(meta["scene"], i), self.rates, self.cutoff_nav)
+        check_scene_matches(g, meta["scene"], f"pair {i} of {self.data}")
+        return g
+
+    def __call__(self, item: dict[str, Any], i: int, fallback: float) -> dict[str, Any]:
+        return score_guesses(self.guesses(item, i), fallback)
