@@ -25,6 +25,13 @@ OBSTACLE_KINDS: tuple[str, ...] = (
 ROOM_TYPES: tuple[str, ...] = (
     "living_room", "kitchen", "dining_room", "bedroom", "bathroom", "hallway", "office",
 )
+#: The classes of a room-type raster (the layout a model imagines): "outside" every room (beyond the
+#: house or on a wall line), then ROOM_TYPES. A raster cell holds the class index (uint8), or
+#: ROOM_UNKNOWN where the scene has no rooms to read (an imported mesh).
+ROOM_CLASSES: tuple[str, ...] = ("outside",) + ROOM_TYPES
+NUM_ROOM_CLASSES = len(ROOM_CLASSES)
+ROOM_OUTSIDE = 0
+ROOM_UNKNOWN = 255
 
 #: semantic/instance id of pixels and cells that belong to no category (floor, walls, obstacle kinds)
 NO_CATEGORY = -1

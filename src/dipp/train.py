@@ -33,6 +33,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 from tqdm.auto import tqdm
 
 import dipp
+from dipp.categories import NUM_ROOM_CLASSES, ROOM_UNKNOWN
 from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, StageConfig, TrainConfig, from_dict, to_dict
 from dipp.model.checkpoint import (
     EMA_WEIGHTS,
@@ -53,7 +54,7 @@ from dipp.model.losses import LossOutput, model_loss
 from dipp.model.presets import apply_overrides, build_model, preset_configs, scale_epochs
 from dipp.model.regressor import PotentialRegressor
 from dipp.model.sampling import make_scheduler
-from dipp.model.topodiff import TopoDiff, resize_field, resize_map
+from dipp.model.topodiff import TopoDiff, resize_classes, resize_field, resize_map
 from dipp.seeding import derive_seed
 
 log = logging.getLogger("dipp.train")
@@ -74,8 +75,15 @@ class PairCollator:
         if maps.shape[1] != self.map_channels or targets.shape[1] != 2:
             raise ValueError(f"pairs must have map (C={self.map_channels}, H, W) and target (2, H, W); got "
                              f"{tuple(maps.shape[1:])} and {tuple(targets.shape[1:])}")
-        return {"map": resize_map(maps, self.size), "goal": goals,
-                "target": resize_field(targets, self.size).clamp(0, 1)}
+        batch = {"map": resize_map(maps, self.size), "goal": goals,
+                 "target": resize_field(targets, self.size).clamp(0, 1)}
+        if all("rooms" in it for it in items):  # the dense layout targets (dipp.data.dataset)
+            rooms = torch.stack([torch.as_tensor(it["rooms"], dtype=torch.long) for it in items])
+            batch["rooms"] = resize_classes(rooms, self.size, NUM_ROOM_CLASSES, ROOM_UNKNOWN)
+            nav_all = torch.stack([torch.as_tensor(it["nav_all"], dtype=torch.float32) for it in items])
+            batch["nav_all"] = resize_field(nav_all, self.size).clamp(0, 1)
+            batch["nav_known"] = torch.stack([torch.as_tensor(it["nav_known"], dtype=torch.bool) for it in items])
+        return batch
 
 
 class EpochSampler(Sampler[int]):
@@ -465,7 +473,8 @@ class _StageRun:
         gen = torch.Generator().manual_seed(derive_seed(cfg.seed, self.s, st.step))  # the same on every process
         self.model.train()
         out = model_loss(self.model, self.net, batch, self.stage_cfg, self.noise_scheduler, gen, cfg.snr_gamma,
-                         (acc.process_index, self.nproc), cfg.top_t_fraction, cfg.unseen_cell_weight)
+                         (acc.process_index, self.nproc), cfg.top_t_fraction, cfg.unseen_cell_weight,
+                         (cfg.lambda_rooms, cfg.lambda_nav_all))
         finite = torch.isfinite(out.loss.detach()).float().reshape(1)
         if self.nproc > 1:  # every process must take the same decision, or the others hang
             finite = acc.gather(finite)
@@ -489,11 +498,13 @@ class _StageRun:
         return out
 
     def log_losses(self, out: LossOutput, bar: Any) -> None:
-        parts = torch.stack([out.loss.detach(), out.l_topo.detach(), out.l_nav.detach()])
+        names = ["loss", "L_topo", "L_nav"] + (["L_rooms", "L_nav_all"] if out.l_rooms is not None else [])
+        parts = torch.stack([out.loss.detach(), out.l_topo.detach(), out.l_nav.detach()]
+                            + ([out.l_rooms.detach(), out.l_nav_all.detach()] if out.l_rooms is not None else []))
         parts = self.accelerator.reduce(parts, "mean") if self.nproc > 1 else parts
         bar.set_postfix(loss=f"{parts[0].item():.4f}")
         if self.writer is not None:
-            for name, v in zip(("loss", "L_topo", "L_nav"), parts.tolist(), strict=True):
+            for name, v in zip(names, parts.tolist(), strict=True):
                 self.writer.add_scalar(f"stage{self.s}/{name}", v, self.st.step)
             self.writer.add_scalar(f"stage{self.s}/ema_decay", self.ema.current_decay(), self.st.step)
 
@@ -578,7 +589,8 @@ def _val_loss(model: TopoDiff, data: Dataset, stage: StageConfig, noise_schedule
             break
         batch = {k: v.to(device) for k, v in batch.items()}
         gen = torch.Generator().manual_seed(derive_seed(cfg.seed, i))
-        out = model_loss(model, model, batch, stage, noise_scheduler, gen, cfg.snr_gamma)
+        out = model_loss(model, model, batch, stage, noise_scheduler, gen, cfg.snr_gamma,
+                         layout_weights=(cfg.lambda_rooms, cfg.lambda_nav_all))
         total, n = total + out.loss.item(), n + 1
     model.train(was_training)
     return total / max(n, 1)

@@ -20,6 +20,7 @@ def record(rng: np.random.Generator, goals, n_nodes: int, step: int) -> Snapshot
     nodes = rng.random((n_nodes, 2)).astype(np.float32) * S
     return SnapshotPairs(m, rng.random((S, S), dtype=np.float32), np.asarray(goals, np.int64),
                          rng.random((len(goals), S, S), dtype=np.float32), nodes,
+                         rng.integers(0, 8, (S, S)).astype(np.uint8), rng.integers(0, 5, (S, S)).astype(np.uint8),
                          np.array([1.0, 2.0, 0.5]), np.array([1.1, 2.0, 0.4]), (-3.0, -4.0), step, "frontier")
 
 
@@ -27,8 +28,8 @@ def make(tmp_path, encoding="bits"):
     rng = np.random.default_rng(0)
     recs = [record(rng, [0, 3, 5], 4, 10), record(rng, [1], 0, 20), record(rng, [2, 4], 7, 30)]
     arrays = shard_arrays(recs, [0, 0, 1], encoding, S)
-    meta = {"format": "dipp-pair-shard/1", "split": "train", "scene": "x.json", "index": 0, "trajectories": [0, 1],
-            "snapshots": 3, "pairs": 6, "size": S, "cell_size": 0.25, "map_encoding": encoding}
+    meta = {"format": "dipp-pair-shard/2", "split": "train", "scene": "x.json", "index": 0, "trajectories": [0, 1],
+            "snapshots": 3, "pairs": 6, "size": S, "cell_size": 0.25, "map_encoding": encoding, "absent_goals": []}
     path = tmp_path / "shard-00000.npz"
     info = write_shard(path, arrays, meta)
     return recs, arrays, meta, path, info

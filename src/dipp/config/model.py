@@ -111,6 +111,10 @@ class RegressorConfig:
     num_goals: int = NUM_GOALS  # goal planes; the null goal is all-zero planes
     widths: tuple[int, ...] = (32, 64, 128, 128)  # one level per width, halving the grid between levels
     norm_num_groups: int = 8
+    # not in the paper: heads that imagine the layout of the whole window, seen or not, from the same
+    # features: room-class logits (dipp.categories.ROOM_CLASSES) and every goal's U_nav at once (PONI's
+    # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
+    layout_head: bool = False
 
     def __post_init__(self) -> None:
         if not self.widths or any(w < 1 or w % self.norm_num_groups for w in self.widths):
@@ -214,6 +218,11 @@ class TrainConfig:
     # every cell alike. Beyond the explored area the fields (the goal's place, the unseen rooms' nodes)
     # can only come from a learned prior, and under a plain mean the seen cells dominate the gradient
     unseen_cell_weight: float = 1.0
+    # not in the paper: for a model with layout heads (RegressorConfig.layout_head), the weights of the
+    # room-class cross-entropy and of the every-goal U_nav MSE beside Eq. 5's terms. A cross-entropy's
+    # gradient per cell is a few times an MSE's on these fields, hence the smaller weight on it
+    lambda_rooms: float = 0.1
+    lambda_nav_all: float = 0.5
     mixed_precision: str | None = None  # None: accelerate's launch config ("no" in a plain run); "bf16"/"fp16"
     num_workers: int = 0  # DataLoader workers per process
     seed: int = 0
@@ -232,6 +241,10 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.off_map_weight must be > 0, got {self.off_map_weight!r}")
         if not self.unseen_cell_weight > 0:
             raise ValueError(f"TrainConfig.unseen_cell_weight must be > 0, got {self.unseen_cell_weight!r}")
+        for name in ("lambda_rooms", "lambda_nav_all"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"TrainConfig.{name} must be a finite number >= 0, got {v!r}")
 
     @classmethod
     def paper(cls) -> TrainConfig:

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 import dipp
-from dipp.categories import GOAL_CATEGORIES, MAP_CHANNELS
+from dipp.categories import GOAL_CATEGORIES, MAP_CHANNELS, ROOM_CLASSES
 from dipp.config import DataConfig, to_dict
 from dipp.data.pairs import scene_targets, select_goals, snapshot_pairs
 from dipp.data.shards import (
@@ -294,7 +294,7 @@ def make_shard(plan: ShardPlan, scenes_dir: str | Path, seed: int, cfg: DataConf
     meta = {"format": SHARD_FORMAT, "split": plan.split, "index": plan.index, "scene": plan.scene,
             "trajectories": list(plan.trajectories), "snapshots": len(records), "pairs": len(arrays["pair_goal"]),
             "size": size, "cell_size": cfg.cell_size, "map_encoding": encoding, "fingerprint": fingerprint,
-            "pairs_by_goal": by_goal, "skipped": skipped}
+            "pairs_by_goal": by_goal, "skipped": skipped, "absent_goals": sorted(targets.absent)}
     data = shard_bytes(arrays, meta)
     t_end = time.process_time()
     timing = {"scene": t_scene - t0, "drive": t_drive - t_scene - t_pairs, "pairs": t_pairs,
@@ -578,7 +578,8 @@ def _write_manifest(out: Path, plan: BuildPlan, entries: dict[str, dict]) -> dic
         "pair": {"size": cfg.pair_size, "cell_size": cfg.cell_size, "extent_m": cfg.pair_size * cfg.cell_size,
                  "channels": list(MAP_CHANNELS), "goals": list(GOAL_CATEGORIES),
                  "map_pool": cfg.map_pool, "field_pool": cfg.field_pool, "map_encoding": map_encoding_for(cfg.map_pool),
-                 "target_encoding": "uint8 / 255", "target_channels": ["U_topo", "U_nav"]},
+                 "target_encoding": "uint8 / 255", "target_channels": ["U_topo", "U_nav"],
+                 "room_classes": list(ROOM_CLASSES)},
         "config": to_dict(cfg),
         "versions": {"dipp": getattr(dipp, "__version__", "unknown"), "numpy": np.__version__,
                      "python": ".".join(map(str, sys.version_info[:3]))},

@@ -8,7 +8,11 @@ is the build folder (then ``split`` picks "train" or "val") or one of its split 
 - ``goal``: int64 scalar, a goal index 0..5;
 - ``target``: float32 (2, S, S) = [U_topo, U_nav] in [0, 1];
 - ``nodes``: float32 (N, 2) ground-truth nodes as continuous pair-grid (row, col), cell centres at
-  integers; N varies from pair to pair, so batch with ``collate_pairs`` (a list plus a padded copy).
+  integers; N varies from pair to pair, so batch with ``collate_pairs`` (a list plus a padded copy);
+- the snapshot's dense layout targets: ``rooms`` int64 (S, S), the room class of every cell
+  (dipp.categories.ROOM_CLASSES; ROOM_UNKNOWN where the scene has none), ``room_ids`` int64 (S, S)
+  which room (1 + its index in the scene, 0 outside), ``nav_all`` float32 (6, S, S)
+  every goal's U_nav and ``nav_known`` bool (6,) which of them are known (``Shard.snapshot_fields``).
 
 With ``augment`` one of the 8 symmetries of the square (rotations by 90°, each with or without a
 flip) is applied to map, target and nodes alike. Which one is a pure function of (seed, epoch,
@@ -135,6 +139,10 @@ class PairDataset(Dataset):
             "goal": torch.tensor(p["goal"], dtype=torch.int64),
             "target": torch.from_numpy(d4_grid(p["target"], transform)),
             "nodes": torch.from_numpy(d4_points(p["nodes"], transform, size)),
+            "rooms": torch.from_numpy(d4_grid(p["rooms"], transform).astype(np.int64)),
+            "room_ids": torch.from_numpy(d4_grid(p["room_ids"], transform).astype(np.int64)),
+            "nav_all": torch.from_numpy(d4_grid(p["nav_all"], transform)),
+            "nav_known": torch.from_numpy(p["nav_known"]),
         }
 
     def info(self, i: int) -> dict:

@@ -11,7 +11,12 @@ A pair is (m_t, g, x_0 = [U_topo, U_nav]):
   model learns structure it has not seen, transferred into the agent map's frame
   (``dipp.geometry.grid.transfer``: 0 outside the house) and pooled the same way (``field_pool``);
 - nodes: the ground-truth topological nodes (N, 2) as continuous cell coordinates (row, col) of
-  the pair grid, cell centres at integers; nodes outside the agent's map are left out.
+  the pair grid, cell centres at integers; nodes outside the agent's map are left out;
+- rooms: the dense layout target, the room class (dipp.categories.ROOM_CLASSES) of every cell of the
+  pair grid, seen or not (the most common class among its 5 cm cells; ROOM_UNKNOWN everywhere for a
+  scene without rooms). With the U_nav of every goal the snapshot's pairs hold (and zero fields for
+  the goals the scene lacks, ``SceneTargets.absent``), it is what a model imagining the unseen house
+  learns from: every category's potential at once, as PONI predicts them.
 
 Pure functions over arrays, except ``scene_targets`` which reads a World.
 """
@@ -23,11 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dipp.categories import GOAL_CATEGORIES, NUM_MAP_CHANNELS
+from dipp.categories import GOAL_CATEGORIES, NUM_MAP_CHANNELS, NUM_ROOM_CLASSES, ROOM_OUTSIDE, ROOM_TYPES, ROOM_UNKNOWN
 from dipp.config import DataConfig, PotentialsConfig, TaskConfig
 from dipp.data.trajectories import Snapshot
 from dipp.geometry.grid import GridSpec, transfer
 from dipp.potentials import ground_truth_potentials, topo_nodes, topo_potential, traversable_space
+from dipp.sim.rooms import room_raster
 from dipp.sim.world import World
 
 
@@ -41,6 +47,8 @@ class SceneTargets:
     nodes: np.ndarray  # (N, 2) float64 ground-truth node cells (row, col) of the scene grid
     absent: tuple[int, ...]  # goal indices with no instance in the scene
     unreachable: tuple[int, ...]  # goal indices present but with no traversable cell in their success zone
+    rooms: np.ndarray | None = None  # (H, W) int32 index into the scene's rooms, -1 outside; None: no rooms
+    room_types: tuple[int, ...] = ()  # the class (ROOM_CLASSES) of each of the scene's rooms
 
     @property
     def goals(self) -> tuple[int, ...]:
@@ -57,6 +65,8 @@ class SnapshotPairs:
     goals: np.ndarray  # (G,) int64 goal indices
     u_nav: np.ndarray  # (G, S, S) float32 in [0, 1]
     nodes: np.ndarray  # (N, 2) float32 pair-grid cells (row, col)
+    rooms: np.ndarray  # (S, S) uint8 room classes (ROOM_CLASSES; ROOM_UNKNOWN where the scene has no rooms)
+    room_ids: np.ndarray  # (S, S) uint8 1 + the room's index in the scene, 0 outside, ROOM_UNKNOWN as above
     pose: np.ndarray  # (3,) true world pose at the snapshot
     pose_estimate: np.ndarray  # (3,) the agent's own pose estimate
     map_origin: tuple[float, float]  # world (x, y) of the agent map's (and the pair grid's) corner
@@ -89,8 +99,14 @@ def scene_targets(world: World, cfg: PotentialsConfig | None = None, task: TaskC
             unreachable.append(g)
         else:
             u_nav[g] = fields[1]
+    rooms, types = None, ()
+    if world.scene is not None:
+        if len(world.scene.rooms) >= ROOM_UNKNOWN:
+            raise ValueError(f"{len(world.scene.rooms)} rooms: the pairs' room rasters hold at most {ROOM_UNKNOWN - 1}")
+        rooms = room_raster(world.scene, grids.spec)
+        types = tuple(1 + ROOM_TYPES.index(r.type) for r in world.scene.rooms)
     return SceneTargets(grids.spec, u_topo, u_nav, np.asarray(graph.nodes, dtype=np.float64).reshape(-1, 2),
-                        tuple(absent), tuple(unreachable))
+                        tuple(absent), tuple(unreachable), rooms, types)
 
 
 def pool(a: np.ndarray, factor: int, rule: str) -> np.ndarray:
@@ -108,6 +124,23 @@ def pool(a: np.ndarray, factor: int, rule: str) -> np.ndarray:
     if rule == "max":
         return blocks.max(axis=(-3, -1)).astype(np.float32)
     return blocks.mean(axis=(-3, -1), dtype=np.float32)
+
+
+def pool_classes(a: np.ndarray, factor: int, num_classes: int = NUM_ROOM_CLASSES) -> np.ndarray:
+    """Block-pool a class raster (rows, cols) of uint8 by ``factor``: each block's most common class (the
+    lowest on a tie); values >= ``num_classes`` (ROOM_UNKNOWN) count only where nothing else is there."""
+    if factor < 1:
+        raise ValueError(f"pool factor must be >= 1, got {factor}")
+    h, w = a.shape
+    if h % factor or w % factor:
+        raise ValueError(f"a {h}x{w} grid does not split into {factor}x{factor} blocks")
+    if factor == 1:
+        return a.astype(np.uint8)
+    blocks = a.reshape(h // factor, factor, w // factor, factor)
+    counts = np.stack([(blocks == k).sum(axis=(1, 3)) for k in range(num_classes)])
+    out = counts.argmax(axis=0).astype(np.uint8)
+    out[counts.sum(axis=0) == 0] = ROOM_UNKNOWN
+    return out
 
 
 def pair_spec(map_spec: GridSpec, cfg: DataConfig) -> GridSpec:
@@ -157,6 +190,13 @@ def snapshot_pairs(snapshot: Snapshot, targets: SceneTargets, goals: Sequence[in
     for k, g in enumerate(goals):
         u_nav[k] = pool(transfer(targets.u_nav[g], targets.spec, smap.spec), f, cfg.field_pool)
     nodes = nodes_to_pair_grid(targets.nodes, targets.spec, spec)
-    return SnapshotPairs(m, u_topo, np.asarray(goals, dtype=np.int64), u_nav, nodes,
+    if targets.rooms is None:
+        rooms = room_ids = np.full(s, ROOM_UNKNOWN, dtype=np.uint8)
+    else:  # beyond the scene grid lies no room: outside
+        ids = (transfer(targets.rooms, targets.spec, smap.spec, fill=-1) + 1).astype(np.uint8)
+        room_ids = pool_classes(ids, f, len(targets.room_types) + 1)
+        classes = np.array((ROOM_OUTSIDE,) + targets.room_types, dtype=np.uint8)
+        rooms = pool_classes(classes[ids], f)
+    return SnapshotPairs(m, u_topo, np.asarray(goals, dtype=np.int64), u_nav, nodes, rooms, room_ids,
                          np.asarray(snapshot.pose, dtype=np.float64), np.asarray(snapshot.pose_estimate, np.float64),
                          (float(smap.spec.origin[0]), float(smap.spec.origin[1])), int(snapshot.step), snapshot.kind)

@@ -20,6 +20,9 @@ Members (n = snapshots, p = pairs, S = pair grid side, C = 19 map channels):
 ``pair_goal``      (p,) int8            goal index 0..5 (dipp.categories.GOAL_CATEGORIES)
 ``nodes``          (m, 2) float32       ground-truth nodes, pair-grid (row, col); snapshot i owns
 ``node_offsets``   (n + 1,) int64       rows node_offsets[i]:node_offsets[i + 1]
+``rooms``          (n, S, S) u8         room class of every cell (dipp.categories.ROOM_CLASSES;
+                                        255 = ROOM_UNKNOWN: a scene without rooms)
+``room_ids``       (n, S, S) u8         which room: 1 + its index in the scene, 0 outside, 255 unknown
 ``pose``           (n, 3) float64       true world pose (x, y, yaw) at the snapshot
 ``pose_estimate``  (n, 3) float64       the agent's own estimate (odometry), = pose without noise
 ``map_origin``     (n, 2) float64       world (x, y) of the pair grid's corner (cell (0, 0))
@@ -28,7 +31,13 @@ Members (n = snapshots, p = pairs, S = pair grid side, C = 19 map channels):
 ``kind``           (n,) uint8           0 frontier exploration, 1 random places
 =================  ===================  ===========================================================
 
+The meta's ``absent_goals`` lists the goals the scene has no instance of: their U_nav is zero over
+the whole window (nothing to walk to), so with the snapshot's pairs every goal's field is known
+except those of goals present but unreachable (``Shard.snapshot_fields``).
+
 Targets are quantised to 1/255 (error <= 0.002), maps to bits (max pooling) or 1/255 (mean).
+Version 2 added ``rooms`` and ``absent_goals``: a version-1 build is refused with the command that
+rebuilds it.
 A shard that cannot be read, whose bytes differ from the manifest's sha256, or whose arrays
 disagree with each other raises ShardError naming the file.
 """
@@ -48,14 +57,17 @@ from typing import Any
 
 import numpy as np
 
-from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS
+from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS, NUM_ROOM_CLASSES, ROOM_UNKNOWN
 from dipp.data.pairs import SnapshotPairs
 from dipp.data.trajectories import KINDS
 from dipp.fileio import atomic_write_bytes
 from dipp.validation import Fields, InputError, parse_json_bytes, read_json, show
 
-MANIFEST_FORMAT = "dipp-pairs/1"
-SHARD_FORMAT = "dipp-pair-shard/1"
+MANIFEST_FORMAT = "dipp-pairs/2"
+SHARD_FORMAT = "dipp-pair-shard/2"
+OLD_FORMATS = ("dipp-pairs/1", "dipp-pair-shard/1")  # before the room-type layout targets
+REBUILD = ("built by an older dipp, without the room-type layout targets: rebuild it into a new folder with "
+           "'dipp dataset build --scenes SCENES --out NEW_DIR --samples N' (the same settings give the same pairs)")
 MANIFEST = "manifest.json"
 _ZIP_TIME = (1980, 1, 1, 0, 0, 0)  # fixed member timestamps: equal content, equal bytes
 
@@ -109,6 +121,8 @@ def shard_arrays(records: Sequence[SnapshotPairs], trajectories: Sequence[int], 
     c = NUM_MAP_CHANNELS
     maps = np.zeros((n, c, size, size), dtype=np.float32)
     u_topo = np.zeros((n, size, size), dtype=np.uint8)
+    rooms = np.zeros((n, size, size), dtype=np.uint8)
+    room_ids = np.zeros((n, size, size), dtype=np.uint8)
     u_nav, pair_snapshot, pair_goal, nodes = [], [], [], []
     offsets = np.zeros(n + 1, dtype=np.int64)
     for i, r in enumerate(records):
@@ -116,6 +130,8 @@ def shard_arrays(records: Sequence[SnapshotPairs], trajectories: Sequence[int], 
             raise ValueError(f"record {i}: map {r.map.shape}, expected {(c, size, size)}")
         maps[i] = r.map
         u_topo[i] = quantise(r.u_topo)
+        rooms[i] = r.rooms
+        room_ids[i] = r.room_ids
         u_nav.append(quantise(r.u_nav))
         pair_snapshot.append(np.full(len(r.goals), i, dtype=np.int32))
         pair_goal.append(r.goals.astype(np.int8))
@@ -129,6 +145,8 @@ def shard_arrays(records: Sequence[SnapshotPairs], trajectories: Sequence[int], 
         "pair_goal": np.concatenate(pair_goal) if pair_goal else np.zeros(0, np.int8),
         "nodes": np.concatenate(nodes) if nodes else np.zeros((0, 2), np.float32),
         "node_offsets": offsets,
+        "rooms": rooms,
+        "room_ids": room_ids,
         "pose": np.array([r.pose for r in records], dtype=np.float64).reshape(n, 3),
         "pose_estimate": np.array([r.pose_estimate for r in records], dtype=np.float64).reshape(n, 3),
         "map_origin": np.array([r.map_origin for r in records], dtype=np.float64).reshape(n, 2),
@@ -184,12 +202,28 @@ class Shard:
         return decode_maps(self.arrays["maps"][snapshot], self.meta["map_encoding"], self.meta["size"])
 
     def pair(self, k: int) -> dict[str, np.ndarray | int]:
-        """Pair k: map (C, S, S) float32, goal int, target (2, S, S) float32, nodes (N, 2) float32."""
+        """Pair k: map (C, S, S) float32, goal int, target (2, S, S) float32, nodes (N, 2) float32, and its
+        snapshot's layout targets: rooms and room_ids (S, S) uint8, nav_all (6, S, S) float32, nav_known (6,) bool."""
         a = self.arrays
         i = int(a["pair_snapshot"][k])
         lo, hi = a["node_offsets"][i], a["node_offsets"][i + 1]
         target = np.stack([dequantise(a["u_topo"][i]), dequantise(a["u_nav"][k])])
-        return {"map": self.map(i), "goal": int(a["pair_goal"][k]), "target": target, "nodes": a["nodes"][lo:hi]}
+        nav_all, known = self.snapshot_fields(i)
+        return {"map": self.map(i), "goal": int(a["pair_goal"][k]), "target": target, "nodes": a["nodes"][lo:hi],
+                "rooms": a["rooms"][i], "room_ids": a["room_ids"][i], "nav_all": nav_all, "nav_known": known}
+
+    def snapshot_fields(self, snapshot: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every goal's U_nav on a snapshot's grid (NUM_GOALS, S, S) float32 and which are known (bool):
+        the snapshot's pairs' fields, zero fields for the goals the scene lacks; the goals present but
+        unreachable (or not drawn for a pair) are unknown, their fields zero."""
+        a, size = self.arrays, int(self.meta["size"])
+        out = np.zeros((NUM_GOALS, size, size), dtype=np.float32)
+        known = np.zeros(NUM_GOALS, dtype=bool)
+        known[list(self.meta["absent_goals"])] = True
+        for k in np.flatnonzero(a["pair_snapshot"] == snapshot):
+            g = int(a["pair_goal"][k])
+            out[g], known[g] = dequantise(a["u_nav"][k]), True
+        return out, known
 
     def pair_info(self, k: int) -> dict:
         """What a pair came from: scene, split, trajectory, kind, step, poses, grid placement."""
@@ -202,8 +236,8 @@ class Shard:
                 "goal": int(a["pair_goal"][k])}
 
 
-_MEMBERS = ("maps", "u_topo", "u_nav", "pair_snapshot", "pair_goal", "nodes", "node_offsets", "pose",
-            "pose_estimate", "map_origin", "step", "trajectory", "kind")
+_MEMBERS = ("maps", "u_topo", "u_nav", "pair_snapshot", "pair_goal", "nodes", "node_offsets", "rooms", "room_ids",
+            "pose", "pose_estimate", "map_origin", "step", "trajectory", "kind")
 _READ_ERRORS = (zipfile.BadZipFile, zlib.error, ValueError, KeyError, EOFError, OSError, UnicodeDecodeError)
 
 
@@ -223,9 +257,15 @@ def read_shard_meta(path: str | Path) -> dict:
         raise ShardError(f"{path}: shard file is missing") from None
     except _READ_ERRORS as e:
         raise ShardError(f"{path}: corrupt shard ({type(e).__name__}: {e})") from None
+    _check_format(meta, path)
+    return meta
+
+
+def _check_format(meta: Any, path: Path) -> None:
+    if isinstance(meta, dict) and meta.get("format") in OLD_FORMATS:
+        raise ShardError(f"{path}: {meta['format']} shard {REBUILD}")
     if not isinstance(meta, dict) or meta.get("format") != SHARD_FORMAT:
         raise ShardError(f"{path}: not a {SHARD_FORMAT} shard")
-    return meta
 
 
 def read_shard(path: str | Path, sha256: str | None = None, size: int | None = None) -> Shard:
@@ -256,8 +296,7 @@ def read_shard(path: str | Path, sha256: str | None = None, size: int | None = N
 def _check_shard(s: Shard) -> None:
     """Arrays that disagree with the meta or with each other would make garbage tensors: refuse."""
     m, a, p = s.meta, s.arrays, s.path
-    if not isinstance(m, dict) or m.get("format") != SHARD_FORMAT:
-        raise ShardError(f"{p}: not a {SHARD_FORMAT} shard")
+    _check_format(m, p)
     try:
         n, npairs, size, enc = int(m["snapshots"]), int(m["pairs"]), int(m["size"]), m["map_encoding"]
     except (KeyError, TypeError, ValueError) as e:
@@ -266,7 +305,9 @@ def _check_shard(s: Shard) -> None:
     side = (size + 7) // 8 if enc == "bits" else size
     expect = {
         "maps": ((n, c, size, side), np.uint8), "u_topo": ((n, size, size), np.uint8),
-        "u_nav": ((npairs, size, size), np.uint8), "pair_snapshot": ((npairs,), np.int32),
+        "u_nav": ((npairs, size, size), np.uint8), "rooms": ((n, size, size), np.uint8),
+        "room_ids": ((n, size, size), np.uint8),
+        "pair_snapshot": ((npairs,), np.int32),
         "pair_goal": ((npairs,), np.int8), "node_offsets": ((n + 1,), np.int64), "pose": ((n, 3), np.float64),
         "pose_estimate": ((n, 3), np.float64), "map_origin": ((n, 2), np.float64), "step": ((n,), np.int32),
         "trajectory": ((n,), np.int32), "kind": ((n,), np.uint8),
@@ -288,6 +329,15 @@ def _check_shard(s: Shard) -> None:
         raise ShardError(f"{p}: corrupt shard: pair_goal outside 0..{NUM_GOALS - 1}")
     if n and a["kind"].max() >= len(KINDS):
         raise ShardError(f"{p}: corrupt shard: unknown trajectory kind")
+    rooms = a["rooms"]
+    if n and np.any((rooms >= NUM_ROOM_CLASSES) & (rooms != ROOM_UNKNOWN)):
+        raise ShardError(f"{p}: corrupt shard: rooms holds a class outside 0..{NUM_ROOM_CLASSES - 1} "
+                         f"(or {ROOM_UNKNOWN} for unknown)")
+    absent = m.get("absent_goals")
+    if (not isinstance(absent, list) or any(type(g) is not int or not 0 <= g < NUM_GOALS for g in absent)
+            or (npairs and bool(np.isin(a["pair_goal"], absent).any()))):
+        raise ShardError(f"{p}: corrupt shard meta: absent_goals must list goal indices 0..{NUM_GOALS - 1} "
+                         "that no pair of the shard has")
 
 
 # ------------------------------------------------------------------------------------ manifest
@@ -319,6 +369,8 @@ def validate_manifest(doc: Any, source: str) -> None:
     entries (a file inside the split's folder, counts, size and sha256)."""
     p = _ManifestFields(source)
     p.obj(doc, "<root>")
+    if doc.get("format") in OLD_FORMATS:
+        p.fail("format", f"{doc['format']}: this dataset was {REBUILD}")
     p.format(doc, MANIFEST_FORMAT, "dipp-pairs")
     if doc.get("fingerprint") is not None:
         p.string(doc, "fingerprint", max_len=200)

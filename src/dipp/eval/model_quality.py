@@ -55,39 +55,24 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy import ndimage, stats
+from scipy import ndimage
 from skimage.feature import peak_local_max
 
 from dipp.categories import CH_EXPLORED, CH_OBSTACLE, category_channel, goal_on_map
 from dipp.config import PotentialsConfig
+from dipp.eval.field_scores import near_zone, pearson, ranking_auc, traversable
+from dipp.eval.layout_quality import LayoutStats, fit_layout_stats, layout_lines, score_layout, summarize_layout
 from dipp.eval.metrics import node_recall
 
-HIT_WITHIN_M = 0.5  # a goal guess this close (geodesic) to the success zone is a hit
 HAND_RULE_RADIUS_M = 1.0  # the hand rule looks this far from the goal's marks
 PEAK_THRESHOLD = 0.5  # Û_topo peaks at least this high count as nodes
 PEAK_MIN_DISTANCE = 2  # cells between peaks
 NODE_THRESHOLDS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)  # peak heights of the sweep
 MIN_NODE_PRECISION = 0.6  # the precision the sweep's recall is read at
+LAYOUT_FIT_PAIRS = 2000  # training pairs the map-free layout references are counted over
 
 
 # ------------------------------------------------------------------------------------ per pair
-def pearson(a: np.ndarray, b: np.ndarray) -> float:
-    """Pearson correlation of two fields (NaN when either is constant)."""
-    a, b = a.ravel() - a.mean(), b.ravel() - b.mean()
-    d = float(np.sqrt((a * a).sum() * (b * b).sum()))
-    return float((a * b).sum() / d) if d > 0 else float("nan")
-
-
-def near_zone(target_nav: np.ndarray, cutoff_nav: float, within_m: float = HIT_WITHIN_M) -> np.ndarray:
-    """Cells within ``within_m`` (geodesic) of the success zone, read off the true U_nav (Eq. 4)."""
-    return target_nav >= 1 - within_m / cutoff_nav
-
-
-def traversable(target: np.ndarray) -> np.ndarray:
-    """Cells the targets call traversable (either potential above 0 there)."""
-    return (target[0] > 0) | (target[1] > 0)
-
-
 def hand_rule_pick(map_: np.ndarray, goal: int, metres_per_cell: float,
                    radius_m: float = HAND_RULE_RADIUS_M) -> tuple[int, int] | None:
     """The seen free cell within ``radius_m`` of the goal's marks with the most clearance from obstacles,
@@ -127,17 +112,6 @@ def node_counts(field: np.ndarray, gt_m: np.ndarray, metres_per_cell: float,
         precise = node_recall(pred, gt_m) * len(pred) if len(pred) and len(gt_m) else 0.0
         out.append((recalled, precise, len(pred)))
     return out
-
-
-def ranking_auc(score: np.ndarray, positive: np.ndarray, among: np.ndarray) -> float:
-    """The chance that a ``positive`` cell of ``among`` outranks a negative one of ``among`` (ties count
-    half): the area under the ROC curve of ``score``. NaN when either side is empty."""
-    s, pos = np.asarray(score, dtype=float)[among], np.asarray(positive)[among]
-    n_pos, n_neg = int(pos.sum()), int((~pos).sum())
-    if n_pos == 0 or n_neg == 0:
-        return float("nan")
-    ranks = stats.rankdata(s)
-    return float((ranks[pos].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
 def score_pair(topo: np.ndarray, nav: np.ndarray, item: dict[str, Any], metres_per_cell: float,
@@ -255,6 +229,7 @@ def summarize(rows: Sequence[dict[str, Any]], seconds: Sequence[float]) -> dict[
             "goal_hit_off_map_chance": split["off_map"].get("goal_hit_chance"),
             "on_map_fraction": len(on) / len(rows) if rows else None,
             **split,
+            **({"layout": layout} if (layout := summarize_layout(rows)) is not None else {}),
             "references": {"chance": {**_reference(rows, "chance"),
                                       "goal_auc_off_map": 0.5 if off else None},
                            "hand_rule": _reference(rows, "hand_rule_hit"),
@@ -285,24 +260,30 @@ def pair_indices(n_total: int, n: int) -> np.ndarray:
     return np.unique(np.linspace(0, n_total - 1, min(n, n_total)).round().astype(int))
 
 
-def evaluate_model(predict: Callable[[Any, int, int], tuple[np.ndarray, np.ndarray]], dataset, n: int,
+def evaluate_model(predict: Callable[[Any, int, int], tuple], dataset, n: int,
                    metres_per_cell: float, cutoff_nav: float | None = None,
                    progress: Callable[[int, int], None] | None = None,
                    off_map_references: Callable[[dict[str, Any], int, float], dict[str, Any]] | None = None,
-                   ) -> dict[str, Any]:
+                   layout_stats: LayoutStats | None = None) -> dict[str, Any]:
     """Score ``predict(map, goal, k) -> (topo, nav)`` (fields on the pair's grid; k the pair's number,
     for seeding) on ``n`` of ``dataset``'s pairs. ``off_map_references(item, i, fallback)`` adds to the
     row of each pair whose goal is not on the map (``dipp.eval.room_prior.RoomReferences``; ``i`` the
-    dataset index, ``fallback`` the pair's unseen chance)."""
+    dataset index, ``fallback`` the pair's unseen chance). With ``layout_stats`` (pairs with room
+    rasters), the room-type figures (``dipp.eval.layout_quality``) of the distance prior and, where
+    ``predict`` returns a third item {"rooms", "nav_all"}, of the model's imagined layout."""
     cutoff = PotentialsConfig().cutoff_nav if cutoff_nav is None else cutoff_nav
     rows, seconds = [], []
     idx = pair_indices(len(dataset), n)
     for k, i in enumerate(idx):
         item = {key: np.asarray(v) for key, v in dataset[int(i)].items()}
         t0 = time.perf_counter()
-        topo, nav = predict(item["map"], int(item["goal"]), k)
+        topo, nav, *layout = predict(item["map"], int(item["goal"]), k)
         seconds.append(time.perf_counter() - t0)
         row = score_pair(np.asarray(topo), np.asarray(nav), item, metres_per_cell, cutoff)
+        if layout_stats is not None and "rooms" in item:
+            extra = layout[0] if layout else {}
+            row.update(score_layout(item, extra.get("rooms"), layout_stats, metres_per_cell, cutoff, row["on_map"],
+                                    extra.get("nav_all")))
         if off_map_references is not None and not row["on_map"]:
             row.update(off_map_references(item, int(i), row["unseen_hit"]))
         rows.append(row)
@@ -328,7 +309,8 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sp
     from dipp.data.dataset import SPLITS, PairDataset
     from dipp.data.shards import DatasetError
     from dipp.fileio import atomic_write_text
-    from dipp.model.inference import decision_setting, load_model, model_kind, predict_fields
+    from dipp.model.inference import decision_setting, has_layout, load_model, model_kind, predict_fields
+    from dipp.model.inference import predict_layout as predict_layout_of
 
     if split not in SPLITS:  # refused before the model is loaded
         raise ValueError(f"split must be 'val' or 'train', not {split!r}")
@@ -351,13 +333,21 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sp
 
         rooms = RoomReferences(data, scenes, ds.info, cutoff)
 
+    layout_stats = None
+    if ds.manifests[0].get("pair", {}).get("room_classes"):  # pairs with room rasters: the layout figures
+        train = ds if split == "train" else PairDataset(data, split="train", augment=False)
+        layout_stats = fit_layout_stats(train, pair_indices(len(train), LAYOUT_FIT_PAIRS), mpc, cutoff)
+
     def predict(m, g, k):  # the fields on the pair's own grid
+        if has_layout(model):
+            out = predict_layout_of(model, m, g, out_size=m.shape[-1])
+            return out["topo"], out["nav"], out
         return predict_fields(model, m, g, seed=seed + k, out_size=m.shape[-1], **decision)
 
     bar = tqdm(total=min(pairs, len(ds)), desc="pairs", disable=not progress, dynamic_ncols=True)
     try:
         res = evaluate_model(predict, ds, pairs, mpc, cutoff, progress=lambda k, n: bar.update(1),
-                             off_map_references=rooms)
+                             off_map_references=rooms, layout_stats=layout_stats)
     finally:
         bar.close()
     res["setting"] = {"checkpoint": str(model.checkpoint_info.get("path", checkpoint)), "kind": model_kind(model),
@@ -404,6 +394,7 @@ def quality_lines(res: dict[str, Any]) -> list[str]:
         lines.append(f"Node Recall at precision >= {at['min_precision']:g} (best peak height): model "
                      f"{f(at.get('node_recall'))} at {f(at.get('node_precision'))} (height {at.get('threshold')}), "
                      f"the true U_topo's peaks {f(target.get('node_recall'))} at {f(target.get('node_precision'))}")
+    lines += layout_lines(res.get("layout"))
     if res.get("node_recall_seen") is not None:
         lines.append(f"Node Recall (peaks >= {PEAK_THRESHOLD:g}) of the nodes on explored cells "
                      f"{f(res['node_recall_seen'])}, beyond them {f(res.get('node_recall_unseen'))} "

@@ -38,7 +38,9 @@ import shapely
 from scipy import ndimage
 
 from dipp.categories import CH_EXPLORED, GOAL_CATEGORIES, ROOM_TYPES
+from dipp.eval.field_scores import near_zone, ranking_auc, traversable
 from dipp.geometry.grid import GridSpec
+from dipp.sim.rooms import room_raster
 from dipp.sim.scene import Scene, load_scene
 
 
@@ -55,20 +57,6 @@ def room_type_rates(scenes: Iterable[Scene]) -> np.ndarray:
             for g, name in enumerate(GOAL_CATEGORIES):
                 holds[g, t] += name in inside
     return np.divide(holds, rooms, out=np.zeros_like(holds), where=rooms > 0)
-
-
-def room_raster(scene: Scene, spec: GridSpec) -> np.ndarray:
-    """(rows, cols) int: the index into ``scene.rooms`` of the room each cell centre lies in, -1 outside
-    every room (a centre on a wall line, which the 0.05 m layout units make rare, counts to neither)."""
-    rows, cols = spec.shape
-    x = spec.origin[0] + (np.arange(cols) + 0.5) * spec.resolution
-    y = spec.origin[1] + (np.arange(rows) + 0.5) * spec.resolution
-    xx, yy = np.meshgrid(x, y)
-    out = np.full(spec.shape, -1, dtype=np.int32)
-    for i, room in enumerate(scene.rooms):
-        inside = shapely.contains_xy(room.shape, xx, yy) & (out < 0)
-        out[inside] = i
-    return out
 
 
 def goal_rooms(scene: Scene, goal: int) -> set[int]:
@@ -162,8 +150,6 @@ def room_guesses(item: dict[str, Any], info: dict[str, Any], scene: Scene, rates
                  cutoff_nav: float) -> RoomGuesses:
     """Place a pair (``PairDataset`` item and info: map, goal, target; map_origin, cell_size, pose) in its
     scene and make both references' guesses."""
-    from dipp.eval.model_quality import near_zone, traversable
-
     target = np.asarray(item["target"])
     explored = np.asarray(item["map"])[CH_EXPLORED] > 0
     shape = target.shape[-2:]
@@ -192,8 +178,6 @@ def check_scene_matches(g: RoomGuesses, scene_name: str, where: str) -> None:
 def score_guesses(g: RoomGuesses, fallback: float) -> dict[str, Any]:
     """The references' figures on one pair: each guess's hit (``fallback``, the expected hit of a random
     unseen cell, where it has no room), the mean over its room's unseen cells, the field's ranking."""
-    from dipp.eval.model_quality import ranking_auc
-
     row: dict[str, Any] = {"goal_room_unseen": g.goal_room_unseen}
     for name, pick in g.picks.items():
         cells = None if pick is None else (g.rooms == g.rooms[pick]) & g.unseen

@@ -14,7 +14,7 @@ from dipp.model.checkpoint import CheckpointError, open_checkpoint
 from dipp.model.regressor import KIND as REGRESSION
 from dipp.model.regressor import PotentialRegressor
 from dipp.model.sampling import as_map_tensor, sample, split_fields
-from dipp.model.topodiff import TopoDiff
+from dipp.model.topodiff import TopoDiff, resize_field
 
 PotentialModel = TopoDiff | PotentialRegressor
 
@@ -69,3 +69,27 @@ def predict_fields(model: PotentialModel, map: Any, goal: Any = None, sampler: s
                       out_size=out_size, samples=samples)
     m, batched, is_numpy = as_map_tensor(map)
     return split_fields(model.predict(m, goal).cpu(), batched, is_numpy, out_size)
+
+
+def has_layout(model: PotentialModel) -> bool:
+    """Whether the model also imagines the layout (room classes and every goal's U_nav)."""
+    return bool(getattr(model.config, "layout_head", False))
+
+
+def predict_layout(model: PotentialModel, map: Any, goal: Any = None,
+                   out_size: int | tuple[int, int] | None = None) -> dict[str, Any]:
+    """One forward pass of a model with layout heads, for one map (C, H, W): ``topo``, ``nav`` as
+    ``predict_fields``, ``rooms`` the room-class probabilities (ROOM_CLASSES, S, S) and ``nav_all``
+    every goal's U_nav (goals, S, S), numpy, resized to ``out_size`` (the probabilities bilinearly)."""
+    if not has_layout(model):
+        raise ValueError("this model has no layout heads")
+    m, _, _ = as_map_tensor(map)
+    out = model.predict_layout(m, goal)
+    fields, rooms, nav_all = out["fields"].cpu(), out["rooms"].cpu(), out["nav_all"].cpu()
+    if out_size is not None:
+        fields = resize_field(fields, out_size).clamp(0, 1)
+        nav_all = resize_field(nav_all, out_size).clamp(0, 1)
+        hw = (out_size, out_size) if isinstance(out_size, int) else tuple(out_size)
+        rooms = torch.nn.functional.interpolate(rooms, size=hw, mode="bilinear", align_corners=False)
+    return {"topo": fields[0, 0].numpy(), "nav": fields[0, 1].numpy(), "rooms": rooms[0].numpy(),
+            "nav_all": nav_all[0].numpy()}

@@ -1,6 +1,7 @@
 """The training losses of both model kinds (paper Sec. IV-C, Eq. 2 and 5): per-channel MSE with the
 curriculum stage's masking and goal dropout, on the noise, x0 or v for Topo-Diff (optionally
-min-SNR weighted), on the fields for the regression twin."""
+min-SNR weighted), on the fields for the regression twin; for a model with layout heads, the
+room-class cross-entropy and every goal's U_nav beside them (not in the paper)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 
-from dipp.categories import CH_EXPLORED
+from dipp.categories import CH_EXPLORED, ROOM_UNKNOWN
 from dipp.config import StageConfig
 from dipp.model.regressor import PotentialRegressor
 
@@ -25,6 +27,8 @@ class LossOutput:
     target: torch.Tensor  # what it was trained to predict
     noise: torch.Tensor | None = None  # diffusion only
     t: torch.Tensor | None = None  # diffusion only
+    l_rooms: torch.Tensor | None = None  # layout heads only: room-class cross-entropy
+    l_nav_all: torch.Tensor | None = None  # layout heads only: every known goal's U_nav MSE
 
 
 Part = tuple[int, int]  # (this process's index, number of processes)
@@ -125,23 +129,52 @@ def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: 
     return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
 
 
+def layout_losses(room_logits: torch.Tensor, nav_all: torch.Tensor, batch: dict[str, torch.Tensor]
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(room-class cross-entropy over the cells whose room is known, MSE of every goal's U_nav over the
+    (pair, goal) entries whose field is known: ``batch["nav_known"]``). Either is 0 with nothing known."""
+    rooms = batch["rooms"]
+    known_rooms = rooms != ROOM_UNKNOWN
+    l_rooms = (F.cross_entropy(room_logits.float(), torch.where(known_rooms, rooms, 0), reduction="none")
+               * known_rooms).sum() / known_rooms.sum().clamp(min=1)
+    known = batch["nav_known"].to(nav_all.dtype)  # (B, goals)
+    per = ((nav_all.float() - batch["nav_all"]) ** 2).mean(dim=(2, 3))
+    l_nav_all = (per * known).sum() / known.sum().clamp(min=1)
+    return l_rooms, l_nav_all
+
+
 def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
                     generator: torch.Generator, null_goal: int, part: Part = (0, 1),
-                    unseen_cell_weight: float = 1.0) -> LossOutput:
+                    unseen_cell_weight: float = 1.0, layout_weights: tuple[float, float] | None = None
+                    ) -> LossOutput:
     """The regression twin's loss: per-channel MSE of the predicted fields (Eq. 5's weights), with the
-    same stage masking, goal dropout and cell weights as the diffusion model."""
+    same stage masking, goal dropout and cell weights as the diffusion model. ``layout_weights``
+    (lambda_rooms, lambda_nav_all), for a model with layout heads: their losses added so weighted
+    (the every-goal fields only where the stage trains U_nav)."""
+    if layout_weights is not None and "rooms" not in batch:
+        raise ValueError("a model with layout heads trains on pairs with layout targets (a dataset built by "
+                         "dipp dataset build); these have none")
     target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
-    pred = model(batch["map"], goal).float()
+    out = model(batch["map"], goal, layout=True) if layout_weights is not None else None
+    pred = (out["fields"] if out is not None else model(batch["map"], goal)).float()
     cells = unseen_cell_weights(batch["map"], unseen_cell_weight)
     loss, l_topo, l_nav = _weighted_loss(pred, target, stage, None, cells)
-    return LossOutput(loss, l_topo, l_nav, target, goal, pred, target)
+    if out is None:
+        return LossOutput(loss, l_topo, l_nav, target, goal, pred, target)
+    l_rooms, l_nav_all = layout_losses(out["room_logits"], out["nav_all"], batch)
+    w_rooms, w_nav_all = layout_weights
+    loss = loss + w_rooms * l_rooms + (0.0 if stage.mask_nav else w_nav_all) * l_nav_all
+    return LossOutput(loss, l_topo, l_nav, target, goal, pred, target, l_rooms=l_rooms, l_nav_all=l_nav_all)
 
 
 def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig,
                noise_scheduler: Any, generator: torch.Generator, snr_gamma: float | None = None,
-               part: Part = (0, 1), top_t_fraction: float = 0.0, unseen_cell_weight: float = 1.0) -> LossOutput:
-    """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper)."""
+               part: Part = (0, 1), top_t_fraction: float = 0.0, unseen_cell_weight: float = 1.0,
+               layout_weights: tuple[float, float] = (0.0, 0.0)) -> LossOutput:
+    """The loss of either kind of model (``net`` is ``model`` unwrapped from any distributed wrapper);
+    ``layout_weights`` (TrainConfig.lambda_rooms, lambda_nav_all) for a model with layout heads."""
     if isinstance(net, PotentialRegressor):
-        return regression_loss(model, batch, stage, generator, net.null_goal, part, unseen_cell_weight)
+        layout = layout_weights if net.config.layout_head else None
+        return regression_loss(model, batch, stage, generator, net.null_goal, part, unseen_cell_weight, layout)
     return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part,
                         top_t_fraction, unseen_cell_weight)

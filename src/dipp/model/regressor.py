@@ -6,6 +6,10 @@ the same grid), one forward pass, trained with MSE. A plain convolutional UNet: 
 convolutions with GroupNorm and SiLU, halving by max-pooling on the way down, doubling by nearest
 upsampling and a skip concatenation on the way up, a sigmoid at the end.
 
+With ``RegressorConfig.layout_head`` it also imagines the window's layout from the same last features:
+room-class logits for every cell (dipp.categories.ROOM_CLASSES) and every goal's U_nav at once, seen
+or not (``forward(..., layout=True)``, ``predict_layout``).
+
 Its checkpoints are ordinary ``dipp-checkpoint/1`` directories whose config says ``"kind":
 "regression"``; ``dipp.model.load_model`` opens either kind.
 """
@@ -19,6 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from dipp.categories import NUM_ROOM_CLASSES
 from dipp.config import RegressorConfig, to_dict
 from dipp.model.base import PotentialModelMixin, goal_planes, stored_config
 from dipp.model.checkpoint import CheckpointError, load_into, loaded_info, open_checkpoint
@@ -50,9 +55,24 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         self.up = nn.ModuleList(_block(widths[i + 1] + widths[i], widths[i], g)
                                 for i in reversed(range(len(widths) - 1)))
         self.head = nn.Conv2d(widths[0], c.field_channels, 1)
+        if c.layout_head:
+            self.room_head = nn.Conv2d(widths[0], NUM_ROOM_CLASSES, 1)
+            self.nav_all_head = nn.Conv2d(widths[0], c.num_goals, 1)
 
-    def forward(self, map: torch.Tensor, goal: Any) -> torch.Tensor:
-        """Fields (B, 2, S, S) in [0, 1] for maps (B, C, S, S) on the model grid and goals (B,)."""
+    def forward(self, map: torch.Tensor, goal: Any, layout: bool = False) -> torch.Tensor | dict[str, torch.Tensor]:
+        """Fields (B, 2, S, S) in [0, 1] for maps (B, C, S, S) on the model grid and goals (B,). With
+        ``layout`` (a model with layout heads), a dict: ``fields``, ``room_logits`` (B, ROOM_CLASSES, S, S)
+        and ``nav_all`` (B, goals, S, S) in [0, 1]."""
+        h = self.features(map, goal)
+        fields = torch.sigmoid(self.head(h))
+        if not layout:
+            return fields
+        if not self.config.layout_head:
+            raise ValueError("this model has no layout heads (RegressorConfig.layout_head is off)")
+        return {"fields": fields, "room_logits": self.room_head(h), "nav_all": torch.sigmoid(self.nav_all_head(h))}
+
+    def features(self, map: torch.Tensor, goal: Any) -> torch.Tensor:
+        """The last level's features (B, widths[0], S, S), which every head reads."""
         if map.ndim != 4 or map.shape[1] != self.config.map_channels:
             raise ValueError(f"map must be (B, {self.config.map_channels}, H, W), got {tuple(map.shape)}")
         g = self.goal_tensor(goal, map.shape[0])
@@ -63,17 +83,29 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
             skips.append(h)
         for block, skip in zip(self.up, reversed(skips[:-1])):
             h = block(torch.cat([F.interpolate(h, size=skip.shape[-2:], mode="nearest"), skip], dim=1))
-        return torch.sigmoid(self.head(h))
+        return h
 
     @torch.inference_mode()
     def predict(self, map: Any, goal: Any = None) -> torch.Tensor:
         """Fields (B, 2, S, S) for maps (B, C, H, W) at any size (resized as TopoDiff's are), in eval mode."""
+        return self._predict(map, goal, layout=False)
+
+    @torch.inference_mode()
+    def predict_layout(self, map: Any, goal: Any = None) -> dict[str, torch.Tensor]:
+        """One forward pass in eval mode: ``fields`` as ``predict``, ``rooms`` the room-class probabilities
+        (B, ROOM_CLASSES, S, S) and ``nav_all`` every goal's U_nav (B, goals, S, S)."""
+        out = self._predict(map, goal, layout=True)
+        return {"fields": out["fields"].float(), "rooms": torch.softmax(out["room_logits"].float(), dim=1),
+                "nav_all": out["nav_all"].float()}
+
+    def _predict(self, map: Any, goal: Any, layout: bool) -> Any:
         m = torch.as_tensor(map, dtype=torch.float32) if not isinstance(map, torch.Tensor) else map.float()
         m = resize_map(m, self.config.input_size).to(self.head.weight.device)
         was_training = self.training
         self.eval()
         try:
-            return self(m, goal).float()
+            out = self(m, goal, layout=layout)
+            return out.float() if not layout else out
         finally:
             self.train(was_training)
 

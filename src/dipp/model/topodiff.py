@@ -44,6 +44,21 @@ def resize_field(u: torch.Tensor, size: int | tuple[int, int]) -> torch.Tensor:
     return F.interpolate(u, size=hw, mode=mode, **({} if mode == "area" else {"align_corners": False}))
 
 
+def resize_classes(c: torch.Tensor, size: int, num_classes: int, unknown: int) -> torch.Tensor:
+    """(B, H, W) int64 class rasters to size x size: each new cell takes the class covering most of it
+    (area weights; the lowest on a tie), or ``unknown`` where cells of no class 0..num_classes-1 cover
+    most of it. Nearest-neighbour when growing."""
+    if tuple(c.shape[-2:]) == (size, size):
+        return c
+    if c.shape[-2] < size or c.shape[-1] < size:
+        return F.interpolate(c[:, None].float(), size=(size, size), mode="nearest")[:, 0].long()
+    other = (c < 0) | (c >= num_classes)
+    onehot = F.one_hot(torch.where(other, torch.full_like(c, num_classes), c), num_classes + 1)
+    share = F.interpolate(onehot.permute(0, 3, 1, 2).float(), size=(size, size), mode="area")
+    out = share[:, :num_classes].argmax(dim=1)
+    return torch.where(share[:, num_classes] > 0.5, torch.full_like(out, unknown), out)
+
+
 class TopoDiff(PotentialModelMixin, nn.Module):
     """eps_theta(x_t, t, m, g). ``goal`` is an int64 tensor of goal indices; ``null_goal`` (= 6) or -1
     selects the null token."""
