@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from dipp.eval.report import RunRecord, markdown_table
+from dipp.eval.report_common import RunRecord, markdown_table
 from dipp.eval.runner import first_records
 
 BLOCKED_RUN_LIMIT = 10  # more blocked forwards in a row than this is a stall (docs/agents.md)

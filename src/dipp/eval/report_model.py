@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dipp.eval.report import Claim, fmt, load_json, markdown_table, number_field
+from dipp.eval.report_common import Claim, fmt, load_json, markdown_table, number_field
 from dipp.fileio import atomic_write_bytes
 
 _SAMPLER_COLOURS = {"ddpm": "tab:blue", "ddim": "tab:orange", "dpm++": "tab:green"}
