@@ -55,3 +55,14 @@ def bootstrap_ci(values, n_resamples: int = 2000, level: float = 0.95, seed: int
     means = x[rng.integers(0, len(x), size=(n_resamples, len(x)))].mean(axis=1)
     lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
     return float(lo), float(hi)
+
+
+def paired_bootstrap_ci(a, b, n_resamples: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of mean(a) - mean(b), where a[i] and b[i] were measured on the
+    same episode: each resample draws episode indices once and uses them for both runs, so what an
+    episode gives both (its difficulty) cancels out of the interval. Pairs with a NaN are dropped."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"paired values must be two 1-d arrays of one length, got {a.shape} and {b.shape}")
+    # the mean of a resample's differences is the difference of its two means
+    return bootstrap_ci(a - b, n_resamples=n_resamples, level=level, seed=seed)
