@@ -327,7 +327,7 @@ def report(
                                                             "beside chance and the hand rule, and targets")] = None,
     out: Annotated[Path | None, typer.Option(help="markdown file to write")] = None,
     figures: Annotated[Path | None, typer.Option(help="folder for the figures (default: --out's folder)")] = None,
-    seed: Annotated[int, typer.Option(help="bootstrap seed for CIs recomputed from episodes.jsonl")] = 0,
+    seed: Annotated[int, typer.Option(help="bootstrap seed (recomputed CIs, paired differences)")] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="replace --out if it exists")] = False,
 ) -> None:
     """Markdown tables like the paper's Tables I-III, our numbers beside the paper's, and the claims checked."""

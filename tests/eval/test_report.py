@@ -6,15 +6,34 @@ from typer.testing import CliRunner
 
 from dipp.cli import app, main
 from dipp.eval.report import build_report, claims, classify, load_run
+from dipp.eval.report_common import interval_verdict
 from dipp.eval.report_model import load_sampling
+from dipp.eval.report_pairs import paired_difference
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+def nested_episodes(n, sr, spl, nr=None, dts=1.0):
+    """n episode records whose first round(sr * n) succeed, with the run's mean SPL: two runs written so
+    rank the same episodes alike, which is what the paired differences measure."""
+    wins = round(sr * n)
+    return [{"id": f"e{i:03d}", "scene": f"s{i // 10}", "category": "chair", "success": i < wins,
+             "spl": spl / sr if i < wins else 0.0, "dts": 0.0 if i < wins else dts, "node_recall": nr}
+            for i in range(n)]
+
+
+def write_episodes(d, records):
+    (d / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in records))
+
+
 def write_run(root, name, agent, sr, spl, dts, *, nr=None, alpha=None, curriculum="stage1+2", checkpoint="ck",
-              n=100, complete=True, n_errors=0, width=0.05, per_category=None, **extra):
+              n=100, complete=True, n_errors=0, width=0.05, per_category=None, episodes=True, **extra):
+    """A result folder: summary.json with these figures and, unless ``episodes`` is False, an
+    episodes.jsonl of ``nested_episodes``."""
     d = root / name
     d.mkdir(parents=True)
+    if episodes:
+        write_episodes(d, nested_episodes(n, sr, spl, nr, dts))
     settings = {"agent": agent, "checkpoint": None, "sampler": "dpm++", "steps": 10, "guidance": 7.5,
                 "alpha": alpha, "seed": 0}
     if agent.startswith("dipp"):
@@ -94,36 +113,70 @@ def test_claims_met_and_not_met(full):
     runs = [load_run(d) for d in full]
     cl = {c.text: c for c in claims(classify(runs))}
     order = cl["SR: hierarchical > fusion (α 0.5) > fusion α 0.0"]
-    assert order.met is False and order.verdict == "NOT met"
-    assert "hier/fusion: disjoint" in order.ci_note and "fusion/α 0.0: overlap" in order.ci_note
-    assert cl["SR: every DIPP planner > FBE"].met is True
-    assert cl["SPL: every DIPP planner > FBE"].met is True
-    assert cl["SR: Stage 1+2 > Only Stage 2"].met is True
-    assert cl["NR: DIPP > frontier nodes > random nodes"].met is True
-    gap = cl["target: hier − FBE ≥ +16 SR points"]
-    assert gap.met is True and gap.ours.startswith("+30.0 points")
-    assert cl["target: hier − FBE ≥ +19 SPL points"].met is True  # +30
-    assert cl["target: hier − fusion ≥ +6 SR points"].met is True  # +20
+    assert order.verdict == "NOT met"  # fusion fails 5 episodes α 0.0 wins, and wins none it fails
+    assert "hier − fusion +20.0 [" in order.note and "fusion − α 0.0 -5.0 [" in order.note
+    assert "100 shared" in order.note
+    assert order.ours == "hier 0.900, fusion 0.700, α 0.0 0.750"
+    for text in ("SR: every DIPP planner > FBE", "SPL: every DIPP planner > FBE", "SR: Stage 1+2 > Only Stage 2",
+                 "NR: DIPP > frontier nodes > random nodes", "target: hier − FBE ≥ +16 SR points",
+                 "target: hier − FBE ≥ +19 SPL points", "target: hier − fusion ≥ +6 SR points"):
+        assert cl[text].verdict == "met", text
+    assert cl["SR: every DIPP planner > FBE"].ours == "hier 0.900, fusion 0.700, FBE 0.600"
+    assert cl["target: hier − FBE ≥ +16 SR points"].note.startswith("hier − FBE +30.0 [")
     nr = cl["target: DIPP Node Recall ≥ 0.61"]
-    assert nr.met is True and "excludes 0.61" in nr.ci_note
+    assert nr.verdict == "met" and nr.note == "DIPP [0.65, 0.75]"
     md = build_report(full)
     assert "**NOT met**" in line_of(md, "SR: hierarchical > fusion")
-    assert "9 of 10 checked claims met" in md
+    assert "9 met, 0 not shown, 1 NOT met, 0 not checked" in md
+
+
+def test_a_target_the_interval_straddles_is_not_shown(tmp_path):
+    """On 12 episodes a lead of 33 points is not shown to reach 16, nor shown to miss it."""
+    d = [write_run(tmp_path, "hier", "dipp-hier", 10 / 12, 0.5, 1.0, n=12, nr=0.7),
+         write_run(tmp_path, "fbe", "fbe", 6 / 12, 0.3, 1.5, n=12)]
+    cl = {c.text: c for c in claims(classify([load_run(x) for x in d]))}
+    gap = cl["target: hier − FBE ≥ +16 SR points"]
+    assert gap.verdict == "not shown" and gap.note.startswith("hier − FBE +33.3 [") and "12 shared" in gap.note
+    lo, hi = (float(x) for x in gap.note.split("[")[1].split("]")[0].split(","))
+    assert lo < 16 < hi
+    nr = cl["target: DIPP Node Recall ≥ 0.61"]  # its own interval [0.65, 0.75] lies above the target
+    assert nr.verdict == "met"
+    md = build_report(d)
+    assert "| target: hier − FBE ≥ +16 SR points | hier 0.833, FBE 0.500 | not shown |" in md
 
 
 def test_gap_target_not_met_and_missing_runs(tmp_path):
-    d = [write_run(tmp_path, "hier", "dipp-hier", 0.70, 0.40, 1.0, nr=0.5),
+    d = [write_run(tmp_path, "hier", "dipp-hier", 0.65, 0.40, 1.0, nr=0.5),
          write_run(tmp_path, "fbe", "fbe", 0.60, 0.30, 1.5)]
     cl = {c.text: c for c in claims(classify([load_run(x) for x in d]))}
-    assert cl["target: hier − FBE ≥ +16 SR points"].met is False  # +10
-    assert cl["target: DIPP Node Recall ≥ 0.61"].met is False
-    assert cl["SR: hierarchical > fusion (α 0.5) > fusion α 0.0"].met is None
+    assert cl["target: hier − FBE ≥ +16 SR points"].verdict == "NOT met"  # +5 [+1, +10]: below 16
+    assert cl["target: DIPP Node Recall ≥ 0.61"].verdict == "NOT met"  # [0.45, 0.55]
+    assert cl["SR: hierarchical > fusion (α 0.5) > fusion α 0.0"].verdict == "not checked"
     md = build_report(d)
     assert "No runs for Table II" in md and "No runs for Table III" in md
-    assert "not checked" in line_of(md, "SR: Stage 1+2 > Only Stage 2") and "missing: stage1+2, stage2-only" in md
+    assert line_of(md, "SR: Stage 1+2 > Only Stage 2").split(" | ")[1:3] == [
+        "not run: fusion at α 0.5 on a Stage 1 + Stage 2 model (Table III), fusion at α 0.5 on an Only Stage 2 "
+        "model (Table III)", "not checked"]
+    assert "not run: DIPP fusion at α 0.5 (Table I), DIPP fusion at α 0.0 (Table II)" in md
     assert "not run" in line_of(md, "DIPP (fusion, α 0.5)")
     only = build_report([write_run(tmp_path, "o", "oracle-potential", 1.0, 0.9, 0.0)])
     assert "No runs for Node Recall" in only and "No per-category results" in only
+    assert "No pairs of runs to compare" in only
+
+
+def test_runs_without_shared_episodes_leave_their_claims_unchecked(tmp_path):
+    hier = write_run(tmp_path, "hier", "dipp-hier", 0.9, 0.6, 1.0, nr=0.7)
+    fbe = write_run(tmp_path, "fbe", "fbe", 0.5, 0.3, 1.5)
+    # the same episode ids in other scenes are other episodes
+    write_episodes(fbe, [dict(r, scene="elsewhere") for r in nested_episodes(100, 0.5, 0.3)])
+    summary_only = write_run(tmp_path, "fbe-old", "fbe", 0.5, 0.3, 1.5, episodes=False)
+    for other in (fbe, summary_only):
+        cl = {c.text: c for c in claims(classify([load_run(hier), load_run(other)]))}
+        gap = cl["target: hier − FBE ≥ +16 SR points"]
+        assert gap.verdict == "not checked" and gap.note == "no shared episodes with sr in both: hier/FBE"
+    md = build_report([hier, fbe])
+    assert line_of(md, "| `hier` | `fbe` |") == "| `hier` | `fbe` | 0 | — | — |"
+    assert "1 met, 0 not shown, 0 NOT met, 9 not checked" in md  # the Node Recall target reads hier alone
 
 
 def test_partial_and_errors_are_marked(tmp_path):
@@ -352,9 +405,9 @@ def test_the_stalls_table_counts_runs_out_of_steps_and_long_blocked_runs(tmp_pat
              "targets_given_up": 4, "oscillations": 1, "settings": {"max_steps": 500}},
             {"id": "c", "success": False, "called_stop": True, "steps": 120, "longest_blocked_run": 0,
              "targets_given_up": 0, "oscillations": 0, "settings": {"max_steps": 500}}]
-    (d / "episodes.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+    write_episodes(d, [dict(r, scene="s", spl=0.5 if r["success"] else 0.0, dts=0.0) for r in recs])
     old = write_run(tmp_path, "old", "fbe", 0.5, 0.3, 1.0, n=1)  # recorded before the diagnostics
-    (old / "episodes.jsonl").write_text(json.dumps({"id": "a", "success": True, "steps": 9}) + "\n")
+    write_episodes(old, [{"id": "a", "scene": "s", "success": True, "spl": 0.4, "dts": 0.0, "steps": 9}])
     md = build_report([d, old])
     assert line_of(md, "| `fbe` | fbe | 3 |").split("|")[4:9] == [" 1 ", " 12 ", " 1 ", " 1.67 ", " 1 "]
     assert "| `old` | fbe | 1 |" not in md.split("## How the agents move")[1]
@@ -370,3 +423,66 @@ def test_a_run_with_the_papers_planner_is_its_own_row(tmp_path):
     md = build_report([ours, paper])
     assert "`paper`" in line_of(md, "DIPP (hierarchical) (the paper's planner)")
     assert "the paper's planner" not in line_of(md, "| DIPP (hierarchical) |", "`hier`")
+
+
+def test_the_paired_differences_table(full):
+    md = build_report(full)
+    section = md.split("## Paired differences (the same episodes)")[1].split("## Claims")[0]
+    rows = [ln for ln in section.splitlines() if ln.startswith("| `")]
+    # each run against FBE, in the order given, then the pairs the claims compare that are not yet there
+    assert [tuple(c.strip(" `") for c in r.split("|")[1:3]) for r in rows] == [
+        ("hier", "fbe"), ("fus05", "fbe"), ("fus00", "fbe"), ("fus07", "fbe"), ("s2only", "fbe"), ("oracle", "fbe"),
+        ("rnd", "fbe"), ("fro", "fbe"), ("hier", "fus05"), ("fus05", "fus00"), ("fus05", "s2only")]
+    hier_fbe = rows[0].split(" | ")
+    assert hier_fbe[2] == "100" and hier_fbe[3].startswith("+30.0 [+") and hier_fbe[4].startswith("+30.0 [+")
+    assert rows[9].split(" | ")[3].startswith("-5.0 [-")  # fusion below α 0.0 on 5 episodes, above on none
+    assert build_report(full) == md  # the bootstrap is seeded
+    assert build_report(full, seed=1) != md
+
+
+def test_a_paired_difference_reads_only_the_shared_episodes(tmp_path):
+    a = write_run(tmp_path, "a", "dipp-hier", 0.9, 0.6, 1.0)
+    b = write_run(tmp_path, "b", "fbe", 0.4, 0.2, 1.0)
+    # b ran the first 50 of a's episodes (succeeding on 40 of them) and 20 a did not run, all successes
+    extra = [dict(r, id=f"x{i}", success=True, spl=1.0) for i, r in enumerate(nested_episodes(20, 1.0, 1.0))]
+    write_episodes(b, nested_episodes(100, 0.4, 0.2)[:50] + extra)
+    ra, rb = load_run(a), load_run(b)
+    d = paired_difference(ra, rb, "sr")
+    assert d.n == 50 and d.diff == pytest.approx(10 / 50)  # a succeeds on all 50, b on 40
+    assert 0.0 < d.lo < d.diff < d.hi
+    back = paired_difference(rb, ra, "sr")
+    assert (back.n, back.diff) == (50, pytest.approx(-d.diff)) and (back.lo, back.hi) == pytest.approx((-d.hi, -d.lo))
+    assert paired_difference(ra, rb, "node_recall").n == 0  # neither recorded Node Recall
+    md = build_report([a, b])
+    assert line_of(md, "| `a` | `b` |").split(" | ")[2] == "50"
+
+
+def test_labels_and_claims_name_a_run_alike(tmp_path):
+    """An Only Stage 2 model is called so in Table I, in the folder list and in the claims; a Table III
+    claim that lacks its runs names the rows it needs in Table III's words."""
+    s2 = {"curriculum": "stage2-only", "checkpoint": "shipped"}
+    dirs = [write_run(tmp_path, "hier", "dipp-hier", 0.7, 0.3, 2.0, nr=0.6, **s2),
+            write_run(tmp_path, "regress", "dipp-regress", 0.7, 0.3, 2.0, **s2),
+            write_run(tmp_path, "fbe", "fbe", 0.6, 0.25, 2.5)]
+    md = build_report(dirs)
+    assert "`hier`" in line_of(md, "| DIPP (hierarchical) (Only Stage 2) |")
+    assert "`regress`" in line_of(md, "| Regression twin (hierarchical) (Only Stage 2) |")
+    assert "Only Stage 2, step 9000" in line_of(md, "| `", "hier` | dipp-hier |")
+    assert "stage2-only" not in md  # the recorded key never stands in for the name
+    assert "not run: fusion at α 0.5 on a Stage 1 + Stage 2 model (Table III), fusion at α 0.5 on an Only Stage 2 " \
+           "model (Table III) | not checked" in line_of(md, "SPL: Stage 1+2 > Only Stage 2")
+    fusion = write_run(tmp_path, "fusion", "dipp-fusion", 0.65, 0.3, 2.0, alpha=0.5, **s2)
+    md = build_report([*dirs, fusion])
+    assert "`fusion`" in line_of(md, "| DIPP (fusion, α 0.5) (Only Stage 2) |")
+    assert line_of(md, "SR: Stage 1+2 > Only Stage 2").split(" | ")[1] == \
+        "not run: fusion at α 0.5 on a Stage 1 + Stage 2 model (Table III)"
+
+
+def test_an_interval_reads_met_not_shown_or_not_met():
+    assert interval_verdict(0.01, 0.05) == "met"
+    assert interval_verdict(0.0, 0.05) == "not shown"  # touching zero is not above it
+    assert interval_verdict(-0.01, 0.05) == "not shown"
+    assert interval_verdict(-0.05, -0.01) == "NOT met"
+    assert interval_verdict(0.10, 0.20, 0.16) == "not shown"  # above zero, but not above the margin
+    assert interval_verdict(0.17, 0.20, 0.16) == "met"
+    assert interval_verdict(0.02, 0.12, 0.16) == "NOT met"

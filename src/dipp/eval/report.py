@@ -1,9 +1,10 @@
 """``dipp report``: markdown tables like the paper's Tables I-III, our numbers beside the paper's.
 
 The report reads evaluation folders (``summary.json``, or ``episodes.jsonl`` when the summary is
-missing), sorts the runs into the paper's tables by agent and settings, and checks the paper's
-orderings and the issue's targets on our numbers. Everything but the file reading and the figure is
-a pure function of the loaded records, so the tables are easy to test without running a simulation.
+missing; the episodes, where a folder has them, to compare runs on the episodes they share), sorts
+the runs into the paper's tables by agent and settings, and checks the paper's orderings and the
+project's targets on the paired differences. Everything but the file reading and the figure is a
+pure function of the loaded records, so the tables are easy to test without running a simulation.
 """
 
 from __future__ import annotations
@@ -16,8 +17,22 @@ from pathlib import Path
 from dipp.agents.registry import AGENTS
 from dipp.categories import GOAL_CATEGORIES
 from dipp.eval.report_agents import stalls_section
-from dipp.eval.report_common import Claim, RunRecord, fmt, fmt_ci, fmt_n, load_run, markdown_table
+from dipp.eval.report_common import (
+    MET,
+    NOT_CHECKED,
+    NOT_MET,
+    NOT_SHOWN,
+    Claim,
+    RunRecord,
+    fmt,
+    fmt_ci,
+    fmt_n,
+    interval_verdict,
+    load_run,
+    markdown_table,
+)
 from dipp.eval.report_model import quality_section, sampling_section
+from dipp.eval.report_pairs import fmt_diff, paired_difference, pairs_section
 
 # ---------------------------------------------------------------------------- the paper's numbers
 #: Table I (Gibson ObjectNav val): (SR, SPL, DTS). The paper has no oracle row.
@@ -153,23 +168,30 @@ def _rows(label: str, runs: Sequence[RunRecord], paper: tuple[float, float, floa
     return [_metric_row(label, r, paper) for r in runs] or [_metric_row(label, None, paper)]
 
 
+def _dipp_rows(label: str, runs: Sequence[RunRecord], paper: tuple[float, float, float] | None) -> list[list[str]]:
+    """Rows of a DIPP planner: a run on an Only Stage 2 model says so, as Table III would file it,
+    and a run with the paper's planner says that."""
+    rows = []
+    for r in runs:
+        name = label
+        if not r.main_model:
+            name += f" ({CURRICULUM_NAMES['stage2-only']})"
+        if r.paper_planner:
+            name += " (the paper's planner)"
+        rows.append(_metric_row(name, r, paper))
+    return rows or [_metric_row(label, None, paper)]
+
+
 # --------------------------------------------------------------------------------------- tables
 def table1(c: Classified) -> list[str]:
     """Table I: main results, the two DIPP planners beside FBE and the oracle potential."""
     title = "## Table I: main results (SR / SPL / DTS, 95 % CI)"
     if not (c.hier or c.fusion or c.fbe or c.oracle or c.regress):
         return [title, "", "No runs for Table I (agents dipp-hier, dipp-fusion at alpha 0.5, fbe, oracle-potential)."]
-    rows: list[list[str]] = []
-    for r in c.hier or [None]:  # type: ignore[list-item]
-        label = METHOD_NAMES["dipp-hier"]
-        if r is not None and not r.main_model:
-            label += f" ({CURRICULUM_NAMES.get(r.curriculum or '', r.curriculum)})"
-        if r is not None and r.paper_planner:
-            label += " (the paper's planner)"
-        rows.append(_metric_row(label, r, PAPER_TABLE1["dipp-hier"]))
-    rows += _rows("DIPP (fusion, α 0.5)", c.fusion, PAPER_TABLE1["dipp-fusion"])
+    rows = _dipp_rows(METHOD_NAMES["dipp-hier"], c.hier, PAPER_TABLE1["dipp-hier"])
+    rows += _dipp_rows("DIPP (fusion, α 0.5)", c.fusion, PAPER_TABLE1["dipp-fusion"])
     rows += _rows("FBE", c.fbe, PAPER_TABLE1["fbe"])
-    rows += _rows(METHOD_NAMES["dipp-regress"], c.regress, None)  # not in the paper
+    rows += _dipp_rows(METHOD_NAMES["dipp-regress"], c.regress, None)  # not in the paper
     rows += _rows("Oracle potential", c.oracle, None)
     return [title, "", *markdown_table(["Method", *_METRIC_HEADER], rows, "llrrrrrrr")]
 
@@ -238,125 +260,131 @@ def table_per_category(c: Classified) -> list[str]:
 
 
 # --------------------------------------------------------------------------------------- claims
-def cis_overlap(a: RunRecord, b: RunRecord, metric: str) -> bool | None:
-    """Whether the two runs' 95 % CIs of ``metric`` overlap (None when one is unknown)."""
-    ca, cb = a.ci.get(metric), b.ci.get(metric)
-    if ca is None or cb is None:
-        return None
-    return ca[0] <= cb[1] and cb[0] <= ca[1]
+@dataclass(frozen=True)
+class Side:
+    """A run a claim compares: its short name in the claim, and the table row it is, in that table's
+    words (named when it was not run)."""
+
+    name: str
+    run: RunRecord | None
+    row: str
 
 
-def _overlap_note(pairs: Sequence[tuple[str, RunRecord, str, RunRecord]], metric: str) -> str:
-    parts = []
-    for na, a, nb, b in pairs:
-        o = cis_overlap(a, b, metric)
-        parts.append(f"{na}/{nb}: {'unknown' if o is None else ('overlap' if o else 'disjoint')}")
-    return "; ".join(parts)
-
-
-def _missing(text: str, needed: dict[str, RunRecord | None]) -> Claim | None:
-    absent = [k for k, v in needed.items() if v is None]
-    return Claim(text, None, "missing: " + ", ".join(absent), "—") if absent else None
-
-
-def claim_order(text: str, named: Sequence[tuple[str, RunRecord | None]], metric: str) -> Claim:
-    """named[0] > named[1] > ... on ``metric`` (strictly)."""
-    miss = _missing(text, dict(named))
-    if miss is not None:
-        return miss
-    runs = [(n, r) for n, r in named if r is not None]
-    vals = [r.value(metric) for _, r in runs]
-    if any(v is None for v in vals):
-        return Claim(text, None, f"no {metric} for " + ", ".join(n for (n, _), v in zip(runs, vals) if v is None), "—")
-    met = all(x > y for x, y in zip(vals, vals[1:]))  # type: ignore[operator]
-    ours = " > ".join(fmt(v) for v in vals) if met else " vs ".join(fmt(v) for v in vals)
-    pairs = [(runs[i][0], runs[i][1], runs[i + 1][0], runs[i + 1][1]) for i in range(len(runs) - 1)]
-    return Claim(text, met, ours, _overlap_note(pairs, metric))
-
-
-def claim_all_above(text: str, tops: Sequence[tuple[str, RunRecord | None]], base: tuple[str, RunRecord | None],
-                    metric: str) -> Claim:
-    """Every run in ``tops`` beats ``base`` on ``metric``."""
-    miss = _missing(text, {**dict(tops), base[0]: base[1]})
-    if miss is not None:
-        return miss
-    b = base[1]
-    assert b is not None
-    vb = b.value(metric)
-    vals = [(n, r, r.value(metric)) for n, r in tops if r is not None]
-    if vb is None or any(v is None for _, _, v in vals):
-        return Claim(text, None, f"no {metric}", "—")
-    met = all(v > vb for _, _, v in vals)  # type: ignore[operator]
-    ours = ", ".join(f"{n} {fmt(v)}" for n, _, v in vals) + f" vs {base[0]} {fmt(vb)}"
-    return Claim(text, met, ours, _overlap_note([(n, r, base[0], b) for n, r, _ in vals], metric))
-
-
-def claim_gap(text: str, a: tuple[str, RunRecord | None], b: tuple[str, RunRecord | None], metric: str,
-              points: float) -> Claim:
-    """a - b >= ``points`` hundredths on ``metric``."""
-    miss = _missing(text, {a[0]: a[1], b[0]: b[1]})
-    if miss is not None:
-        return miss
-    ra, rb = a[1], b[1]
-    assert ra is not None and rb is not None
-    va, vb = ra.value(metric), rb.value(metric)
-    if va is None or vb is None:
-        return Claim(text, None, f"no {metric}", "—")
-    gap = 100.0 * (va - vb)
-    return Claim(text, gap >= points - _EPS, f"{gap:+.1f} points ({fmt(va)} − {fmt(vb)})",
-                 _overlap_note([(a[0], ra, b[0], rb)], metric))
-
-
-def claim_at_least(text: str, name: str, run: RunRecord | None, metric: str, target: float) -> Claim:
-    """run's ``metric`` >= target; the note says whether the CI contains the target."""
-    miss = _missing(text, {name: run})
-    if miss is not None:
-        return miss
-    assert run is not None
-    v = run.value(metric)
-    if v is None:
-        return Claim(text, None, f"no {metric} for {name}", "—")
-    ci = run.ci.get(metric)
-    note = "unknown" if ci is None else (
-        f"CI [{ci[0]:.2f}, {ci[1]:.2f}] {'contains' if ci[0] <= target <= ci[1] else 'excludes'} {target:g}")
-    return Claim(text, v >= target - _EPS, fmt(v), note)
-
-
-def claims(c: Classified) -> list[Claim]:
-    """The paper's orderings and the issue's targets, checked on our numbers."""
+def claim_sides(c: Classified) -> dict[str, Side]:
+    """The runs the claims are checked on, one per slot (see ``pick`` and ``main_hier``)."""
     hier = main_hier(c.hier)
-    fusion = pick(c.fusion)
-    alpha0 = pick(c.fusion_by_alpha.get(0.0, []))
-    fbe = pick(c.fbe)
-    s12, s2 = pick(c.fusion_by_curriculum.get("stage1+2", [])), pick(c.fusion_by_curriculum.get("stage2-only", []))
-    rnd, fro = pick(c.random_nodes), pick(c.frontier_nodes)
-    h, f = ("hier", hier), ("fusion", fusion)
+    by_curr = c.fusion_by_curriculum
+    table3 = "fusion at α 0.5 on {} model (Table III)"
+    return {s.name: s for s in (
+        Side("hier", hier, "DIPP (hierarchical) (Table I)"),
+        Side("fusion", pick(c.fusion), "DIPP fusion at α 0.5 (Table I)"),
+        Side("α 0.0", pick(c.fusion_by_alpha.get(0.0, [])), "DIPP fusion at α 0.0 (Table II)"),
+        Side("FBE", pick(c.fbe), "FBE (Table I)"),
+        Side("Stage 1+2", pick(by_curr.get("stage1+2", [])), table3.format("a Stage 1 + Stage 2")),
+        Side("Only Stage 2", pick(by_curr.get("stage2-only", [])), table3.format("an Only Stage 2")),
+        Side("DIPP", hier, "DIPP (hierarchical) (Node Recall)"),
+        Side("frontier", pick(c.frontier_nodes), "Frontier nodes (Node Recall)"),
+        Side("random", pick(c.random_nodes), "Random nodes (Node Recall)"))}
+
+
+def _not_run(text: str, sides: Sequence[Side]) -> Claim | None:
+    absent = [s.row for s in sides if s.run is None]
+    return Claim(text, NOT_CHECKED, "not run: " + ", ".join(absent), "—") if absent else None
+
+
+def _all_of(verdicts: Sequence[str]) -> str:
+    """A claim made of several comparisons: met when each is, NOT met when one is."""
+    if all(v == MET for v in verdicts):
+        return MET
+    return NOT_MET if NOT_MET in verdicts else NOT_SHOWN
+
+
+def claim_beats(text: str, pairs: Sequence[tuple[Side, Side]], metric: str, margin_points: float = 0.0,
+                seed: int = 0) -> Claim:
+    """In each pair the first run beats the second on ``metric`` by more than ``margin_points``
+    (hundredths), decided on their paired difference over the shared episodes."""
+    # named in the claim's order: each pair's leader, then the runs they lead
+    sides = list({s.name: s for s in [a for a, _ in pairs] + [b for _, b in pairs]}.values())
+    missing = _not_run(text, sides)
+    if missing is not None:
+        return missing
+    ours = ", ".join(f"{s.name} {fmt(s.run.value(metric))}" for s in sides if s.run is not None)
+    diffs = [(a, b, paired_difference(a.run, b.run, metric, seed)) for a, b in pairs
+             if a.run is not None and b.run is not None]  # all of them, past _not_run
+    apart = [f"{a.name}/{b.name}" for a, b, d in diffs if d.n == 0]
+    if apart:
+        return Claim(text, NOT_CHECKED, ours, f"no shared episodes with {metric} in both: " + ", ".join(apart))
+    verdict = _all_of([interval_verdict(d.lo, d.hi, margin_points / 100.0) for _, _, d in diffs
+                       if d.lo is not None and d.hi is not None])
+    note = "; ".join(f"{a.name} − {b.name} {fmt_diff(d)}, {d.n} shared" for a, b, d in diffs)
+    return Claim(text, verdict, ours, note)
+
+
+def claim_at_least(text: str, side: Side, metric: str, target: float) -> Claim:
+    """The run's ``metric`` reaches ``target``, decided on the run's own 95 % interval."""
+    missing = _not_run(text, [side])
+    if missing is not None:
+        return missing
+    assert side.run is not None
+    v, ci = side.run.value(metric), side.run.ci.get(metric)
+    if v is None or ci is None:
+        return Claim(text, NOT_CHECKED, fmt(v), f"no {metric} interval for {side.name}")
+    return Claim(text, interval_verdict(ci[0], ci[1], target), fmt(v), f"{side.name} [{ci[0]:.2f}, {ci[1]:.2f}]")
+
+
+def claims(c: Classified, seed: int = 0) -> list[Claim]:
+    """The paper's orderings and the project's targets, checked on our numbers."""
+    s = claim_sides(c)
+    h, f, fbe, s12, s2 = s["hier"], s["fusion"], s["FBE"], s["Stage 1+2"], s["Only Stage 2"]
     return [
-        claim_order("SR: hierarchical > fusion (α 0.5) > fusion α 0.0", [h, f, ("α 0.0", alpha0)], "sr"),
-        claim_all_above("SR: every DIPP planner > FBE", [h, f], ("FBE", fbe), "sr"),
-        claim_all_above("SPL: every DIPP planner > FBE", [h, f], ("FBE", fbe), "spl"),
-        claim_order("SR: Stage 1+2 > Only Stage 2", [("stage1+2", s12), ("stage2-only", s2)], "sr"),
-        claim_order("SPL: Stage 1+2 > Only Stage 2", [("stage1+2", s12), ("stage2-only", s2)], "spl"),
-        claim_order("NR: DIPP > frontier nodes > random nodes",
-                    [("DIPP", hier), ("frontier", fro), ("random", rnd)], "node_recall"),
-        claim_gap(f"target: hier − FBE ≥ +{TARGET_HIER_VS_FBE_SR:g} SR points", h, ("FBE", fbe), "sr",
-                  TARGET_HIER_VS_FBE_SR),
-        claim_gap(f"target: hier − FBE ≥ +{TARGET_HIER_VS_FBE_SPL:g} SPL points", h, ("FBE", fbe), "spl",
-                  TARGET_HIER_VS_FBE_SPL),
-        claim_gap(f"target: hier − fusion ≥ +{TARGET_HIER_VS_FUSION_SR:g} SR points", h, f, "sr",
-                  TARGET_HIER_VS_FUSION_SR),
-        claim_at_least(f"target: DIPP Node Recall ≥ {TARGET_NODE_RECALL:g}", "hier", hier, "node_recall",
+        claim_beats("SR: hierarchical > fusion (α 0.5) > fusion α 0.0", [(h, f), (f, s["α 0.0"])], "sr", seed=seed),
+        claim_beats("SR: every DIPP planner > FBE", [(h, fbe), (f, fbe)], "sr", seed=seed),
+        claim_beats("SPL: every DIPP planner > FBE", [(h, fbe), (f, fbe)], "spl", seed=seed),
+        claim_beats("SR: Stage 1+2 > Only Stage 2", [(s12, s2)], "sr", seed=seed),
+        claim_beats("SPL: Stage 1+2 > Only Stage 2", [(s12, s2)], "spl", seed=seed),
+        claim_beats("NR: DIPP > frontier nodes > random nodes",
+                    [(s["DIPP"], s["frontier"]), (s["frontier"], s["random"])], "node_recall", seed=seed),
+        claim_beats(f"target: hier − FBE ≥ +{TARGET_HIER_VS_FBE_SR:g} SR points", [(h, fbe)], "sr",
+                    TARGET_HIER_VS_FBE_SR, seed),
+        claim_beats(f"target: hier − FBE ≥ +{TARGET_HIER_VS_FBE_SPL:g} SPL points", [(h, fbe)], "spl",
+                    TARGET_HIER_VS_FBE_SPL, seed),
+        claim_beats(f"target: hier − fusion ≥ +{TARGET_HIER_VS_FUSION_SR:g} SR points", [(h, f)], "sr",
+                    TARGET_HIER_VS_FUSION_SR, seed),
+        claim_at_least(f"target: DIPP Node Recall ≥ {TARGET_NODE_RECALL:g}", s["DIPP"], "node_recall",
                        TARGET_NODE_RECALL),
     ]
 
 
-def claims_section(c: Classified) -> list[str]:
-    cl = claims(c)
-    rows = [[x.text, x.ours, f"**{x.verdict}**" if x.met is False else x.verdict, x.ci_note] for x in cl]
-    met = sum(x.met is True for x in cl)
-    checked = sum(x.met is not None for x in cl)
-    return ["## Claims", "", f"{met} of {checked} checked claims met ({len(cl) - checked} not checked: runs missing).",
-            "", *markdown_table(["Claim", "Ours", "Result", "95 % CIs"], rows, "llll")]
+def compared_pairs(runs: Sequence[RunRecord], c: Classified) -> list[tuple[RunRecord, RunRecord]]:
+    """The paired-differences table's rows: each run against FBE, then the pairs the SR and SPL
+    claims compare, each pair once."""
+    s = claim_sides(c)
+    fbe = s["FBE"].run
+    candidates = [(r, fbe) for r in runs]
+    candidates += [(s[a].run, s[b].run) for a, b in (("hier", "fusion"), ("fusion", "α 0.0"),
+                                                       ("Stage 1+2", "Only Stage 2"))]
+    out: list[tuple[RunRecord, RunRecord]] = []
+    seen: set[frozenset[int]] = set()
+    for a, b in candidates:
+        if a is None or b is None or a is b or frozenset((id(a), id(b))) in seen:
+            continue
+        seen.add(frozenset((id(a), id(b))))
+        out.append((a, b))
+    return out
+
+
+def claims_section(c: Classified, seed: int = 0) -> list[str]:
+    cl = claims(c, seed)
+    counts = {v: sum(x.verdict == v for x in cl) for v in (MET, NOT_SHOWN, NOT_MET, NOT_CHECKED)}
+    rows = [[x.text, x.ours, f"**{x.verdict}**" if x.verdict == NOT_MET else x.verdict, x.note] for x in cl]
+    return ["## Claims", "",
+            f"{counts[MET]} met, {counts[NOT_SHOWN]} not shown, {counts[NOT_MET]} NOT met, {counts[NOT_CHECKED]} "
+            "not checked (a run missing, or no shared episodes).", "",
+            "A claim that one run beats another is decided on their paired difference over the episodes both ran "
+            "(the table above; in points): met when its 95 % interval lies above zero, or above the margin a target "
+            "names; NOT met when it lies below; not shown when it holds it. The Node Recall target reads the run's "
+            "own interval.", "",
+            *markdown_table(["Claim", "Ours", "Result", "95 % interval"], rows, "llll")]
 
 
 # ---------------------------------------------------------------------------------------- report
@@ -366,7 +394,7 @@ def _settings_note(r: RunRecord) -> str:
     if r.alpha is not None:
         parts.append(f"α {r.alpha:g}")
     if r.curriculum:
-        parts.append(r.curriculum)
+        parts.append(CURRICULUM_NAMES.get(r.curriculum, r.curriculum))
     if r.paper_planner:
         parts.append("paper's planner")
     if r.model.get("step") is not None:
@@ -388,11 +416,12 @@ def header(runs: Sequence[RunRecord], today: str, c: Classified) -> list[str]:
 
 
 def render(runs: Sequence[RunRecord], today: str, sampling: Path | None = None, figure_dir: Path | None = None,
-           report_dir: Path | None = None, quality: Sequence[Path] = ()) -> str:
-    """The markdown for loaded runs (pure, except the sampling and quality files and the figure)."""
+           report_dir: Path | None = None, quality: Sequence[Path] = (), seed: int = 0) -> str:
+    """The markdown for loaded runs (pure, except the sampling and quality files and the figure);
+    ``seed`` drives the paired differences' bootstrap."""
     c = classify(runs)
     sections = [header(runs, today, c), table1(c), table2(c), table3(c), table_node_recall(c),
-                table_per_category(c), claims_section(c)]
+                table_per_category(c), pairs_section(compared_pairs(runs, c), seed), claims_section(c, seed)]
     stalls = stalls_section(runs)
     if stalls:
         sections.append(stalls)
@@ -407,10 +436,11 @@ def build_report(dirs: list[Path], sampling: Path | None = None, figure_dir: Pat
                  report_dir: Path | None = None, seed: int = 0, today: str | None = None,
                  quality: Sequence[Path] = ()) -> str:
     """Read the evaluation folders and return the markdown report. The sampler figure goes to
-    ``figure_dir`` (linked relative to ``report_dir`` when given); ``seed`` drives recomputed CIs;
+    ``figure_dir`` (linked relative to ``report_dir`` when given); ``seed`` drives recomputed CIs and
+    the paired differences;
     ``quality``: ``dipp model quality --out`` files, shown as a table with the model targets."""
     if not dirs:
         raise ValueError("no evaluation folders given")
     runs = [load_run(Path(d), seed=seed) for d in dirs]
     return render(runs, today or date.today().isoformat(), sampling, figure_dir,
-                  report_dir if report_dir is not None else figure_dir, quality)
+                  report_dir if report_dir is not None else figure_dir, quality, seed)

@@ -1,9 +1,10 @@
 """What every section of ``dipp report`` shares: the run records read from evaluation folders, the
-cell formats, and the checked claim. The sections (report.py, report_agents.py, report_model.py)
-import from here, never the other way round."""
+cell formats, and the checked claim. The sections (report.py, report_pairs.py, report_agents.py,
+report_model.py) import from here, never the other way round."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Iterable, Sequence
@@ -13,6 +14,9 @@ from typing import Any
 
 from dipp.config import PlannerConfig
 from dipp.eval.runner import first_records, summarize
+
+#: an episode is the same episode in two runs when its scene and id match
+EpisodeKey = tuple[str, str]
 
 
 # --------------------------------------------------------------------------------------- records
@@ -46,6 +50,8 @@ class RunRecord:
     ci: dict[str, tuple[float, float]] = field(default_factory=dict)
     per_category: dict[str, CategoryStats] = field(default_factory=dict)
     source: str = "summary.json"
+    #: per episode (scene, id): sr, spl, node_recall, from episodes.jsonl (empty without one)
+    episodes: dict[EpisodeKey, dict[str, float | None]] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -160,20 +166,38 @@ def _run_from_summary(s: Any, where: str, folder: Path, source: str) -> RunRecor
                      ci=_ci(s.get("ci"), where), per_category=per_cat, source=source)
 
 
-def _recompute(path: Path, seed: int) -> RunRecord:
-    """The summary of episodes.jsonl as ``dipp eval`` writes it (dipp.eval.runner.summarize: an
-    episode that raised is a failure, the same bootstrap seeds), each episode once (its first record,
-    as a resumed run keeps it)."""
-    records = first_records(path)
-    agent: str | None = None
-    settings: dict[str, Any] = {}
-    for i, ep in enumerate(records.values(), start=1):
+def _episode_records(path: Path) -> list[dict[str, Any]]:
+    """The finished episodes of an episodes.jsonl, each once (its first record, as a resumed run keeps
+    it), checked for the fields the summary and the paired comparisons read."""
+    records = list(first_records(path).values())
+    for i, ep in enumerate(records, start=1):
         where = f"{path}: record {i} ({ep.get('id')!r})"
         if "success" not in ep:
             raise ValueError(f"{where}: missing 'success'")
         for k in ("spl", "dts"):
             number_field(ep, k, where)
         number_field(ep, "node_recall", where, optional=True)
+    return records
+
+
+def episode_values(records: Iterable[dict[str, Any]]) -> dict[EpisodeKey, dict[str, float | None]]:
+    """sr / spl / node_recall per episode (scene, id), read as dipp eval's summary reads them: an
+    episode that raised is a failure."""
+    out: dict[EpisodeKey, dict[str, float | None]] = {}
+    for ep in records:
+        nr = ep.get("node_recall")
+        out.setdefault((str(ep.get("scene")), str(ep["id"])),
+                       {"sr": float(bool(ep["success"])), "spl": float(ep["spl"]),
+                        "node_recall": None if nr is None or not math.isfinite(nr) else float(nr)})
+    return out
+
+
+def _recompute(path: Path, records: list[dict[str, Any]], seed: int) -> RunRecord:
+    """The summary of episodes.jsonl as ``dipp eval`` writes it (dipp.eval.runner.summarize: an
+    episode that raised is a failure, the same bootstrap seeds)."""
+    agent: str | None = None
+    settings: dict[str, Any] = {}
+    for ep in records:
         agent = agent or ep.get("agent")
         if not settings and isinstance(ep.get("settings"), dict):
             settings = ep["settings"]
@@ -182,20 +206,21 @@ def _recompute(path: Path, seed: int) -> RunRecord:
         raise ValueError(f"{path}: no 'agent' in any episode")
     if not records:
         raise ValueError(f"{path}: no finished episodes")
-    summary = summarize(list(records.values()), seed=seed, agent=agent, settings=settings)
+    summary = summarize(records, seed=seed, agent=agent, settings=settings)
     summary["complete"] = None  # how many were planned is summary.json's to say
     return _run_from_summary(summary, str(path), path.parent, "episodes.jsonl")
 
 
 def load_run(run_dir: Path, seed: int = 0) -> RunRecord:
-    """Read an evaluation folder: summary.json, else recompute from episodes.jsonl (bootstrap ``seed``)."""
+    """Read an evaluation folder: summary.json, else recompute from episodes.jsonl (bootstrap
+    ``seed``); the episodes, when the folder has them, for the same-episode comparisons."""
     run_dir = Path(run_dir)
     summary, episodes = run_dir / "summary.json", run_dir / "episodes.jsonl"
-    if summary.is_file():
-        return _load_summary(summary)
-    if episodes.is_file():
-        return _recompute(episodes, seed)
-    raise ValueError(f"{run_dir}: not an evaluation folder (no summary.json or episodes.jsonl)")
+    if not summary.is_file() and not episodes.is_file():
+        raise ValueError(f"{run_dir}: not an evaluation folder (no summary.json or episodes.jsonl)")
+    records = _episode_records(episodes) if episodes.is_file() else []
+    run = _load_summary(summary) if summary.is_file() else _recompute(episodes, records, seed)
+    return dataclasses.replace(run, episodes=episode_values(records))
 
 
 # ----------------------------------------------------------------------------------- formatting
@@ -230,15 +255,31 @@ def markdown_table(header: Sequence[str], rows: Iterable[Sequence[str]], align: 
 
 
 # ---------------------------------------------------------------------------------------- claims
+#: a claim's verdicts: met / NOT met when its interval lies wholly on one side of the target,
+#: not shown when the interval holds the target, not checked when a run or its episodes are missing
+MET, NOT_SHOWN, NOT_MET, NOT_CHECKED = "met", "not shown", "NOT met", "not checked"
+
+
 @dataclass(frozen=True)
 class Claim:
-    """One checked statement: ``met`` is None when a run it needs is missing."""
+    """One checked statement, with our figures and the interval it was decided on."""
 
     text: str
-    met: bool | None
+    verdict: str
     ours: str
-    ci_note: str
+    note: str
 
-    @property
-    def verdict(self) -> str:
-        return "not checked" if self.met is None else ("met" if self.met else "NOT met")
+
+def interval_verdict(lo: float, hi: float, target: float = 0.0) -> str:
+    """Met when the whole interval lies above ``target``, NOT met when it lies below, not shown when
+    it holds it: on a few episodes most differences are not shown either way."""
+    if lo > target:
+        return MET
+    if hi < target:
+        return NOT_MET
+    return NOT_SHOWN
+
+
+def pass_fail(ok: bool | None) -> str:
+    """The verdict of a target checked on a figure that has no interval (None: not measured)."""
+    return NOT_CHECKED if ok is None else MET if ok else NOT_MET

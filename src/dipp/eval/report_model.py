@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from dipp.eval.report_common import Claim, fmt, load_json, markdown_table, number_field
+from dipp.eval.report_common import NOT_CHECKED, Claim, fmt, load_json, markdown_table, number_field, pass_fail
 from dipp.fileio import atomic_write_bytes
 
 _SAMPLER_COLOURS = {"ddpm": "tab:blue", "ddim": "tab:orange", "dpm++": "tab:green"}
@@ -205,8 +205,8 @@ def quality_checks(q: QualityRecord) -> list[Claim]:
 
     def at_least(text: str, v: float | None, target: float | None) -> Claim:
         if v is None or target is None:
-            return Claim(text, None, "not measured", "")
-        return Claim(text, v >= target, f"{v:.3f} vs {target:.3f}", "")
+            return Claim(text, NOT_CHECKED, "not measured", "")
+        return Claim(text, pass_fail(v >= target), f"{v:.3f} vs {target:.3f}", "")
 
     off, off_chance = f["goal_hit_off_map"], chance["goal_hit_off_map"]
     out = [at_least(f"goal hit off the map >= {QUALITY_OFF_MAP_HIT}", off, QUALITY_OFF_MAP_HIT),
@@ -220,16 +220,17 @@ def quality_checks(q: QualityRecord) -> list[Claim]:
     if b.get("node_min_precision") is not None:  # the sweep over peak heights, read at the precision floor
         nr, height = b.get("node_recall"), b.get("node_threshold")
         text = f"Node Recall >= {QUALITY_NODE_RECALL} at precision >= {b['node_min_precision']:g}"
-        out.append(Claim(f"{text} (the best peak height)", None if nr is None else nr >= QUALITY_NODE_RECALL,
+        out.append(Claim(f"{text} (the best peak height)", pass_fail(None if nr is None else nr >= QUALITY_NODE_RECALL),
                          "no peak height reaches that precision" if nr is None else
                          f"{nr:.3f} at {b['node_precision']:.3f}, peaks >= {height:g}", ""))
     elif nr is None or prec is None:
-        out.append(Claim("Node Recall / precision", None, "not measured", ""))
+        out.append(Claim("Node Recall / precision", NOT_CHECKED, "not measured", ""))
     else:
         out.append(Claim(f"Node Recall >= {QUALITY_NODE_RECALL} at precision >= {QUALITY_NODE_PRECISION}",
-                         nr >= QUALITY_NODE_RECALL and prec >= QUALITY_NODE_PRECISION, f"{nr:.3f} at {prec:.3f}", ""))
+                         pass_fail(nr >= QUALITY_NODE_RECALL and prec >= QUALITY_NODE_PRECISION),
+                         f"{nr:.3f} at {prec:.3f}", ""))
     sec = f["seconds_per_decision"]
-    out.append(Claim(f"one decision <= {QUALITY_SECONDS} s", None if sec is None else sec <= QUALITY_SECONDS,
+    out.append(Claim(f"one decision <= {QUALITY_SECONDS} s", pass_fail(None if sec is None else sec <= QUALITY_SECONDS),
                      "not measured" if sec is None else f"{sec:.3f} s", ""))
     return out
 
