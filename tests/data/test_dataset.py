@@ -163,3 +163,45 @@ def test_not_a_dataset(tmp_path):
     (tmp_path / "manifest.json").write_text("{not json")
     with pytest.raises(DatasetError, match="unreadable"):
         PairDataset(tmp_path)
+
+
+def test_items_carry_the_snapshot_s_dense_layout(built):
+    plain = PairDataset(built.out_dir, augment=False)
+    aug = PairDataset(built.out_dir, augment=True, seed=2)
+    for i in range(len(plain)):
+        p, a = plain.item(i), aug[i]
+        assert p["rooms"].shape == (96, 96) and p["rooms"].dtype == torch.int64
+        assert p["nav_all"].shape == (6, 96, 96) and p["nav_known"].dtype == torch.bool
+        g = int(p["goal"])
+        # the pair's own U_nav is its goal's entry of the every-goal fields
+        assert p["nav_known"][g] and torch.equal(p["nav_all"][g], p["target"][1])
+        # one symmetry for everything, the layout included
+        k = next(k for k in range(8) if torch.equal(a["map"], torch.from_numpy(d4_grid(p["map"].numpy(), k)))
+                 and torch.equal(a["target"], torch.from_numpy(d4_grid(p["target"].numpy(), k))))
+        assert torch.equal(a["rooms"], torch.from_numpy(d4_grid(p["rooms"].numpy(), k)))
+        assert torch.equal(a["room_ids"], torch.from_numpy(d4_grid(p["room_ids"].numpy(), k)))
+        assert torch.equal(a["nav_all"], torch.from_numpy(d4_grid(p["nav_all"].numpy(), k)))
+
+
+def test_the_chair_room_knows_every_other_goal_is_nowhere(tmp_path):
+    from tests.data.conftest import chair_room_dataset
+
+    _, result = chair_room_dataset(tmp_path)
+    it = PairDataset(result.out_dir, augment=False)[0]
+    assert int(it["goal"]) == 0 and bool(it["nav_known"].all())  # a chair, and no other goal category
+    assert float(it["nav_all"][1:].abs().max()) == 0.0 and float(it["nav_all"][0].max()) > 0.9
+    assert set(np.unique(it["rooms"].numpy())) <= {0, 1, 2, 3, 4, 5, 6, 7}
+
+
+def test_a_build_of_the_old_format_is_refused_with_how_to_rebuild(built, tmp_path):
+    import json
+    import shutil
+
+    out = tmp_path / "old"
+    shutil.copytree(built.out_dir, out)
+    doc = json.loads((out / "manifest.json").read_text())
+    doc["format"] = "dipp-pairs/1"
+    (out / "manifest.json").write_text(json.dumps(doc))
+    with pytest.raises(DatasetError, match="dipp-pairs/1.*rebuild it into a new folder with 'dipp dataset build") as e:
+        PairDataset(out)
+    assert "\n" not in str(e.value)

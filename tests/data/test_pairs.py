@@ -3,12 +3,22 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from dipp.categories import CH_EXPLORED, CH_OBSTACLE, GOAL_CATEGORIES, goal_index
+from dipp.categories import (
+    CH_EXPLORED,
+    CH_OBSTACLE,
+    GOAL_CATEGORIES,
+    NUM_ROOM_CLASSES,
+    ROOM_OUTSIDE,
+    ROOM_TYPES,
+    ROOM_UNKNOWN,
+    goal_index,
+)
 from dipp.config import DataConfig
 from dipp.data.pairs import (
     nodes_to_pair_grid,
     pair_spec,
     pool,
+    pool_classes,
     scene_targets,
     select_goals,
     snapshot_pairs,
@@ -105,3 +115,44 @@ def test_snapshot_pairs_match_the_complete_map_targets(house):
     assert p.step == 25 and p.kind == FRONTIER and p.map_origin == snap.map.spec.origin
     with pytest.raises(ValueError, match="no U_nav"):
         snapshot_pairs(snap, targets, [99], CFG)
+
+
+def test_pool_classes_takes_each_block_s_most_common_class():
+    a = np.array([[1, 1, 2, 2],
+                  [1, 3, 2, 0],
+                  [255, 255, 4, 4],
+                  [255, 5, 4, 0]], dtype=np.uint8)
+    out = pool_classes(a, 2)
+    # a 2-2 tie goes to the lower class; unknown counts only where nothing else is
+    np.testing.assert_array_equal(out, [[1, 2], [5, 4]])
+    np.testing.assert_array_equal(pool_classes(np.full((2, 2), 255, np.uint8), 2), [[255]])
+    with pytest.raises(ValueError, match="does not split"):
+        pool_classes(a, 3)
+
+
+def test_snapshot_rooms_are_the_scene_s_rooms_seen_or_not(house):
+    world, targets, snap = house
+    p = snapshot_pairs(snap, targets, list(targets.goals), CFG)
+    spec = pair_spec(snap.map.spec, CFG)
+    # every traversable cell of the targets lies in a room, and it is the room the scene puts there
+    trav = (p.u_topo > 0) | (p.u_nav.max(axis=0) > 0)
+    assert (p.rooms[trav] > 0).all() and (p.room_ids[trav] > 0).all()
+    scene = world.scene
+    rc = np.argwhere(trav & (p.map[CH_EXPLORED] == 0))[::7]  # unseen cells too: the layout is dense
+    assert len(rc) > 20
+    agree = 0
+    for r, c in rc:
+        room = scene.room_of(tuple(spec.cell_to_world(np.array([[r, c]]))[0]))
+        if room is not None:
+            k = scene.rooms.index(room)
+            agree += p.room_ids[r, c] == k + 1 and p.rooms[r, c] == 1 + ROOM_TYPES.index(room.type)
+    assert agree >= 0.9 * len(rc)  # cells on a room border may pool to the neighbour
+    # outside the house: outside
+    assert (p.rooms[~trav] == ROOM_OUTSIDE).mean() > 0.5 and p.rooms.max() < NUM_ROOM_CLASSES
+
+
+def test_a_scene_without_rooms_gives_unknown_rooms(house):
+    _, targets, snap = house
+    bare = replace(targets, rooms=None, room_types=())
+    p = snapshot_pairs(snap, bare, list(bare.goals), CFG)
+    assert (p.rooms == ROOM_UNKNOWN).all() and (p.room_ids == ROOM_UNKNOWN).all()

@@ -104,3 +104,24 @@ def test_inconsistent_arrays_are_refused(tmp_path):
 def test_missing_shard(tmp_path):
     with pytest.raises(ShardError, match="missing"):
         read_shard(tmp_path / "nope.npz")
+
+
+def test_layout_members_round_trip_and_are_checked(tmp_path):
+    recs, arrays, meta, path, info = make(tmp_path)
+    shard = read_shard(path, sha256=info["sha256"], size=info["bytes"])
+    np.testing.assert_array_equal(shard.pair(3)["rooms"], recs[1].rooms)
+    np.testing.assert_array_equal(shard.pair(3)["room_ids"], recs[1].room_ids)
+    nav_all, known = shard.snapshot_fields(0)  # goals 0, 3, 5 stored; nothing said absent
+    assert known.tolist() == [True, False, False, True, False, True]
+    np.testing.assert_allclose(nav_all[3], recs[0].u_nav[1], atol=0.5 / 255 + 1e-6)
+    assert nav_all[1].max() == 0
+    bad = dict(arrays, rooms=np.full_like(arrays["rooms"], 9))
+    write_shard(path, bad, meta)
+    with pytest.raises(ShardError, match="rooms holds a class"):
+        read_shard(path)
+    write_shard(path, arrays, dict(meta, absent_goals=[0]))  # a goal with pairs cannot be absent
+    with pytest.raises(ShardError, match="absent_goals"):
+        read_shard(path)
+    write_shard(path, arrays, dict(meta, format="dipp-pair-shard/1"))
+    with pytest.raises(ShardError, match="rebuild it"):
+        read_shard(path)

@@ -198,6 +198,15 @@ def test_the_command_scores_a_checkpoint_of_either_kind(tmp_path):
     assert q["pairs"] >= 1 and q["setting"]["kind"] == "regression" and q["setting"]["sampler"] is None
     assert q["setting"]["split"] == "val" and f"{q['pairs']} val pairs" in res.output
     assert 0 <= q["goal_hit_chance"] <= 1 and q["references"]["hand_rule"]["pairs"] == q["pairs"]
+    # pairs with room rasters: the map-free room-type reference is scored; a plain twin has no layout
+    assert "distance_prior" in q["layout"] and "model" not in q["layout"] and "by distance (no map)" in res.output
+    PotentialRegressor(RegressorConfig(input_size=16, widths=(8, 16), norm_num_groups=4, layout_head=True)
+                       ).save_pretrained(tmp_path / "lay")
+    res = CliRunner().invoke(app, ["model", "quality", "--checkpoint", str(tmp_path / "lay"), "--data",
+                                   str(tmp_path / "ds"), "--pairs", "5", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    lay = json.loads(out.read_text())["layout"]
+    assert lay["model"]["all"]["cells"] == lay["distance_prior"]["all"]["cells"] == lay["cells"] > 0
 
 
 def test_a_dataset_without_val_pairs_is_refused_with_the_command_that_builds_them_and_its_train_pairs_score(

@@ -137,3 +137,75 @@ def test_an_edited_input_size_on_the_shipped_checkpoint_is_caught(tmp_path):
     (copy / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(CheckpointError, match="model.input_size"):
         check_weights(copy)
+
+
+LAYOUT = dataclasses.replace(SMALL, layout_head=True)
+
+
+def layout_batch(n: int = 8, seed: int = 0) -> dict[str, torch.Tensor]:
+    """Synthetic pairs whose room classes and every-goal fields follow from the map, at the model grid."""
+    d = SyntheticPairs(n, 16, seed)
+    batch = PairCollator(16, NUM_MAP_CHANNELS)([d[i] for i in range(n)])
+    batch["rooms"] = 1 + (batch["map"][:, 0] > 0.5).long() + 2 * (batch["map"][:, 1] > 0.5).long()
+    batch["nav_all"] = batch["target"][:, 1:2].repeat(1, 6, 1, 1) * torch.linspace(0.2, 1.0, 6)[None, :, None, None]
+    batch["nav_known"] = torch.ones(n, 6, dtype=torch.bool)
+    return batch
+
+
+def test_the_layout_heads_learn_room_classes_and_every_goal_s_field():
+    torch.manual_seed(0)
+    model = PotentialRegressor(LAYOUT)
+    batch = layout_batch()
+    stage2 = StageConfig(1, 0.5, 0.5, 0.0, False)
+    opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    first = None
+    for i in range(80):
+        out = regression_loss(model, batch, stage2, torch.Generator().manual_seed(i), model.null_goal,
+                              layout_weights=(1.0, 1.0))
+        first = first or (out.l_rooms.item(), out.l_nav_all.item())
+        opt.zero_grad()
+        out.loss.backward()
+        opt.step()
+    assert out.l_rooms.item() < first[0] / 4 and out.l_nav_all.item() < first[1] / 3
+    pred = model.predict_layout(batch["map"], batch["goal"])
+    assert pred["rooms"].shape == (8, 8, 16, 16) and torch.allclose(pred["rooms"].sum(1), torch.ones(8, 16, 16))
+    assert (pred["rooms"].argmax(1) == batch["rooms"]).float().mean() > 0.9
+    assert pred["nav_all"].shape == (8, 6, 16, 16) and torch.equal(pred["fields"], model.predict(batch["map"],
+                                                                                               batch["goal"]))
+
+
+def test_the_layout_losses_skip_what_is_not_known():
+    torch.manual_seed(0)
+    model = PotentialRegressor(LAYOUT)
+    batch = layout_batch()
+    stage2 = StageConfig(1, 0.5, 0.5, 0.0, False)
+
+    def losses(b):
+        out = regression_loss(model, b, stage2, torch.Generator().manual_seed(0), model.null_goal,
+                              layout_weights=(0.1, 0.5))
+        return out.l_rooms.item(), out.l_nav_all.item()
+
+    base = losses(batch)
+    # unknown rooms (255) and fields marked unknown do not count, whatever they hold
+    unknown = dict(batch, rooms=batch["rooms"].clone(), nav_all=batch["nav_all"].clone(),
+                   nav_known=batch["nav_known"].clone())
+    unknown["rooms"][:, :4] = 255
+    unknown["nav_all"][:, 2] = 1.0
+    unknown["nav_known"][:, 2] = False
+    masked = dict(batch, nav_known=unknown["nav_known"])
+    assert losses(unknown)[1] == pytest.approx(losses(masked)[1])
+    assert losses(unknown)[0] != pytest.approx(base[0]) and np.isfinite(losses(unknown)[0])
+    no_layout = {k: v for k, v in batch.items() if k not in ("rooms", "nav_all", "nav_known")}
+    with pytest.raises(ValueError, match="layout targets"):
+        losses(no_layout)
+    with pytest.raises(ValueError, match="no layout heads"):
+        PotentialRegressor(SMALL)(batch["map"], batch["goal"], layout=True)
+
+
+def test_resize_classes_keeps_each_block_s_main_class():
+    from dipp.model.topodiff import resize_classes
+
+    c = torch.tensor([[[1, 1, 2, 2], [1, 3, 2, 2], [255, 255, 4, 0], [255, 5, 0, 0]]])
+    np.testing.assert_array_equal(resize_classes(c, 2, 8, 255)[0].numpy(), [[1, 2], [255, 0]])
+    assert torch.equal(resize_classes(c, 4, 8, 255), c)
+    assert resize_classes(c, 8, 8, 255).shape == (1, 8, 8)

@@ -128,6 +128,13 @@ class RegressorConfig:
     def metres_per_cell(self) -> float:
         return self.map_extent_m / self.input_size
 
+    @classmethod
+    def layout_cpu(cls) -> RegressorConfig:
+        """The twin with layout heads and a fifth level (32-64-128-128-128): at 0.5 m cells the fifth
+        halving sees 8 m blocks, the scale of a room and of which way the house goes on; measured on the
+        plain twin, it also lifts the on-map goal hit (RESULTS.md, "Capacity")."""
+        return cls(widths=(32, 64, 128, 128, 128), layout_head=True)
+
 
 @dataclass(frozen=True)
 class DiffusionConfig:

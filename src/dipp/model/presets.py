@@ -14,7 +14,7 @@ from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, StageConf
 from dipp.model.regressor import PotentialRegressor
 from dipp.model.topodiff import TopoDiff
 
-PRESETS = ("paper", "cpu", "cpu-paper", "cpu-concat", "regress-cpu")
+PRESETS = ("paper", "cpu", "cpu-paper", "cpu-concat", "regress-cpu", "regress-layout-cpu")
 
 
 def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionConfig, TrainConfig]:
@@ -26,7 +26,10 @@ def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionC
     - ``cpu``: the CPU recipe (docs/model-recipe.md): map and goal planes stacked onto the UNet input,
       x0 prediction, 48 x 48, half of each batch at the last timestep;
     - ``cpu-concat``: cpu-paper with the map stacked onto the UNet input (the first side experiment);
-    - ``regress-cpu``: the regression twin (dipp.model.regressor) on the Stage-2 objective.
+    - ``regress-cpu``: the regression twin (dipp.model.regressor) on the Stage-2 objective;
+    - ``regress-layout-cpu``: the twin that also imagines the layout (room classes and every goal's
+      U_nav, trained beside the fields), with a fifth level for the reach a layout needs
+      (docs/model-recipe.md).
     """
     if name == "paper":
         return ModelConfig.paper(), DiffusionConfig(), TrainConfig.paper()
@@ -38,6 +41,8 @@ def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionC
         return dataclasses.replace(ModelConfig.cpu_paper(), map_concat=True), DiffusionConfig(), TrainConfig.cpu()
     if name == "regress-cpu":
         return RegressorConfig(), DiffusionConfig(), TrainConfig.regression_cpu()
+    if name == "regress-layout-cpu":
+        return RegressorConfig.layout_cpu(), DiffusionConfig(), TrainConfig.regression_cpu()
     raise ValueError(f"unknown preset {name!r}; expected one of {', '.join(PRESETS)}")
 
 
