@@ -209,3 +209,18 @@ def test_resize_classes_keeps_each_block_s_main_class():
     np.testing.assert_array_equal(resize_classes(c, 2, 8, 255)[0].numpy(), [[1, 2], [255, 0]])
     assert torch.equal(resize_classes(c, 4, 8, 255), c)
     assert resize_classes(c, 8, 8, 255).shape == (1, 8, 8)
+
+
+def test_nav_source_all_reads_the_goal_s_entry_of_the_every_goal_head():
+    torch.manual_seed(0)
+    model = PotentialRegressor(LAYOUT).eval()
+    m = torch.rand(3, NUM_MAP_CHANNELS, 16, 16)
+    goals = torch.tensor([0, 4, 6])  # the last one is the null goal
+    both = model.predict_layout(m, goals)
+    model.config = dataclasses.replace(LAYOUT, nav_source="all")
+    fields = model.predict(m, goals)
+    assert torch.equal(fields[:, 0], both["fields"][:, 0])
+    assert torch.equal(fields[0, 1], both["nav_all"][0, 0]) and torch.equal(fields[1, 1], both["nav_all"][1, 4])
+    assert torch.equal(fields[2, 1], both["fields"][2, 1])  # no goal: the goal head's field
+    with pytest.raises(ValueError, match="nav_source"):
+        dataclasses.replace(SMALL, nav_source="all")

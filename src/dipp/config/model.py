@@ -115,11 +115,17 @@ class RegressorConfig:
     # features: room-class logits (dipp.categories.ROOM_CLASSES) and every goal's U_nav at once (PONI's
     # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
     layout_head: bool = False
+    # where a decision's U_nav comes from with layout heads: "goal" the goal-conditioned field head (as
+    # without them), "all" the goal's entry of the every-goal head (docs/model-recipe.md measures both)
+    nav_source: str = "goal"
 
     def __post_init__(self) -> None:
         if not self.widths or any(w < 1 or w % self.norm_num_groups for w in self.widths):
             raise ValueError(f"RegressorConfig: widths {self.widths} must be positive multiples of "
                              f"norm_num_groups={self.norm_num_groups}")
+        if self.nav_source not in ("goal", "all") or (self.nav_source == "all" and not self.layout_head):
+            raise ValueError(f"RegressorConfig: nav_source must be 'goal' or, with layout_head, 'all'; got "
+                             f"{self.nav_source!r}")
         if self.input_size < 1 or self.input_size % 2 ** (len(self.widths) - 1):
             raise ValueError(f"RegressorConfig: input_size {self.input_size} must be divisible by "
                              f"{2 ** (len(self.widths) - 1)} (one halving per level)")

@@ -71,6 +71,21 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
             raise ValueError("this model has no layout heads (RegressorConfig.layout_head is off)")
         return {"fields": fields, "room_logits": self.room_head(h), "nav_all": torch.sigmoid(self.nav_all_head(h))}
 
+    def decision_fields(self, map: torch.Tensor, goal: Any) -> dict[str, torch.Tensor]:
+        """What a decision reads, in one pass: ``fields`` [U_topo, U_nav] with U_nav from
+        ``RegressorConfig.nav_source`` (the null goal keeps the goal head's), and with layout heads
+        ``room_logits`` and ``nav_all`` too."""
+        if not self.config.layout_head:
+            return {"fields": self(map, goal)}
+        out = self(map, goal, layout=True)
+        if self.config.nav_source == "all":
+            g = self.goal_tensor(goal, map.shape[0])
+            real = g < self.config.num_goals
+            pick = out["nav_all"][torch.arange(len(g)), g.clamp(max=self.config.num_goals - 1)]
+            nav = torch.where(real[:, None, None], pick, out["fields"][:, 1])
+            out["fields"] = torch.stack([out["fields"][:, 0], nav], dim=1)
+        return out
+
     def features(self, map: torch.Tensor, goal: Any) -> torch.Tensor:
         """The last level's features (B, widths[0], S, S), which every head reads."""
         if map.ndim != 4 or map.shape[1] != self.config.map_channels:
@@ -87,25 +102,27 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
 
     @torch.inference_mode()
     def predict(self, map: Any, goal: Any = None) -> torch.Tensor:
-        """Fields (B, 2, S, S) for maps (B, C, H, W) at any size (resized as TopoDiff's are), in eval mode."""
-        return self._predict(map, goal, layout=False)
+        """Fields (B, 2, S, S) for maps (B, C, H, W) at any size (resized as TopoDiff's are), in eval mode;
+        U_nav as ``RegressorConfig.nav_source`` says."""
+        return self._predict(map, goal)["fields"].float()
 
     @torch.inference_mode()
     def predict_layout(self, map: Any, goal: Any = None) -> dict[str, torch.Tensor]:
         """One forward pass in eval mode: ``fields`` as ``predict``, ``rooms`` the room-class probabilities
         (B, ROOM_CLASSES, S, S) and ``nav_all`` every goal's U_nav (B, goals, S, S)."""
-        out = self._predict(map, goal, layout=True)
+        if not self.config.layout_head:
+            raise ValueError("this model has no layout heads (RegressorConfig.layout_head is off)")
+        out = self._predict(map, goal)
         return {"fields": out["fields"].float(), "rooms": torch.softmax(out["room_logits"].float(), dim=1),
                 "nav_all": out["nav_all"].float()}
 
-    def _predict(self, map: Any, goal: Any, layout: bool) -> Any:
+    def _predict(self, map: Any, goal: Any) -> dict[str, torch.Tensor]:
         m = torch.as_tensor(map, dtype=torch.float32) if not isinstance(map, torch.Tensor) else map.float()
         m = resize_map(m, self.config.input_size).to(self.head.weight.device)
         was_training = self.training
         self.eval()
         try:
-            out = self(m, goal, layout=layout)
-            return out.float() if not layout else out
+            return self.decision_fields(m, goal)
         finally:
             self.train(was_training)
 
