@@ -156,6 +156,31 @@ def scenes_stats(folder: Annotated[Path, typer.Argument(help="folder of scene JS
     typer.echo(format_stats(scene_stats(paths)))
 
 
+@scenes_app.command("rates")
+def scenes_rates(
+    folder: Annotated[Path, typer.Argument(help="folder of scene JSON files (the training houses)")],
+    out: Annotated[Path, typer.Option(help="rates file to write (JSON)")],
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace --out if it exists")] = False,
+) -> None:
+    """How often rooms of each type hold each goal category, over a folder of houses: the goal-in-room
+    rates the oracle-rooms agent reads (the shipped ones: assets/room_rates.json, made from
+    'dipp scenes generate --count 1000 --seed 0')."""
+    import json
+
+    from dipp.fileio import atomic_write_text
+    from dipp.sim.rooms import room_rates_doc, room_type_rates
+    from dipp.sim.scene import load_scene
+
+    refuse_existing(out, overwrite)
+    paths = sorted(folder.glob("*.json"))
+    if not paths:
+        raise ValueError(f"{folder}: no scene files (*.json)")
+    rates = room_type_rates(load_scene(p) for p in paths)
+    doc = room_rates_doc(rates, len(paths), f"{len(paths)} houses of {folder.name}")
+    atomic_write_text(out, json.dumps(doc, indent=1) + "\n")
+    typer.echo(f"wrote {out}: the goal-in-room rates of {len(paths)} houses")
+
+
 # ---------------------------------------------------------------------------------------- episodes
 @episodes_app.command("generate")
 def episodes_generate(
@@ -361,7 +386,8 @@ def eval_command(
     guidance: Annotated[float | None, typer.Option(help="DIPP: classifier-free guidance scale")] = None,
     samples: Annotated[int | None, typer.Option(min=1, help="DIPP: samples averaged per decision")] = None,
     alpha: Annotated[float | None, typer.Option(min=0.0, max=1.0, help="dipp-fusion: weight of U_topo")] = None,
-    mode: Annotated[str | None, typer.Option(help="oracle-potential: the planner, hier or fusion")] = None,
+    mode: Annotated[str | None, typer.Option(help="oracle-potential, oracle-rooms: the planner, hier or fusion")
+                    ] = None,
     paper_planner: Annotated[bool, typer.Option(
         "--paper-planner", help="DIPP and oracle agents: the paper's planner (next node on the graph path, goal "
                                 "estimate always the argmax of U_nav), no shortcuts, frontier fallback nor "
@@ -394,8 +420,8 @@ def eval_command(
 
     if num_nodes is not None and node_counts_from is not None:
         raise ValueError("give one of --num-nodes and --node-counts-from, not both")
-    if mode is not None and agent != "oracle-potential":
-        raise ValueError(f"--mode is for oracle-potential (dipp-hier and dipp-fusion name their mode), not {agent}")
+    if mode is not None and agent not in ("oracle-potential", "oracle-rooms"):
+        raise ValueError(f"--mode is for the oracles (dipp-hier and dipp-fusion name their mode), not {agent}")
     given = {"sampler": sampler, "steps": steps, "guidance": guidance, "samples": samples, "alpha": alpha,
              "mode": mode, "num_nodes": num_nodes,
              **({"shortcut": False, "frontier_fallback": False, "verify_estimates": False} if paper_planner else {}),

@@ -292,3 +292,54 @@ def test_a_goal_estimate_is_visited_and_looked_round_before_it_is_given_up(verif
         assert agent.diagnostics()["look_arounds"] == agent.look_arounds
     else:
         assert agent.look_arounds == 0 and not looked
+
+
+def _rates(**by_goal: dict[str, float]) -> np.ndarray:
+    from dipp.categories import GOAL_CATEGORIES, ROOM_TYPES
+
+    out = np.zeros((len(GOAL_CATEGORIES), len(ROOM_TYPES)))
+    for goal, rooms in by_goal.items():
+        for room, rate in rooms.items():
+            out[GOAL_CATEGORIES.index(goal), ROOM_TYPES.index(room)] = rate
+    return out
+
+
+def test_oracle_rooms_fields_rise_toward_the_likeliest_rooms_and_know_no_goal_position(flat):
+    from dipp.agents.dipp import OracleRoomsPotentials
+
+    n = ModelConfig.cpu().input_size
+    rates = _rates(bed={"bedroom": 0.9, "living_room": 0.3})
+    oracle = OracleRoomsPotentials(flat, rates, ModelConfig.cpu())
+    ep = episode(flat, (8.0, 3.7), math.pi, "bed")
+    spec = GridSpec.centred(ep.start_position, 0.05, 480)
+    oracle.reset(ep, spec)
+    p = oracle.predict(None, 3)
+    assert p.u_nav.shape == (n, n)
+
+    def best_in(x0, x1, y0, y1):  # the field's highest value over a room's box
+        xy = p.spec.cell_to_world(np.indices(p.u_nav.shape).transpose(1, 2, 0))
+        inside = (xy[..., 0] > x0) & (xy[..., 0] < x1) & (xy[..., 1] > y0) & (xy[..., 1] < y1)
+        return float(p.u_nav[inside].max())
+
+    # both bedrooms alike, wherever the beds stand; away from them the field falls by 1/cutoff_nav a
+    # metre, and never below a third (the living room's own rate); the bathroom, with no rate of its own,
+    # below the bedrooms; nothing outside the flat
+    bed1, bed2 = best_in(0, 3.6, 0, 3), best_in(5.6, 9, 0, 3)
+    assert bed1 > 0.95 and bed2 > 0.95
+    xy = p.spec.cell_to_world(np.indices(p.u_nav.shape).transpose(1, 2, 0))
+    living = (xy[..., 0] > 1) & (xy[..., 0] < 4.5) & (xy[..., 1] > 5.4) & (xy[..., 1] < 8) & (p.u_nav > 0)
+    assert 0.3 < np.median(p.u_nav[living]) < p.u_nav[living].max() < bed1
+    assert best_in(3.6, 5.6, 0, 3) < 0.95 and best_in(10, 12, 0, 9) == 0
+    assert oracle.settings()["source"] == "oracle-rooms"
+    with pytest.raises(ValueError, match="rates must be"):
+        OracleRoomsPotentials(flat, np.zeros((6, 3)))
+
+
+def test_oracle_rooms_agent_finds_a_goal_in_its_likeliest_room(flat):
+    from dipp.agents.registry import make_agent
+
+    agent = make_agent("oracle-rooms", world=flat, checkpoint=None)  # the shipped training houses' rates
+    assert "room_rates.json" in agent.potentials.settings()["rates"]
+    ep = episode(flat, (8.0, 3.7), math.pi, "toilet")
+    info, actions = run(flat, agent, ep, max_steps=200)
+    assert info["success"] and actions[-1] == STOP, info

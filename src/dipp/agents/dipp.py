@@ -56,7 +56,7 @@ from scipy import ndimage
 
 from dipp.agents.base import AgentConfig, MapAgent
 from dipp.agents.fbe import FRONTIER_REACH_MARGIN_M, nearest_frontier
-from dipp.categories import CH_EXPLORED, CH_OBSTACLE
+from dipp.categories import CH_EXPLORED, CH_OBSTACLE, GOAL_CATEGORIES, ROOM_TYPES
 from dipp.config import DippConfig, FrontierConfig, GraphConfig, ModelConfig, PotentialsConfig
 from dipp.geometry.geodesic import geodesic_distance
 from dipp.geometry.grid import GridSpec, transfer
@@ -304,6 +304,55 @@ class OraclePotentials:
 
     def settings(self) -> dict[str, Any]:
         return {"source": "oracle", "world": self.world.name, "input_size": self.model_cfg.input_size}
+
+
+class OracleRoomsPotentials(OraclePotentials):
+    """Privileged room-level knowledge, no goal position: the ceiling of a room prior. U_topo is the
+    complete scene's (as OraclePotentials'); U_nav is built from the TRUE room types and how often rooms
+    of each type hold the goal in the training houses (``rates``: dipp.eval.room_prior.room_type_rates,
+    shipped as assets/room_rates.json). It is Eq. 4's potential toward every room of a type, scaled by
+    that type's rate over the best one's, the maximum over the types: 1 in the rooms of the likeliest
+    type, falling by 1/cutoff_nav per metre (geodesic) from them, lower towards likelier-less rooms. What
+    an agent would do if it knew which room is which from the start, not where the goal stands."""
+
+    name = "oracle-rooms"
+
+    def __init__(self, world, rates: np.ndarray, model_cfg: ModelConfig | None = None,
+                 potentials_cfg: PotentialsConfig | None = None, rates_source: str = ""):
+        super().__init__(world, model_cfg, potentials_cfg)
+        if world.scene is None:
+            raise ValueError(f"oracle-rooms: the world {world.name} has no rooms to read (an imported mesh)")
+        self.rates = np.asarray(rates, dtype=np.float64)
+        if self.rates.shape != (len(GOAL_CATEGORIES), len(ROOM_TYPES)) or not np.isfinite(self.rates).all():
+            raise ValueError(f"oracle-rooms: rates must be finite ({len(GOAL_CATEGORIES)}, {len(ROOM_TYPES)}), "
+                             f"got {self.rates.shape}")
+        self.rates_source = rates_source
+
+    def _scene_fields(self, category: str) -> tuple[np.ndarray, np.ndarray]:
+        from dipp.potentials import nav_potential, traversable_space
+        from dipp.sim.rooms import room_raster
+
+        u_topo = self._ensure_topo()
+        if category not in self._u_nav:
+            grids, cfg = self.world.grids, self.potentials_cfg
+            trav = traversable_space(grids, cfg)
+            rooms = room_raster(self.world.scene, grids.spec)
+            types = [ROOM_TYPES.index(r.type) for r in self.world.scene.rooms]
+            rate = self.rates[GOAL_CATEGORIES.index(category)]
+            best = max((rate[t] for t in types), default=0.0)
+            u = np.zeros(grids.spec.shape, dtype=np.float32)
+            for t in sorted(set(types)):
+                if best <= 0 or rate[t] <= 0:
+                    continue
+                inside = np.isin(rooms, [i for i, ti in enumerate(types) if ti == t]) & trav
+                if inside.any():
+                    u = np.maximum(u, (rate[t] / best) * nav_potential(trav, inside, grids.spec.resolution,
+                                                                        cfg.cutoff_nav))
+            self._u_nav[category] = u.astype(np.float32)
+        return u_topo, self._u_nav[category]
+
+    def settings(self) -> dict[str, Any]:
+        return {**super().settings(), "source": "oracle-rooms", "rates": self.rates_source}
 
 
 # ------------------------------------------------------------------------------------------ agent

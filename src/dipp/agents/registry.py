@@ -17,6 +17,9 @@ name                      what it is
 ``fbe``                   nearest-frontier exploration (the paper's FBE baseline)
 ``oracle-potential``      DIPP's hierarchical agent on ground-truth potentials of the complete
                           map (needs ``world``; privileged, an upper bound)
+``oracle-rooms``          the same agent on a U_nav from the true room types and the training
+                          houses' goal-in-room rates, no goal position (needs ``world``;
+                          privileged: the ceiling of a room-level prior)
 ``random-nodes``          FBE navigation, nodes at random in explored space (Node Recall)
 ``frontier-nodes``        FBE navigation, nodes at frontiers (Node Recall)
 ========================  =======================================================================
@@ -33,6 +36,8 @@ instance from them, the agent records it (``settings()``) and an evaluation comp
 - oracle-potential: ``mode`` ("hier" or "fusion"), ``model_cfg`` (the resolution the potentials are
   pooled to; default the checkpoint's config when ``checkpoint`` is given, else ModelConfig()),
   ``potentials_cfg``, and the DIPP agents' options but the model's;
+- oracle-rooms: oracle-potential's options and ``rates`` (a rates file, dipp.sim.rooms.load_room_rates;
+  default the shipped training houses');
 - fbe: FrontierConfig's fields (``retarget_every``, ``min_frontier_m``, ``min_frontier_cells``,
   ``give_up_radius_m``, ``stall_steps``);
 - random-nodes, frontier-nodes: ``num_nodes`` or ``node_counts`` (one is required), ``seed``,
@@ -119,7 +124,14 @@ def _oracle_agent(spec: AgentSpec, cfg, world, checkpoint, options: dict[str, An
         from dipp.model.inference import checkpoint_model_config
 
         model_cfg = checkpoint_model_config(checkpoint)
-    source = OraclePotentials(world, model_cfg, options.get("potentials_cfg"))
+    if spec.name == "oracle-rooms":
+        from dipp.agents.dipp import OracleRoomsPotentials
+        from dipp.sim.rooms import load_room_rates
+
+        rates, where = load_room_rates(options.get("rates"))
+        source = OracleRoomsPotentials(world, rates, model_cfg, options.get("potentials_cfg"), where)
+    else:
+        source = OraclePotentials(world, model_cfg, options.get("potentials_cfg"))
     return DippAgent(source, options.get("mode", "hier"), cfg, spec.agent_config(options), name=spec.name,
                      **_pick(options, _DIPP_OPTIONS))
 
@@ -147,6 +159,9 @@ AGENTS: dict[str, AgentSpec] = {s.name: s for s in (
     AgentSpec("fbe", "FBE", FrontierConfig, (), _fbe_agent),
     AgentSpec("oracle-potential", "Oracle potential", DippConfig,
               ("mode", "model_cfg", "potentials_cfg") + _DIPP_OPTIONS, _oracle_agent, reads_checkpoint=True,
+              needs_world=True),
+    AgentSpec("oracle-rooms", "Oracle rooms", DippConfig,
+              ("mode", "model_cfg", "potentials_cfg", "rates") + _DIPP_OPTIONS, _oracle_agent, reads_checkpoint=True,
               needs_world=True),
     AgentSpec("random-nodes", "Random nodes", FrontierConfig, _NODE_OPTIONS, _node_agent, seeded=True),
     AgentSpec("frontier-nodes", "Frontier nodes", FrontierConfig, _NODE_OPTIONS + ("frontier_merge_m",), _node_agent,
@@ -177,7 +192,7 @@ def _pick(options: dict[str, Any], names: tuple[str, ...]) -> dict[str, Any]:
 
 def make_agent(name: str, cfg: AgentConfig | None = None, world=None, checkpoint: str | Path | Any = None,
                **options) -> Agent:
-    """An agent by name (see the module docstring). ``world`` is needed by ``oracle-potential`` only;
+    """An agent by name (see the module docstring). ``world`` is needed by the oracles only;
     ``checkpoint`` (a checkpoint or run directory, or a loaded TopoDiff) by the DIPP agents."""
     spec = agent_spec(name)
     _check_options(name, options, spec.options)

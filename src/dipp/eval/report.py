@@ -80,6 +80,7 @@ class Classified:
     fbe: list[RunRecord]
     regress: list[RunRecord]  # dipp-regress: the hierarchical agent on the regression twin (Table I)
     oracle: list[RunRecord]
+    oracle_rooms: list[RunRecord]  # the ceiling of a room-level prior (not in the paper)
     random_nodes: list[RunRecord]
     frontier_nodes: list[RunRecord]
     other: list[RunRecord]
@@ -138,7 +139,8 @@ def classify(runs: Iterable[RunRecord]) -> Classified:
     return Classified(hier=by_agent.get("dipp-hier", []), fusion_by_alpha=dict(sorted(by_alpha.items())),
                       fusion_by_curriculum=by_curr, fbe=by_agent.get("fbe", []),
                       regress=by_agent.get("dipp-regress", []),
-                      oracle=by_agent.get("oracle-potential", []), random_nodes=by_agent.get("random-nodes", []),
+                      oracle=by_agent.get("oracle-potential", []), oracle_rooms=by_agent.get("oracle-rooms", []),
+                      random_nodes=by_agent.get("random-nodes", []),
                       frontier_nodes=by_agent.get("frontier-nodes", []), other=other)
 
 
@@ -192,6 +194,8 @@ def table1(c: Classified) -> list[str]:
     rows += _dipp_rows("DIPP (fusion, α 0.5)", c.fusion, PAPER_TABLE1["dipp-fusion"])
     rows += _rows("FBE", c.fbe, PAPER_TABLE1["fbe"])
     rows += _dipp_rows(METHOD_NAMES["dipp-regress"], c.regress, None)  # not in the paper
+    if c.oracle_rooms:  # between FBE and the oracle: what knowing the rooms, not the goal, gives
+        rows += _rows("Oracle rooms (privileged)", c.oracle_rooms, None)
     rows += _rows("Oracle potential", c.oracle, None)
     return [title, "", *markdown_table(["Method", *_METRIC_HEADER], rows, "llrrrrrrr")]
 

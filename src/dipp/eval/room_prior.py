@@ -28,35 +28,19 @@ also draws them. Pure functions over arrays and scenes, except the loaders at th
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import shapely
 from scipy import ndimage
 
 from dipp.categories import CH_EXPLORED, GOAL_CATEGORIES, ROOM_TYPES
 from dipp.eval.field_scores import near_zone, ranking_auc, traversable
 from dipp.geometry.grid import GridSpec
-from dipp.sim.rooms import room_raster
+from dipp.sim.rooms import room_raster, room_type_rates
 from dipp.sim.scene import Scene, load_scene
-
-
-def room_type_rates(scenes: Iterable[Scene]) -> np.ndarray:
-    """(goals, room types) share of the rooms of each type that hold at least one instance of each
-    goal category (an object belongs to the room its footprint centre lies in); 0 for a type never seen."""
-    holds = np.zeros((len(GOAL_CATEGORIES), len(ROOM_TYPES)))
-    rooms = np.zeros(len(ROOM_TYPES))
-    for scene in scenes:
-        for room in scene.rooms:
-            t = ROOM_TYPES.index(room.type)
-            rooms[t] += 1
-            inside = {o.category for o in scene.objects if room.shape.covers(shapely.Point(o.center))}
-            for g, name in enumerate(GOAL_CATEGORIES):
-                holds[g, t] += name in inside
-    return np.divide(holds, rooms, out=np.zeros_like(holds), where=rooms > 0)
 
 
 def goal_rooms(scene: Scene, goal: int) -> set[int]:

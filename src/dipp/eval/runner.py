@@ -529,7 +529,7 @@ def _benchmark_settings(episodes_path: Path, benchmark_noise: bool, settings: di
 def _effective_settings(job: Job, parent: Worker, first_episode, options: dict[str, Any],
                         settings: dict[str, Any]) -> dict[str, Any]:
     """A probe agent: bad options fail here, before any episode, and it tells the effective settings."""
-    probe_world = parent.world(first_episode.scene_path) if job.agent == "oracle-potential" else None
+    probe_world = parent.world(first_episode.scene_path) if agent_spec(job.agent).needs_world else None
     probe = make_agent(job.agent, cfg=agent_config(job), world=probe_world, checkpoint=parent.checkpoint(),
                        **agent_kwargs(job))
     settings.update(options)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dipp.agents.registry import CHECKPOINT_AGENTS
+from dipp.agents.registry import CHECKPOINT_AGENTS, agent_spec
 from dipp.config import EvalConfig, PerceptionConfig, from_dict
 from dipp.eval.metrics import dts, node_recall, spl
 from dipp.seeding import derive_seed
@@ -109,7 +109,7 @@ class Worker:
         job = self.job
         if job.checkpoint is None or job.agent not in CHECKPOINT_AGENTS:
             return None
-        if job.agent == "oracle-potential":
+        if agent_spec(job.agent).needs_world:  # an oracle: it reads only the config
             return job.checkpoint
         if self._model is None:
             from dipp.model.inference import load_model
