@@ -24,8 +24,10 @@ from dipp.validation import (
     LOCK_NAME,
     InputError,
     LockError,
+    check_output_file,
     folder_lock,
     json_shape,
+    os_error_line,
     parse_json_bytes,
     read_json,
 )
@@ -134,6 +136,52 @@ def test_episodes_generate_keeps_an_existing_file(tmp_path):
                                  "--per-scene", "1", "--overwrite"])
     assert r.exit_code == 0, r.output
     assert json.loads(gzip.decompress(out.read_bytes()))["format"] == "dipp-episodes/1"
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, monkeypatch, capsys):
+    from dipp.cli import main
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    check_output_file(tmp_path / "new" / "deeper" / "out.json")  # folders that can be made: fine
+    assert not (tmp_path / "new").exists()  # and none is made by the check
+    for out, problem in ((blocker / "out.json", f"cannot be made: {blocker} is not a folder"),
+                         (tmp_path, "is a folder; give a file name")):
+        with pytest.raises(InputError, match=f"{out}: <file>: {problem}"):
+            check_output_file(out)
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("the work ran before the output was checked")
+
+    monkeypatch.setattr("dipp.eval.model_quality.model_quality", no_work)
+    monkeypatch.setattr("dipp.sim.episodes.generate_episode_file", no_work)
+    for argv in (["model", "quality", "--checkpoint", "x", "--data", "y", "--out", str(blocker / "q.json")],
+                 ["episodes", "generate", "--scenes", "x", "--out", str(blocker / "e.json.gz")]):
+        monkeypatch.setattr(sys, "argv", ["dipp", *argv])
+        with pytest.raises(SystemExit) as e:
+            main()
+        err = capsys.readouterr().err.strip()
+        assert e.value.code == 2 and err == f"error: {argv[-1]}: <file>: cannot be made: {blocker} is not a folder"
+
+
+def test_system_errors_are_one_line_naming_the_path(tmp_path, monkeypatch, capsys):
+    from dipp.cli import main
+
+    blocker = tmp_path / "a-file"
+    blocker.write_text("x")
+    try:
+        (blocker / "sub").mkdir(parents=True)
+    except OSError as e:
+        assert os_error_line(e) == f"{blocker / 'sub'}: a part of the path is not a folder"
+    assert os_error_line(FileExistsError(17, "File exists", str(blocker))) == f"{blocker}: exists already"
+    assert os_error_line(PermissionError(13, "Permission denied", "/x")) == "/x: permission denied"
+    assert os_error_line(OSError(5, "Input/output error", "/x", None, "/y")) == "/x -> /y: input/output error"
+    assert os_error_line(FileNotFoundError("--init x: no such checkpoint")) == "--init x: no such checkpoint"
+    monkeypatch.setattr(sys, "argv", ["dipp", "scenes", "generate", "--out", str(blocker / "scenes"), "--count", "1"])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2
+    assert capsys.readouterr().err.strip() == f"error: {blocker / 'scenes'}: a part of the path is not a folder"
 
 
 # -------------------------------------------------------------------------------------- scenes

@@ -14,7 +14,7 @@ from typing import Annotated
 import typer
 
 from dipp.agents.registry import AGENT_NAMES
-from dipp.validation import one_line, refuse_existing
+from dipp.validation import Interrupted, check_output_file, one_line, os_error_line, refuse_existing
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="DIPP: diffusion-based potential planner for ObjectNav.")
@@ -33,10 +33,16 @@ def main(argv: list[str] | None = None, prog: str = "dipp") -> None:
     (``error: FILE: FIELD: what is wrong`` for a bad input file, see dipp.validation)."""
     try:
         app(args=bare_ray(sys.argv[1:] if argv is None else list(argv)), prog_name=prog)
+    except Interrupted as e:  # Ctrl-C: what was kept, not a traceback
+        typer.secho(one_line(str(e)), err=True, fg="yellow")
+        sys.exit(130)
     except (ValueError, OSError, KeyError) as e:
         if os.environ.get("DIPP_DEBUG"):
             raise
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        if isinstance(e, OSError):
+            msg = os_error_line(e)
+        else:
+            msg = e.args[0] if isinstance(e, KeyError) and e.args else e
         typer.secho(f"error: {one_line(str(msg))}", err=True, fg="red")
         sys.exit(2)
 
@@ -169,6 +175,7 @@ def episodes_generate(
     from dipp.sim.episodes import generate_episode_file
 
     refuse_existing(out, overwrite)
+    check_output_file(out)
     n = generate_episode_file(scenes, out, per_scene, seed)
     typer.echo(f"wrote {n} episodes to {out}")
 
@@ -306,6 +313,8 @@ def model_quality_command(
 
     from dipp.eval.model_quality import model_quality, quality_lines
 
+    if out is not None:
+        check_output_file(out)
     res = model_quality(checkpoint, data, pairs=pairs, split=split, sampler=sampler, steps=steps,
                         guidance="checkpoint" if guidance is None else guidance, samples=samples, seed=seed,
                         threads=threads, out=out, scenes=scenes)

@@ -400,6 +400,8 @@ def folder_lock(folder: str | os.PathLike, command: str, error: type[InputError]
         folder.mkdir(parents=True, exist_ok=True)
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     except OSError as e:
+        if folder.exists() and not folder.is_dir():
+            raise error(str(folder), "<folder>", "exists and is not a folder") from None
         raise error(str(folder), "<folder>", f"output folder is not writable ({e.strerror or e})") from None
     try:
         try:
@@ -430,3 +432,49 @@ def refuse_existing(path: str | os.PathLike, overwrite: bool) -> None:
     path = Path(path)
     if path.exists() and not overwrite:
         raise InputError(str(path), "<file>", "exists; pass --overwrite to replace it")
+
+
+def check_output_file(path: str | os.PathLike) -> None:
+    """Refuse an output file that could not be written once the work is done: a name that is a
+    folder, or a folder that cannot be made or written in. Nothing is created: a command refused
+    later leaves no empty folders behind."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(str(path), "<file>", "is a folder; give a file name")
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(str(path), "<file>", f"cannot be made: {ancestor} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):  # atomic writes need the folder, not the file
+        raise InputError(str(path), "<file>", f"cannot be written: no permission to write in {ancestor}")
+
+
+# ------------------------------------------------------------------------------ system errors
+_OS_PROBLEMS = {
+    errno.EEXIST: "exists already",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.ENOENT: "no such file or folder",
+    errno.ENOTDIR: "a part of the path is not a folder",
+    errno.EISDIR: "is a folder, not a file",
+    errno.ENOTEMPTY: "the folder is not empty",
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "the disk quota is used up",
+    errno.EROFS: "on a read-only file system",
+    errno.ENAMETOOLONG: "the name is too long",
+}
+
+
+def os_error_line(e: OSError) -> str:
+    """An OSError in one line as ``PATH: what is wrong`` (not ``[Errno 17] File exists: 'PATH'``);
+    one raised with a message of its own, naming no file, keeps its message."""
+    if e.filename is None:
+        return one_line(str(e))
+    problem = _OS_PROBLEMS.get(e.errno) or one_line(e.strerror or type(e).__name__).lower()
+    where = f"{e.filename} -> {e.filename2}" if e.filename2 is not None else str(e.filename)
+    return f"{where}: {problem}"
+
+
+class Interrupted(Exception):
+    """A run stopped by Ctrl-C: its message says in one line what was kept and how to resume."""

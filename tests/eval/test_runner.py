@@ -211,6 +211,39 @@ def test_workers_give_the_same_results(fbe_run, episodes_file, tmp_path):
     assert load_records(tmp_path / "counts" / "episodes.jsonl")[0]["num_nodes"] == 0
 
 
+def test_ctrl_c_on_workers_ends_in_one_line_saying_what_was_kept(tmp_path):
+    """Ctrl-C reaches the whole process group, workers included: the run stops with one line, no traceback."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from dipp.sim.valsets import shipped
+
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "dipp.cli", "eval", "--agent", "fbe", "--episodes",
+           str(shipped("v1") / "episodes.json.gz"), "--out", str(out), "--workers", "2", "--limit", "4"]
+    run = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                           env={**os.environ, "OMP_NUM_THREADS": "1"})
+    try:
+        deadline = time.monotonic() + 120
+        while not ((out / "episodes.jsonl").is_file() and (out / "episodes.jsonl").read_text().strip()):
+            assert run.poll() is None and time.monotonic() < deadline, "no episode finished"
+            time.sleep(0.1)
+        os.killpg(run.pid, signal.SIGINT)  # as a terminal's Ctrl-C: to every process of the group
+        _, err = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            os.killpg(run.pid, signal.SIGKILL)
+    last = err.strip().splitlines()[-1].split("\r")[-1]  # after the progress bar's
+    kept = len(load_records(out / "episodes.jsonl"))
+    assert run.returncode == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err
+    assert last == (f"interrupted: {kept} of 216 episodes done and kept in {out / 'episodes.jsonl'}; run the same "
+                    "command again to resume")
+    assert 1 <= kept < 4 and _summary(out)["n"] == kept
+
+
 def test_scene_nodes_are_the_ground_truth_skeleton_nodes(flat):
     nodes = scene_nodes(flat)
     assert nodes.ndim == 2 and nodes.shape[1] == 2 and len(nodes) > 3

@@ -19,7 +19,8 @@ Why it is built this way:
 - Resumable: a rerun into the same directory with the same settings and episode file skips the
   episodes already in ``episodes.jsonl``; a truncated last line (a killed run) is dropped and that
   episode rerun. Different settings or another episode file are refused, so one directory never
-  mixes two experiments.
+  mixes two experiments. Ctrl-C (which reaches the workers too: they leave it to this process)
+  writes the summary of what is on disk and ends in one line saying so.
 - Faults are results: an exception inside the agent for one episode is recorded as a failure
   (success false, SPL 0, DTS where the agent stood) with the error, and the run goes on, so an SR
   never silently leaves out the hard episodes. Bad input is not: episodes that cannot run as their
@@ -78,7 +79,7 @@ from dipp.eval.workers import (
 )
 from dipp.fileio import atomic_write_text, file_sha256
 from dipp.seeding import derive_seed
-from dipp.validation import InputError, folder_lock
+from dipp.validation import InputError, Interrupted, folder_lock
 
 FORMAT = "dipp-eval/1"
 CONFIG_NAME = "config.json"
@@ -568,6 +569,7 @@ def _run_into(out: Path, config: dict[str, Any], job: Job, parent: Worker, plan:
     bar = tqdm(total=len(plan.selected), initial=len(plan.selected) - len(pending), unit="ep",
                desc=f"eval {job.agent}", disable=not progress, dynamic_ncols=True)
     results = episode_results(job, pending, workers, parent, ray)
+    interrupted = False
     try:
         with open(jsonl, "a") as sink:
             for k, rec in enumerate(results, 1):
@@ -582,8 +584,13 @@ def _run_into(out: Path, config: dict[str, Any], job: Job, parent: Worker, plan:
                 bar.update(1)
                 if k % SUMMARY_EVERY == 0:
                     write_summary()
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
         results.close()  # stops the pool, also when the run is interrupted
         bar.close()
         summary = write_summary()  # what is on disk, also after an interruption
+    if interrupted:
+        raise Interrupted(f"interrupted: {summary['n']} of {summary['total']} episodes done and kept in "
+                          f"{out / EPISODES_NAME}; run the same command again to resume")
     return summary, done

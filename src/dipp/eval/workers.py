@@ -12,7 +12,9 @@ import math
 import multiprocessing
 import os
 import random
+import signal
 import sys
+import threading
 import time
 import traceback
 import weakref
@@ -136,6 +138,13 @@ def _init_worker(job: Job) -> None:
 
         torch.set_num_threads(1)
     _WORKER = Worker(job)
+
+
+def _init_pool_worker(job: Job) -> None:
+    """A pool worker leaves Ctrl-C to the parent: it reaches the whole process group, and the
+    parent stops the pool and says what was kept (a worker would print a traceback)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _init_worker(job)
 
 
 def first_imports(agent: str) -> tuple[str, ...]:
@@ -285,6 +294,20 @@ def one_thread_here(job: Job) -> Iterator[None]:
             torch.set_num_threads(old)
 
 
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """SIGINT ignored while worker processes start: they inherit it and Python then installs no
+    KeyboardInterrupt handler in them, so a Ctrl-C during their imports leaves them quiet too."""
+    if threading.current_thread() is not threading.main_thread():  # only the main thread sets handlers
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def grouped(episodes: list) -> list:
     """Episodes in the order of their scenes' first appearance, each scene's together."""
     first: dict[str, int] = {}
@@ -365,8 +388,8 @@ def episode_results(job: Job, pending: list, workers: int, parent: Worker,
                 yield parent.run(ep)
         return
     ctx = multiprocessing.get_context("spawn")
-    with _one_thread_env():
-        pool = ctx.Pool(min(workers, len(pending)), initializer=_init_worker, initargs=(job,))
+    with _one_thread_env(), _sigint_ignored():
+        pool = ctx.Pool(min(workers, len(pending)), initializer=_init_pool_worker, initargs=(job,))
     try:
         # chunksize 1 in scene order: a worker meets each scene in one run of episodes
         yield from pool.imap_unordered(_run_in_worker, pending, chunksize=1)
