@@ -2,12 +2,16 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import stat
 
 import pytest
 import torch
+from safetensors import safe_open
+from safetensors.torch import load_file
 
 from dipp.model import EMA, CheckpointError, SyntheticPairs, TopoDiff, sample
-from dipp.model.checkpoint import atomic_directory, resolve_checkpoint, write_checkpoint
+from dipp.model.checkpoint import atomic_directory, resolve_checkpoint, save_weights, write_checkpoint
 
 from .conftest import TINY
 
@@ -92,6 +96,26 @@ def test_atomic_directory_never_leaves_half_a_checkpoint(tmp_path):
     with atomic_directory(final) as tmp:
         (tmp / "a").write_text("two")
     assert (final / "a").read_text() == "two" and [p.name for p in tmp_path.iterdir()] == ["ck"]
+
+
+def test_weight_files_are_the_same_bytes_for_the_same_weights_and_follow_the_umask(tiny_model, tmp_path):
+    state = tiny_model.state_dict()
+    old = os.umask(0o007)
+    try:
+        for k in range(8):  # safetensors' own metadata order changes from one write to the next
+            save_weights(state, tmp_path / f"w{k}.safetensors", tiny_model.config_dict()["model"])
+    finally:
+        os.umask(old)
+    files = sorted(tmp_path.iterdir())
+    assert len({f.read_bytes() for f in files}) == 1
+    assert {stat.S_IMODE(f.stat().st_mode) for f in files} == {0o660}
+    loaded = load_file(str(files[0]))
+    assert loaded.keys() == state.keys() and all(torch.equal(loaded[k], state[k]) for k in state)
+    data = files[0].read_bytes()
+    header = json.loads(data[8:8 + int.from_bytes(data[:8], "little")])
+    assert list(header["__metadata__"]) == ["dipp_model", "format"]  # sorted
+    with safe_open(str(files[0]), framework="pt") as f:
+        assert json.loads(f.metadata()["dipp_model"])["input_size"] == 16
 
 
 def test_ema_average_and_swap(tiny_model):

@@ -26,7 +26,8 @@ from typing import Any
 
 import torch
 from safetensors import SafetensorError, safe_open
-from safetensors.torch import load_file, save_file
+from safetensors.torch import load_file
+from safetensors.torch import save as save_bytes
 
 from dipp.config import to_dict
 from dipp.fileio import file_sha256
@@ -85,7 +86,18 @@ def save_weights(state_dict: Mapping[str, torch.Tensor], path: Path, model_confi
     meta = {"format": "pt"}
     if model_config is not None:
         meta[WEIGHTS_CONFIG_KEY] = json.dumps(dict(model_config), sort_keys=True)
-    save_file({k: v.detach().cpu().contiguous() for k, v in state_dict.items()}, str(path), metadata=meta)
+    data = save_bytes({k: v.detach().cpu().contiguous() for k, v in state_dict.items()}, metadata=meta)
+    # safetensors writes the metadata in hash-map order, which differs from run to run: sorted, the same
+    # weights give the same bytes (a checkpoint's sha256 names it). Written here rather than by save_file,
+    # which makes the file 0600: this one gets the mode every other file gets (0666 less the umask).
+    n = int.from_bytes(data[:8], "little")
+    header = json.loads(data[8:8 + n])
+    header["__metadata__"] = dict(sorted(header.get("__metadata__", {}).items()))
+    text = json.dumps(header, separators=(",", ":")).encode()
+    text += b" " * (-len(text) % 8)  # the tensor data stays 8-byte aligned, as safetensors pads it
+    with open(path, "wb") as f:
+        f.write(len(text).to_bytes(8, "little") + text)
+        f.write(memoryview(data)[8 + n:])
 
 
 class _ConfigFields(Fields):
