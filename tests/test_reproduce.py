@@ -49,6 +49,13 @@ def test_paper_preset_trains_through_accelerate_and_cpu_does_not(tmp_path):
         ReproducePreset.named("tpu")
 
 
+def test_a_training_is_resumed_once_its_run_folder_exists(tmp_path):
+    steps = ("train-stage1+2", "train-stage2-only", "train-regress")
+    assert not any("--resume" in dict(plan(tmp_path, "cpu"))[name] for name in steps)  # --resume refuses a new run
+    (tmp_path / "run-stage1+2").mkdir()
+    assert ["--resume" in dict(plan(tmp_path, "cpu"))[name] for name in steps] == [True, False, False]
+
+
 def test_dry_run_prints_and_finished_steps_are_skipped(tmp_path, monkeypatch):
     lines: list[str] = []
     reproduce(tmp_path, dry_run=True, echo=lines.append)

@@ -433,6 +433,14 @@ def test_two_concurrent_dataset_builds_into_one_folder_exactly_one_runs(tmp_path
     assert manifest["complete"] and manifest["count"] == 4
 
 
+def test_two_concurrent_trainings_into_one_folder_exactly_one_runs(tmp_path):
+    out = tmp_path / "run"
+    argv = ["train", "--data", "synthetic:4", "--out", str(out), "--preset", "cpu-paper", "--batch-size", "2",
+            "--max-steps", "1"]
+    _one_runs(argv, out, ("dipp.train", "_train_stage"), "dipp train", tmp_path / "go")
+    assert [p.name for p in (out / "checkpoints").iterdir()] == ["stage1-step00000001"]  # one writer's step
+
+
 def test_weights_without_a_recorded_config_are_checked_by_their_shapes(tmp_path):
     import shutil
 

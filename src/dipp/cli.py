@@ -260,8 +260,8 @@ def train(
     val: Annotated[str | None, typer.Option(help="validation dataset folder")] = None,
     max_steps: Annotated[int | None, typer.Option(help="stop after this many optimiser steps of this call "
                                                        "(with --resume: this many more)")] = None,
-    max_minutes: Annotated[float | None, typer.Option(min=0.01, help="stop after training this long (wall "
-                                                                     "clock; resume with --resume)")] = None,
+    max_minutes: Annotated[float | None, typer.Option(help="stop after training this long (wall clock; resume "
+                                                          "with --resume)")] = None,
     mixed_precision: Annotated[str | None, typer.Option(help="no, fp16 or bf16 (GPUs)")] = None,
     batch_size: Annotated[int | None, typer.Option(min=1, help="per-process batch (default: the preset's)")] = None,
     seed: Annotated[int | None, typer.Option(help="training seed (default: the preset's)")] = None,

@@ -65,8 +65,10 @@ def plan(out: Path, preset: str = "cpu", per_category: int | None = None, worker
     common = ["--episodes", str(episodes), "--workers", str(workers), *subset]
 
     def train(run: Path, *extra: str, model_preset: str = preset) -> list[str]:
+        # a run is resumed once its folder exists (--resume refuses a run that is not there)
+        resume = ["--resume"] if run.is_dir() else []
         args = ["--data", str(data), "--out", str(run), "--preset", model_preset, "--epochs-scale",
-                str(p.epochs_scale), "--resume", *extra]
+                str(p.epochs_scale), *resume, *extra]
         if p.distributed:
             return ["accelerate", "launch", "-m", "dipp.train", *args, "--mixed-precision", "bf16"]
         return ["dipp", "train", *args]

@@ -16,8 +16,9 @@ what the uninterrupted one would have done.
 
 from __future__ import annotations
 
-import dataclasses
+import contextlib
 import logging
+import os
 import random
 import shutil
 import sys
@@ -37,6 +38,7 @@ from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, StageConf
 from dipp.model.checkpoint import (
     EMA_WEIGHTS,
     MODEL_WEIGHTS,
+    TRAIN_STATE,
     CheckpointError,
     config_differences,
     load_train_state,
@@ -50,11 +52,13 @@ from dipp.model.checkpoint import (
 from dipp.model.ema import EMA
 from dipp.model.inference import predict_fields
 from dipp.model.losses import LossOutput, model_loss
-from dipp.model.presets import apply_overrides, build_model, preset_configs, scale_epochs
+from dipp.model.presets import build_model
 from dipp.model.regressor import PotentialRegressor
 from dipp.model.sampling import make_scheduler
 from dipp.model.topodiff import TopoDiff, resize_field, resize_map
 from dipp.seeding import derive_seed
+from dipp.train_options import check_run_options, train_configs
+from dipp.validation import folder_lock
 
 log = logging.getLogger("dipp.train")
 
@@ -103,9 +107,11 @@ class EpochSampler(Sampler[int]):
         return self.n
 
 
-def load_pairs(spec: str | Path, size: int, seed: int = 0, split: str = "train", augment: bool = True) -> Dataset:
+def load_pairs(spec: str | Path, size: int, seed: int = 0, split: str = "train", augment: bool = True,
+               option: str = "--data") -> Dataset:
     """``synthetic:N`` (SyntheticPairs at the model's grid) or a split of a dataset directory
-    (dipp.data.dataset; validation pairs are read without augmentation)."""
+    (dipp.data.dataset; validation pairs are read without augmentation), every shard checked against
+    its manifest's size and sha256 before it is returned. ``option``: the one errors name."""
     spec = str(spec)
     if spec.startswith("synthetic:"):
         from dipp.model.synthetic import SyntheticPairs
@@ -113,17 +119,25 @@ def load_pairs(spec: str | Path, size: int, seed: int = 0, split: str = "train",
         try:
             n = int(spec.split(":", 1)[1])
         except ValueError:
-            raise ValueError(f"--data {spec!r}: expected synthetic:N with an integer N") from None
+            raise ValueError(f"{option} {spec!r}: expected synthetic:N with an integer N") from None
+        if n < 1:
+            raise ValueError(f"{option} {spec!r}: N must be >= 1")
         return SyntheticPairs(n, size, seed)
     path = Path(spec)
     if not path.exists():
-        raise FileNotFoundError(f"--data {spec}: no such directory (or use synthetic:N)")
+        raise FileNotFoundError(f"{option} {spec}: no such directory (or use synthetic:N)")
     try:
         from dipp.data.dataset import PairDataset  # the dataset stage; imported lazily
     except ImportError as e:
         raise RuntimeError(f"cannot load {spec}: dipp.data.dataset.PairDataset is not available ({e}); "
                            "use --data synthetic:N meanwhile") from None
-    return PairDataset(path, split=split, augment=augment, seed=seed)
+    pairs = PairDataset(path, split=split, augment=augment, seed=seed)
+    t0 = time.perf_counter()
+    hashed = pairs.check_shards()  # a damaged shard is found now, not after training started
+    if hashed:
+        log.info("%s: %d %s shard(s) checked against the manifest in %.1f s", spec, hashed, split,
+                 time.perf_counter() - t0)
+    return pairs
 
 
 def _draw_weights(data: Dataset, cfg: TrainConfig) -> np.ndarray | None:
@@ -250,25 +264,49 @@ def train(train_data: Dataset, run_dir: str | Path, *, model_cfg: ModelConfig | 
     max_steps: stop after this many optimizer steps of this call, writing a checkpoint (a step budget).
     max_minutes: stop once this call has trained this long (wall clock), writing a checkpoint. Every
     checkpoint records ``train_seconds``, the run's training time over all calls, for model cards.
+    One writer per run folder: the main process (the first of a torchrun) holds the folder's lock
+    (dipp.validation.folder_lock) for the call; a second training into it is refused, naming the holder.
     """
     model_cfg = model_cfg or ModelConfig()
     diffusion_cfg = diffusion_cfg or DiffusionConfig()
     train_cfg = train_cfg or TrainConfig()
-    stages = {"1": [1], "2": [2], "both": [1, 2]}.get(str(stage))
-    if stages is None:
-        raise ValueError(f"stage must be 1, 2 or 'both', not {stage!r}")
-    if init not in ("auto", "none") and not Path(init).exists():
-        raise FileNotFoundError(f"--init {init}: no such checkpoint")
-    if stages == [1, 2] and init != "auto":
-        raise ValueError("--init applies to a Stage-2-only run; with --stage both Stage 2 starts from Stage 1")
+    stages = check_run_options(run_dir, stage, init, resume, max_steps, max_minutes)
     if len(train_data) == 0:
         raise ValueError("the training set is empty")
-    if max_minutes is not None and not max_minutes > 0:
-        raise ValueError(f"max_minutes must be > 0, got {max_minutes}")
     deadline = None if max_minutes is None else time.monotonic() + 60.0 * max_minutes
     run_dir = Path(run_dir)
     accelerator = accelerator or make_accelerator(train_cfg)
+    with contextlib.ExitStack() as held:
+        if accelerator.is_main_process:  # one writer per run folder: the process that writes the checkpoints
+            held.enter_context(folder_lock(run_dir, "dipp train"))
+            remove_unfinished_checkpoints(run_dir)
+        accelerator.wait_for_everyone()
+        return _train_stages(train_data, run_dir, stages, model_cfg, diffusion_cfg, train_cfg, init, resume, val_data,
+                             max_steps, progress, accelerator, deadline)
 
+
+def remove_unfinished_checkpoints(run_dir: Path) -> None:
+    """What a checkpoint write killed half-way left (dipp.model.checkpoint.atomic_directory): its
+    temporary folder is removed, and a previous checkpoint moved aside for the new one is put back
+    when the new one never arrived. Only the holder of the run's lock may do this."""
+    for parent in (run_dir, run_dir / "checkpoints"):
+        if not parent.is_dir():
+            continue
+        for old in parent.glob(".old-*"):
+            name = old.name[len(".old-"):].rsplit("-", 1)[0]
+            if old.is_dir() and not (parent / name).exists():
+                os.replace(old, parent / name)
+        for tmp in [*parent.glob(".tmp-*"), *parent.glob(".old-*")]:
+            if tmp.is_dir():
+                log.info("removing %s, left by a checkpoint write that did not finish", tmp)
+                shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _train_stages(train_data: Dataset, run_dir: Path, stages: list[int], model_cfg: ModelConfig | RegressorConfig,
+                  diffusion_cfg: DiffusionConfig, train_cfg: TrainConfig, init: str, resume: bool,
+                  val_data: Dataset | None, max_steps: int | None, progress: bool, accelerator: Any,
+                  deadline: float | None) -> TrainResult:
+    """The stages of ``train``, in a run folder no other training writes."""
     # refuse to mix a new run into an old one
     for s in stages:
         found = [p for p in periodic_checkpoints(run_dir) if p.name.startswith(f"stage{s}-")]
@@ -414,11 +452,16 @@ class _StageRun:
     def _restore(self, state: dict[str, Any]) -> None:
         """The resumed checkpoint's optimizer, EMA, RNG and place in the epoch (in this launch's steps)."""
         src, st, per_step = self.start.resume_from, self.st, self.cfg.batch_size * self.nproc
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.ema.load_state_dict(state["ema"], load_weights(src, EMA_WEIGHTS, read_config(src)))
-        if "scaler" in state and self.accelerator.scaler is not None:
-            self.accelerator.scaler.load_state_dict(state["scaler"])
-        _set_rng_state(state["rng"])
+        ema_weights = load_weights(src, EMA_WEIGHTS, read_config(src))
+        try:
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.ema.load_state_dict(state["ema"], ema_weights)
+            if "scaler" in state and self.accelerator.scaler is not None:
+                self.accelerator.scaler.load_state_dict(state["scaler"])
+            _set_rng_state(state["rng"])
+        except (ValueError, KeyError, TypeError, IndexError, RuntimeError) as e:  # torch's, for a state of another run
+            raise CheckpointError(str(src / TRAIN_STATE), "<file>", f"does not fit this run's model and optimizer "
+                                  f"({type(e).__name__}: {e})") from None
         st.batch_in_epoch = _batches_done(state, per_step)
         if st.batch_in_epoch >= self.steps_per_epoch:  # the whole epoch was seen by the other launch
             st.epoch, st.batch_in_epoch = st.epoch + 1, 0
@@ -595,30 +638,20 @@ def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both",
     On --resume the preset's model config must match the run's (else CheckpointError naming the
     fields); a changed training config (e.g. another epochs scale) is logged and used. ``settings``:
     ``SECTION.FIELD=VALUE`` changes to the preset (``--set``, see apply_overrides), applied last."""
-    model_cfg, diffusion_cfg, train_cfg = preset_configs(preset)
-    train_cfg = scale_epochs(train_cfg, epochs_scale)
-    overrides: dict[str, Any] = {}
-    if mixed_precision is not None:
-        overrides["mixed_precision"] = mixed_precision
-    if batch_size is not None:
-        overrides["batch_size"] = batch_size
-    if seed is not None:
-        overrides["seed"] = seed
-    train_cfg = dataclasses.replace(train_cfg, **overrides)
-    if settings:
-        changed = apply_overrides({"model": model_cfg, "diffusion": diffusion_cfg, "train": train_cfg}, settings)
-        model_cfg, diffusion_cfg, train_cfg = changed["model"], changed["diffusion"], changed["train"]
+    check_run_options(out, stage, init, resume, max_steps, max_minutes)
+    model_cfg, diffusion_cfg, train_cfg = train_configs(preset, epochs_scale, mixed_precision, batch_size, seed,
+                                                        settings)
     train_data = load_pairs(data, model_cfg.input_size, train_cfg.seed)
     val_data = None
     if val is not None:
-        val_data = load_pairs(val, model_cfg.input_size, train_cfg.seed + 1, split="val", augment=False)
+        val_data = load_pairs(val, model_cfg.input_size, train_cfg.seed + 1, split="val", augment=False,
+                              option="--val")
     elif (Path(data) / "val").is_dir():  # a dataset folder holds its own (scene-disjoint) val split
         val_data = load_pairs(data, model_cfg.input_size, train_cfg.seed + 1, split="val", augment=False)
     elif str(data).startswith("synthetic:"):
         from dipp.model.synthetic import SyntheticPairs
 
         val_data = SyntheticPairs(max(2, len(train_data) // 10), model_cfg.input_size, train_cfg.seed + 1)
-    Path(out).mkdir(parents=True, exist_ok=True)
     return train(train_data, out, model_cfg=model_cfg, diffusion_cfg=diffusion_cfg, train_cfg=train_cfg,
                  stage=stage, init=init, resume=resume, val_data=val_data, max_steps=max_steps, progress=progress,
                  max_minutes=max_minutes)

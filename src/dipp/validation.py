@@ -351,24 +351,34 @@ def field_in_message(message: str, d: dict, where: str) -> str:
     return join(where, min(hits)[1]) if hits else where
 
 
-def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:
+def check_field_type(p: Fields, v: Any, cls: type, name: str, where: str) -> None:
+    """Refuse a value ``v`` of another type than field ``name`` of dataclass ``cls`` is annotated
+    with (int, float, bool, str, tuples of those, ``X | None``), or a number that is not finite;
+    ranges are left to the caller."""
+    _check_typed(p, v, typing.get_type_hints(cls)[name], None, where, bounded=False)
+
+
+def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str, bounded: bool = True) -> None:
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
         if v is None and type(None) in args:
             return
         rest = [a for a in args if a is not type(None)]
         if len(rest) == 1:
-            _check_typed(p, v, rest[0], default, where)
+            _check_typed(p, v, rest[0], default, where, bounded)
         return
     if tp is bool:
         if not isinstance(v, bool):
             p.fail(where, f"must be true or false, got {show(v)}")
     elif tp is int:
+        if not bounded:
+            p.check_integer(v, where, -int(MAX_ABS_NUMBER), int(MAX_ABS_NUMBER))
+            return
         lo = 1 if isinstance(default, int) and default >= 1 else (0 if isinstance(default, int) and default >= 0
                                                                    else -MAX_CONFIG_INT)
         p.check_integer(v, where, lo, MAX_CONFIG_INT)
     elif tp is float:
-        p.check_number(v, where, lo=0.0 if isinstance(default, (int, float)) and default >= 0 else None)
+        p.check_number(v, where, lo=0.0 if bounded and isinstance(default, (int, float)) and default >= 0 else None)
     elif tp is str:
         p.check_string(v, where, max_len=1000)
     elif origin is tuple:
@@ -381,7 +391,7 @@ def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:
             item_types = list(args)
         example = default[0] if isinstance(default, tuple) and default else None
         for k, (x, t) in enumerate(zip(items, item_types)):
-            _check_typed(p, x, t, example, f"{where}[{k}]")
+            _check_typed(p, x, t, example, f"{where}[{k}]", bounded)
 
 
 # ------------------------------------------------------------------------------------- the lock

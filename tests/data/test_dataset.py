@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from dipp.data.dataset import PairDataset, collate_pairs, d4_grid, d4_points
+from dipp.data.dataset import SHARD_CHECKS, PairDataset, collate_pairs, d4_grid, d4_points
 from dipp.data.shards import DatasetError, ShardError
 
 
@@ -153,6 +153,30 @@ def test_corrupt_shard_is_named_on_load(built, tmp_path):
     path.unlink()
     with pytest.raises(ShardError, match="missing"):
         PairDataset(out)
+
+
+def test_every_shard_is_hashed_before_use_and_a_checked_one_not_again(built, tmp_path):
+    import os
+    import shutil
+
+    out = tmp_path / "copy"
+    shutil.copytree(built.out_dir, out)
+    (out / SHARD_CHECKS).unlink(missing_ok=True)  # another test's training may have checked the build
+    entries = [e for e in built.manifest["splits"]["train"]["shards"] if e["pairs"]]
+    assert PairDataset(out).check_shards() == len(entries) >= 2
+    assert (out / SHARD_CHECKS).is_file()
+    assert PairDataset(out).check_shards() == 0  # the same sizes and mtimes: nothing hashed again
+    path = out / entries[-1]["file"]
+    os.utime(path, ns=(path.stat().st_atime_ns, path.stat().st_mtime_ns + 10**9))  # touched: hashed again
+    assert PairDataset(out).check_shards() == 1
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x55  # same size, another mtime: found before any pair of it is read
+    path.write_bytes(bytes(data))
+    with pytest.raises(ShardError, match=rf"{path.name}: <file>: corrupt shard: its sha256 differs"):
+        PairDataset(out).check_shards()
+    (out / SHARD_CHECKS).write_text("{not json")  # an unreadable record: every shard hashed again
+    with pytest.raises(ShardError, match="sha256 differs"):
+        PairDataset(out).check_shards()
 
 
 def test_not_a_dataset(tmp_path):

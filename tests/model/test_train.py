@@ -1,6 +1,11 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import stat
+import subprocess
+import sys
+import typing
 
 import numpy as np
 import pytest
@@ -8,11 +13,13 @@ import torch
 from safetensors.torch import load_file
 from torch.utils.data import Dataset
 
-from dipp.config import DiffusionConfig, StageConfig
+from dipp.config import DiffusionConfig, StageConfig, TrainConfig
 from dipp.model import CheckpointError, SyntheticPairs, TopoDiff, make_scheduler, sample
 from dipp.model.checkpoint import file_sha256, load_train_state, periodic_checkpoints, read_config
 from dipp.model.losses import compute_loss
 from dipp.train import PairCollator, TrainingDiverged, load_pairs, train, train_command
+from dipp.train_options import train_configs
+from dipp.validation import InputError, LockError
 
 from .conftest import TINY, TINY_TRAIN
 
@@ -203,8 +210,10 @@ def test_a_time_budget_stops_with_a_checkpoint_and_the_training_time_adds_up(tmp
     rest = train(data, tmp_path / "r", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, resume=True, progress=False)
     assert rest.completed and rest.step == 4
     assert read_config(rest.checkpoint)["train_seconds"] > spent  # the resumed call's time is added
-    with pytest.raises(ValueError, match="max_minutes"):
-        train(data, tmp_path / "x", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False, max_minutes=0)
+    for bad in (0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="--max-minutes"):
+            train(data, tmp_path / "x", model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False, max_minutes=bad)
+    assert not (tmp_path / "x").exists()  # refused before the run folder was made
 
 
 def test_resume_with_more_epochs_extends_a_finished_stage(tmp_path):
@@ -344,3 +353,85 @@ def test_an_unseen_cell_weight_counts_the_unexplored_cells_more_in_both_kinds_of
     assert float(r1.l_nav) == pytest.approx(float(err[:, 1].mean()), rel=1e-5)
     with pytest.raises(ValueError, match="unseen_cell_weight"):
         TrainConfig(unseen_cell_weight=0.0)
+
+
+def test_a_second_training_into_a_run_folder_is_refused_naming_the_holder(tmp_path):
+    run = tmp_path / "run"
+    code = ("import sys, time; from dipp.validation import folder_lock\n"
+            "with folder_lock(sys.argv[1], 'dipp train'):\n    print('held', flush=True); time.sleep(60)")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(run)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(LockError, match=rf"\.dipp\.lock: in use by another writer \(pid {holder.pid} dipp train"):
+            train(SyntheticPairs(8, 16, seed=2), run, model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False)
+        assert not (run / "checkpoints").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the kernel dropped the killed holder's lock: the folder trains again
+    assert train(SyntheticPairs(8, 16, seed=2), run, model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, max_steps=1,
+                 progress=False).step == 1
+
+
+def test_the_same_seed_and_steps_give_byte_identical_weight_files_with_the_umask_mode(tmp_path):
+    old = os.umask(0o027)
+    try:
+        for name in ("a", "b"):
+            train(SyntheticPairs(8, 16, seed=2), tmp_path / name, model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1,
+                  max_steps=3, progress=False)
+    finally:
+        os.umask(old)
+    a, b = (tmp_path / name / "checkpoints" / "stage1-step00000003" for name in ("a", "b"))
+    for f in ("model.safetensors", "ema.safetensors"):
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+        assert stat.S_IMODE((a / f).stat().st_mode) == 0o640  # 0666 less the umask, as every other file
+    assert read_config(a)["files"]["model.safetensors"] == read_config(b)["files"]["model.safetensors"]
+    assert stat.S_IMODE((a / "config.json").stat().st_mode) == 0o640
+
+
+def test_resume_removes_what_a_killed_checkpoint_write_left(tmp_path):
+    data, run = SyntheticPairs(8, 16, seed=2), tmp_path / "run"
+    train(data, run, model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, progress=False)
+    final = run / "stage1-final"
+    expected = final.joinpath("ema.safetensors").read_bytes()
+    # killed while replacing the final checkpoint: the old one moved aside, the new one half written
+    os.replace(final, run / ".old-stage1-final-0badc0de")
+    for half in (run / ".tmp-stage1-final-12345678", run / "checkpoints" / ".tmp-stage1-step00000004-9abcdef0"):
+        half.mkdir()
+        (half / "model.safetensors").write_bytes(b"\0" * 1000)
+    again = train(data, run, model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, resume=True, progress=False)
+    assert again.completed and again.steps_this_call == 0 and again.checkpoint == final
+    assert final.joinpath("ema.safetensors").read_bytes() == expected  # put back, not trained again
+    left = [p.name for p in (*run.iterdir(), *(run / "checkpoints").iterdir()) if p.name.startswith((".tmp", ".old"))]
+    assert left == []
+
+
+def test_options_are_checked_before_any_work_and_a_missing_run_is_not_resumed(tmp_path):
+    out = tmp_path / "run"
+    for settings, match in ((["train.learning_rate=abc"], r"train\.learning_rate: must be a number"),
+                            (["train.learning_rate=NaN"], r"train\.learning_rate: must be a finite number"),
+                            (["train.grad_clip_norm=abc"], r"train\.grad_clip_norm: must be a number")):
+        with pytest.raises(InputError, match=match):
+            train_command("synthetic:4", str(out), preset="cpu-paper", max_steps=1, settings=settings, progress=False)
+    for bad in (0, -1):
+        with pytest.raises(ValueError, match="--max-steps: must be an integer >= 1"):
+            train_command("synthetic:4", str(out), preset="cpu-paper", max_steps=bad, progress=False)
+    with pytest.raises(InputError, match="no such run to resume"):
+        train_command("synthetic:4", str(out), preset="cpu-paper", max_steps=1, resume=True, progress=False)
+    with pytest.raises(InputError, match="no such run to resume"):
+        train(SyntheticPairs(8, 16, seed=2), out, model_cfg=TINY, train_cfg=TINY_TRAIN, stage=1, resume=True,
+              progress=False)
+    assert not out.exists()  # no empty run folder left behind
+
+
+def test_every_numeric_training_field_has_a_range():
+    """A field added to TrainConfig without a range check would take any number: -1 must be refused."""
+    hints = typing.get_type_hints(TrainConfig)
+    numeric = [f.name for f in dataclasses.fields(TrainConfig)
+               if float in (hints[f.name], *typing.get_args(hints[f.name])) or hints[f.name] is int]
+    assert len(numeric) >= 18
+    for name in numeric:
+        with pytest.raises(InputError, match=rf"--set 'train\.{name}=-1': train\.{name}: .*must be"):
+            train_configs("cpu", settings=[f"train.{name}=-1"])
+    model, _, cfg = train_configs("cpu-paper", 0.5, "bf16", 2, 7, ["train.snr_gamma=5", "model.goal_planes=true"])
+    assert (cfg.mixed_precision, cfg.batch_size, cfg.seed, cfg.snr_gamma, model.goal_planes) == ("bf16", 2, 7, 5, True)

@@ -23,6 +23,7 @@ array shapes checked: a corrupt shard raises ShardError naming it) and the last 
 from __future__ import annotations
 
 import bisect
+import json
 from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
@@ -33,6 +34,8 @@ from torch.utils.data import Dataset
 
 from dipp.categories import GOAL_CATEGORIES, MAP_CHANNELS, goal_on_map
 from dipp.data.shards import MANIFEST, DatasetError, Shard, ShardError, read_manifest, read_shard
+from dipp.fileio import atomic_write_text, file_sha256
+from dipp.validation import InputError, read_json
 
 SPLITS = ("train", "val")
 NUM_TRANSFORMS = 8
@@ -87,12 +90,14 @@ class PairDataset(Dataset):
         self._offsets = [0]
         self.size: int | None = None
         self.splits: list[str] = []  # the split read from each root
+        self.folders: list[Path] = []  # the build folder of each root
         for r in roots:
             folder, sp = _resolve(Path(r), split)
             manifest = read_manifest(folder)
             self._check_layout(folder, manifest)
             self.manifests.append(manifest)
             self.splits.append(sp)
+            self.folders.append(folder)
             for entry in manifest["splits"].get(sp, {}).get("shards", []):
                 path = folder / entry["file"]
                 _check_file(path, entry)
@@ -164,6 +169,16 @@ class PairDataset(Dataset):
                 out.append(goal_on_map(maps[snap], int(goal)))
         return np.asarray(out, dtype=bool)
 
+    def check_shards(self) -> int:
+        """Every shard's size and sha256 against its manifest now, not when it is first read (a
+        training run would find a damaged shard only after it started, or never). Shards found right
+        before, of the same size and mtime, are not hashed again (see SHARD_CHECKS). Returns how many
+        were hashed."""
+        hashed = 0
+        for folder in dict.fromkeys(self.folders):
+            hashed += check_shard_hashes(folder, [(p, e) for p, e in self._files if p.is_relative_to(folder)])
+        return hashed
+
     # ------------------------------------------------------------------------------- internals
     def _index(self, i) -> int:
         i = int(i)
@@ -230,6 +245,45 @@ def _check_file(path: Path, entry: dict) -> None:
     if "bytes" in entry and n != int(entry["bytes"]):
         raise ShardError(str(path), "<file>", f"corrupt shard: {n} bytes, the manifest says {entry['bytes']} "
                          "(truncated or replaced)")
+
+
+# A build folder's record of the shards whose sha256 was found to be the manifest's, by size and mtime:
+# a large build is hashed once, not at every start of a training run. A shard rewritten since has
+# another mtime and is hashed again; a folder that cannot be written is hashed in full every time.
+SHARD_CHECKS = ".shard-checks.json"
+SHARD_CHECKS_FORMAT = "dipp-shard-checks/1"
+
+
+def check_shard_hashes(folder: Path, files: Sequence[tuple[Path, dict]]) -> int:
+    """Check the shards ``files`` ((path, manifest entry) of the build folder ``folder``) against
+    their entries' size and sha256, hashing those not recorded right in SHARD_CHECKS under their
+    current size and mtime; ShardError naming the first that differs. Returns how many were hashed."""
+    record = folder / SHARD_CHECKS
+    try:
+        doc = read_json(record, max_bytes=64 * 2**20, max_containers=4 * 10**6)
+        known = doc["files"] if isinstance(doc, dict) and doc.get("format") == SHARD_CHECKS_FORMAT else {}
+    except (InputError, KeyError):  # absent or unreadable: nothing is known
+        known = {}
+    known = known if isinstance(known, dict) else {}
+    checked, hashed = {}, 0
+    for path, entry in files:
+        _check_file(path, entry)
+        st = path.stat()
+        key = path.relative_to(folder).as_posix()
+        mark = {"bytes": st.st_size, "mtime_ns": st.st_mtime_ns, "sha256": entry["sha256"]}
+        if known.get(key) != mark:
+            hashed += 1
+            if file_sha256(path) != entry["sha256"]:
+                raise ShardError(str(path), "<file>", "corrupt shard: its sha256 differs from the manifest's "
+                                 "(damaged or replaced)")
+        checked[key] = mark
+    if hashed:
+        try:
+            atomic_write_text(record, json.dumps({"format": SHARD_CHECKS_FORMAT, "files": {**known, **checked}},
+                                                 sort_keys=True) + "\n")
+        except OSError:  # a read-only dataset: checked in full each time
+            pass
+    return hashed
 
 
 def collate_pairs(items: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor | list[torch.Tensor]]:

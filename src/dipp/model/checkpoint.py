@@ -331,9 +331,42 @@ def load_train_state(directory: Path) -> dict[str, Any]:
     path = verify_file(directory, TRAIN_STATE, cfg)
     try:
         # only plain containers, numbers and tensors are stored, so the safe loader suffices
-        return torch.load(path, map_location="cpu", weights_only=True)
+        state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises several unrelated types for a damaged pickle
         raise CheckpointError(f"corrupt checkpoint file {path}: {e}") from None
+    check_train_state(state, str(path))
+    return state
+
+
+def check_train_state(state: Any, source: str) -> None:
+    """Refuse a training state a resume could not use, naming the field: the counters integers
+    (>= 0), the optimizer, EMA and random generator states of the kinds training stores."""
+    p = _ConfigFields(source)
+    p.obj(state, "<root>")
+    for key in ("epoch", "batch_in_epoch", "step", "stage_step"):
+        p.integer(state, key, lo=0)
+    for key in ("steps_per_epoch", "samples_per_step", "processes"):
+        if key in state:
+            p.integer(state, key, lo=1)
+    if "stage" in state:
+        p.integer(state, "stage", lo=1, hi=2)
+    if "complete" in state:
+        p.boolean(state, "complete")
+    optimizer = p.obj(p.get(state, "optimizer"), "optimizer")
+    p.obj(p.get(optimizer, "state", "optimizer"), "optimizer.state")
+    p.array(optimizer, "param_groups", "optimizer", min_len=1)
+    ema = p.obj(p.get(state, "ema"), "ema")
+    decay = p.number(ema, "decay", "ema", lo=0.0)
+    if decay >= 1.0:
+        p.fail("ema.decay", f"must be < 1, got {decay:g}")
+    p.boolean(ema, "warmup", "ema")
+    p.integer(ema, "num_updates", "ema", lo=0)
+    rng = p.obj(p.get(state, "rng"), "rng")
+    if not isinstance(p.get(rng, "torch", "rng"), torch.Tensor) or rng["torch"].dtype != torch.uint8:
+        p.fail("rng.torch", f"must be a uint8 tensor (torch's generator state), got {show(rng['torch'])}")
+    if not isinstance(p.get(rng, "python", "rng"), (tuple, list)):
+        p.fail("rng.python", f"must be Python's generator state (a tuple), got {show(rng['python'])}")
+    p.array(rng, "numpy", "rng", min_len=5, max_len=5)
 
 
 def periodic_checkpoints(run_dir: Path) -> list[Path]:

@@ -13,6 +13,7 @@ import torch
 from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, StageConfig, TrainConfig
 from dipp.model.regressor import PotentialRegressor
 from dipp.model.topodiff import TopoDiff
+from dipp.validation import Fields, InputError, check_field_type
 
 PRESETS = ("paper", "cpu", "cpu-paper", "cpu-concat", "regress-cpu")
 
@@ -53,24 +54,33 @@ def apply_overrides(configs: dict[str, Any], overrides: Sequence[str]) -> dict[s
             raise ValueError(f"--set {item!r}: expected SECTION.FIELD=VALUE with SECTION one of {', '.join(out)}")
         try:
             value = json.loads(text)
-        except json.JSONDecodeError:
+        except ValueError:  # not JSON (or an integer of thousands of digits): the text itself
             value = text
-        out[path[0]] = _replace_path(out[path[0]], path[1:], value, item)
+        out[path[0]] = _replace_path(out[path[0]], path[1:], value, item, path[0])
     return out
 
 
-def _replace_path(cfg: Any, path: list[str], value: Any, item: str) -> Any:
+def _replace_path(cfg: Any, path: list[str], value: Any, item: str, where: str) -> Any:
     names = {f.name for f in dataclasses.fields(cfg)}
+    option, where = f"--set {item!r}", f"{where}.{path[0]}"
     if path[0] not in names:
-        raise ValueError(f"--set {item!r}: {type(cfg).__name__} has no field {path[0]!r}")
+        raise InputError(option, where, f"{type(cfg).__name__} has no field {path[0]!r}")
+    current = getattr(cfg, path[0])
     if len(path) > 1:
-        value = _replace_path(getattr(cfg, path[0]), path[1:], value, item)
-    elif isinstance(value, list):
-        value = tuple(value)
+        if not dataclasses.is_dataclass(current):
+            raise InputError(option, where, "a value, not a section of fields")
+        value = _replace_path(current, path[1:], value, item, where)
+    elif dataclasses.is_dataclass(current):
+        raise InputError(option, where, f"a section of fields; set one of them ({where}.FIELD=VALUE)")
+    else:
+        # the value's type first: a config made with a string for a number fails later, far from here
+        check_field_type(Fields(option), value, type(cfg), path[0], where)
+        if isinstance(value, list):
+            value = tuple(value)
     try:
         return dataclasses.replace(cfg, **{path[0]: value})
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"--set {item!r}: {e}") from None
+    except (TypeError, ValueError) as e:  # the config's own checks (__post_init__)
+        raise InputError(option, where, str(e)) from None
 
 
 def build_model(model_cfg: ModelConfig | RegressorConfig, diffusion_cfg: DiffusionConfig) -> torch.nn.Module:
