@@ -17,7 +17,7 @@ def test_every_agent_obeys_the_interface(flat, untrained_checkpoint, untrained_r
     for name in AGENT_NAMES:
         ckpt = untrained_regression if name == "dipp-regress" else untrained_checkpoint
         agent = make_agent(name, world=flat, checkpoint=ckpt,
-                           **({"steps": 1} if name.startswith("dipp") else {}),
+                           **({"steps": 1} if name in ("dipp-hier", "dipp-fusion") else {}),  # the twin has none
                            **({"num_nodes": 4} if name.endswith("-nodes") else {}))
         assert agent.name == name
         _, actions = run(flat, agent, ep, max_steps=6)
@@ -93,6 +93,8 @@ def test_a_regression_checkpoint_drives_any_dipp_agent_and_says_so(flat, untrain
         assert len(actions) == 4
         s = agent.potentials.settings()
         assert s["kind"] == "regression" and "sampler" not in s
+        with pytest.raises(ValueError, match=r"--sampler ddim, --samples 2: not for a regression model"):
+            make_agent(name, world=flat, checkpoint=untrained_regression, sampler="ddim", samples=2)
     oracle = make_agent("oracle-potential", world=flat, checkpoint=untrained_regression)
     assert oracle.potentials.model_cfg.input_size == 48  # the twin's grid, read from its config
 

@@ -198,6 +198,12 @@ def test_the_command_scores_a_checkpoint_of_either_kind(tmp_path):
     assert q["pairs"] >= 1 and q["setting"]["kind"] == "regression" and q["setting"]["sampler"] is None
     assert q["setting"]["split"] == "val" and f"{q['pairs']} val pairs" in res.output
     assert 0 <= q["goal_hit_chance"] <= 1 and q["references"]["hand_rule"]["pairs"] == q["pairs"]
+    # the sampler's settings do not apply to it: refused, not ignored and recorded as used
+    res = CliRunner().invoke(app, ["model", "quality", "--checkpoint", str(tmp_path / "reg"), "--data",
+                                   str(tmp_path / "ds"), "--sampler", "ddim", "--steps", "5"])
+    assert res.exit_code != 0 and str(res.exception) == (f"{tmp_path / 'reg'}: --sampler ddim, --steps 5: not for a "
+                                                         "regression model (one forward pass, no sampler); leave "
+                                                         "them out")
 
 
 def test_a_dataset_without_val_pairs_is_refused_with_the_command_that_builds_them_and_its_train_pairs_score(

@@ -45,8 +45,15 @@ def decision_setting(model: PotentialModel, sampler: str | None = None, steps: i
                      guidance: float | None | str = FROM_CHECKPOINT, samples: int | None = None) -> dict[str, Any]:
     """How one decision asks ``model`` for its fields: what is given, the rest from the checkpoint's
     DiffusionConfig (decision_sampler, fast_steps or ddpm_steps, guidance_scale, samples_per_decision).
-    The regression twin has no sampler: its setting is empty."""
+    The regression twin has no sampler: its setting is empty, and a setting given for it is refused
+    (it would be ignored, yet recorded as if used)."""
     if not isinstance(model, TopoDiff):
+        given = [(name, v) for name, v in (("sampler", sampler), ("steps", steps), ("guidance", guidance),
+                                          ("samples", samples)) if v is not None and v != FROM_CHECKPOINT]
+        if given:
+            flags = ", ".join(f"--{name} {v}" for name, v in given)
+            raise ValueError(f"{model.checkpoint_info.get('path', 'the model')}: {flags}: not for a regression "
+                             "model (one forward pass, no sampler); leave them out")
         return {}
     d = model.diffusion_config
     sampler = sampler or d.decision_sampler
