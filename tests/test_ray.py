@@ -7,6 +7,8 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -150,6 +152,16 @@ def test_files_reach_the_actors_through_the_object_store(tmp_path):
 
 
 # -------------------------------------------------------------------------------------- evaluation
+def test_an_address_nothing_answers_at_fails_within_30_s_in_one_line(episodes_file, tmp_path):  # noqa: F811
+    t0 = time.monotonic()
+    done = subprocess.run([sys.executable, "-m", "dipp.cli", "eval", "--agent", "fbe", "--episodes", str(episodes_file),
+                           "--out", str(tmp_path / "out"), "--ray", "127.0.0.1:1"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2 and time.monotonic() - t0 < 30
+    assert done.stderr.strip().splitlines() == ["error: --ray 127.0.0.1:1: nothing answers at 127.0.0.1:1 (Connection "
+                                                "refused); start the cluster ('ray start --head') or check the address"]
+
+
 def test_eval_on_ray_gives_the_records_of_two_workers(episodes_file, tmp_path):  # noqa: F811
     opts = {"num_nodes": 4}
     evaluate("random-nodes", episodes_file, tmp_path / "two", options=opts, workers=2, progress=False,

@@ -4,13 +4,17 @@ first tests use a stand-in for Ray; the last two start a real local Ray (skipped
 
 from __future__ import annotations
 
+import contextlib
+import socket
 import subprocess
 import sys
 import threading
+import time
 from types import SimpleNamespace
 
 import pytest
 
+from dipp.cli import main
 from dipp.config import RayConfig
 from dipp.data import build_dataset
 from dipp.distributed import ray_pool
@@ -102,18 +106,78 @@ def test_the_works_error_comes_first_and_a_started_ray_is_stopped(fake):
     assert ray.calls[0] == "init" and ray.calls[-1] == "shutdown" and not ray_pool._AHEAD
 
 
-def test_rays_own_error_after_the_work_has_ended(fake):
+def test_rays_own_error_after_the_work_has_ended(fake, monkeypatch):
     done = threading.Event()
     ray = fake(init_error=ConnectionError("no cluster at ray://nowhere:10001"))
+    monkeypatch.setattr(ray_pool, "check_reachable", lambda address: None)  # as if the port answered
 
     def work():
         done.set()
         return 1
 
-    with pytest.raises(ConnectionError, match="no cluster"):
+    with pytest.raises(ray_pool.RayUnreachable, match=r"--ray ray://nowhere:10001: cannot connect to a Ray cluster "
+                                                       r"\(no cluster"):
         with ray_pool.started_beside(RayConfig(address="ray://nowhere:10001"), work):
             pytest.fail("the body must not run")
     assert done.is_set() and ray.calls == ["init"]  # nothing started, nothing to stop
+
+
+@contextlib.contextmanager
+def answering(reply: bytes | None):
+    """A local port that takes connections and answers ``reply`` to what it is sent (None: never answers)."""
+    server = socket.create_server(("127.0.0.1", 0))
+    conns = []
+
+    def serve() -> None:
+        while True:
+            try:
+                conn, _ = server.accept()
+            except OSError:  # closed
+                return
+            conns.append(conn)
+            conn.recv(100)
+            if reply is not None:
+                conn.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        yield server.getsockname()[1]
+    finally:
+        server.close()
+        for conn in conns:
+            conn.close()
+
+
+def test_an_address_that_does_not_answer_as_ray_is_refused_before_ray_init(fake, monkeypatch, capsys, tmp_path,
+                                                                             episodes_file, scenes_dir):  # noqa: F811
+    ray = fake()
+    with socket.socket() as gone:  # a port nothing listens at
+        gone.bind(("127.0.0.1", 0))
+        port = gone.getsockname()[1]
+    t0 = time.monotonic()
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        with pytest.raises(ray_pool.RayUnreachable, match=rf"^--ray {address}: nothing answers at 127.0.0.1:{port} "):
+            with ray_pool.started_beside(RayConfig(address=address), lambda: 1):
+                pytest.fail("the body must not run")
+    with answering(None) as silent:
+        with pytest.raises(ray_pool.RayUnreachable, match=rf"no answer from 127.0.0.1:{silent} within 0.5 s"):
+            ray_pool.check_reachable(f"127.0.0.1:{silent}", timeout=0.5)
+    with answering(b"HTTP/1.1 400 Bad Request\r\n\r\n") as web:
+        with pytest.raises(ray_pool.RayUnreachable, match="answers, but not as a Ray cluster does"):
+            ray_pool.check_reachable(f"ray://127.0.0.1:{web}")
+    with answering(bytes([0, 0, 24, 4, 0, 0, 0, 0, 0])) as grpc:  # a gRPC server's SETTINGS frame: Ray's answer
+        ray_pool.check_reachable(f"127.0.0.1:{grpc}")
+    assert ray.calls == [] and time.monotonic() - t0 < 30
+    # through the commands: one line naming the address, once the run's own checks have passed
+    for argv in (["eval", "--agent", "fbe", "--episodes", str(episodes_file), "--out", str(tmp_path / "out")],
+                 ["dataset", "build", "--scenes", str(scenes_dir), "--out", str(tmp_path / "ds"), "--samples", "4"]):
+        monkeypatch.setattr(sys, "argv", ["dipp", *argv, "--ray", f"127.0.0.1:{port}"])
+        with pytest.raises(SystemExit) as e:
+            main()
+        err = capsys.readouterr().err.strip().splitlines()
+        assert e.value.code == 2 and len(err) == 1, err
+        assert err[0].startswith(f"error: --ray 127.0.0.1:{port}: nothing answers at 127.0.0.1:{port} (")
+    assert ray.calls == [] and not (tmp_path / "out").exists() and not (tmp_path / "ds").exists()
 
 
 def test_a_running_ray_is_used_and_left_running(fake):

@@ -19,6 +19,9 @@ A run that starts its own local Ray (:func:`started_beside`) starts it while the
 inputs in a helper thread, and makes its actors as soon as Ray is up, each importing what its first
 task needs while the checks go on: on two cores a local Ray's start is then mostly hidden.
 
+A cluster address is asked first whether it answers as Ray does (:func:`check_reachable`): one that
+does not is refused in one line within seconds, where ray.init would retry it for minutes.
+
 Ray is imported only when a run asks for it (the optional ``ray`` extra).
 """
 
@@ -28,6 +31,7 @@ import hashlib
 import importlib
 import os
 import shutil
+import socket
 import tempfile
 import threading
 from collections import deque
@@ -44,6 +48,10 @@ INSTALL_HINT = "pip install -e '.[ray]'"
 
 class RayUnavailable(ValueError):
     """Ray is asked for but not installed (one line: how to install it)."""
+
+
+class RayUnreachable(ValueError):
+    """Nothing answers at the cluster address given (one line naming it)."""
 
 
 class TaskLost(RuntimeError):
@@ -247,9 +255,52 @@ def _start(ray, cfg: RayConfig) -> bool:
         # workers at this process's priority, as local worker processes run (Ray's default is nice 15)
         ray.init(address="local", num_cpus=cfg.num_cpus, include_dashboard=False, logging_level="WARNING",
                  _system_config={"worker_niceness": 0})
-    else:
+        return True
+    check_reachable(cfg.address)
+    try:
         ray.init(address=cfg.address, logging_level="WARNING")
+    except ConnectionError as e:  # "auto" without a running cluster, or a refused handshake
+        raise RayUnreachable(f"--ray {cfg.address}: cannot connect to a Ray cluster ({_first_line(e)})") from None
     return True
+
+
+PROBE_SECONDS = 10.0  # a cluster's port that has not answered by then is taken for unreachable
+RAY_CLIENT_PORT, RAY_GCS_PORT = 10001, 6379  # Ray's defaults, for an address given without a port
+# the HTTP/2 client preface and an empty SETTINGS frame: a gRPC server (Ray's GCS and its client server
+# are) answers with a SETTINGS frame of its own
+_HTTP2_HELLO = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + bytes([0, 0, 0, 4, 0, 0, 0, 0, 0])
+_HTTP2_SETTINGS = 4  # the frame type, byte 3 of a frame header
+
+
+def check_reachable(address: str, timeout: float = PROBE_SECONDS) -> None:
+    """Refuse at once a cluster address that does not answer as Ray does (gRPC): ray.init would retry
+    it for minutes, printing its connection warnings. ``auto`` is left to Ray, which finds the running
+    cluster itself; with RAY_USE_TLS the port is only asked to take a connection."""
+    if address == "auto":
+        return
+    client = address.startswith("ray://")
+    rest = address[len("ray://"):] if client else address
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit():  # no port: Ray's default one
+        host, port = rest, str(RAY_CLIENT_PORT if client else RAY_GCS_PORT)
+    host = host.strip("[]")  # an IPv6 address in brackets
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout) as conn:
+            if os.environ.get("RAY_USE_TLS", "0").lower() in ("0", "false", ""):
+                conn.sendall(_HTTP2_HELLO)
+                head = b""
+                while len(head) < 9 and (part := conn.recv(9 - len(head))):
+                    head += part
+                if len(head) < 9 or head[3] != _HTTP2_SETTINGS:
+                    raise RayUnreachable(f"--ray {address}: {host}:{port} answers, but not as a Ray cluster does; "
+                                         "check the address and port")
+    except TimeoutError:
+        raise RayUnreachable(f"--ray {address}: no answer from {host}:{port} within {timeout:g} s; start the "
+                             "cluster ('ray start --head') or check the address") from None
+    except OSError as e:
+        why = e.strerror or str(e) or type(e).__name__
+        raise RayUnreachable(f"--ray {address}: nothing answers at {host}:{port} ({why}); start the cluster "
+                             "('ray start --head') or check the address") from None
 
 
 @contextmanager
