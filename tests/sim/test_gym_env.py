@@ -115,6 +115,18 @@ def test_render_modes():
         ObjectNavGymEnv(episodes=VAL_EPISODES, render_mode="human")
 
 
+def test_step_takes_only_integer_actions_of_the_space():
+    env = ObjectNavGymEnv(episodes=VAL_EPISODES)
+    env.reset(seed=0)
+    for bad in (1.5, 2.0, "1", True, False, np.float32(1), np.bool_(True), 4, -1, None, np.array([1])):
+        with pytest.raises(AssertionError, match=r"invalid"):  # what gymnasium's own environments raise
+            env.step(bad)
+    assert env._env.steps == 0  # none was taken
+    for good in (TURN_LEFT, 2, np.int64(2), np.uint8(3), np.array(2)):
+        env.step(good)
+    assert env._env.steps == 5
+
+
 def test_habitat_reward_is_progress_plus_slack_plus_success():
     here = Episode("t-0", "flat-2bed.json", (4.55, 1.0), 0.0, "toilet", 0.5, str(EXAMPLE_SCENE))
     away = replace(here, episode_id="t-1", start_position=(2.0, 3.7))

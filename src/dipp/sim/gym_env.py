@@ -154,6 +154,10 @@ class ObjectNavGymEnv(gym.Env):
         return self._observation(obs), self._info(info)
 
     def step(self, action):
+        # only an integer of the action space (numpy's too): int() would turn 1.5, "1" or True into an action.
+        # The error is the one gymnasium's own environments raise for an action outside their space.
+        if isinstance(action, bool) or not self.action_space.contains(action):
+            raise AssertionError(f"{action!r} ({type(action)}) invalid")
         if self._env is None:
             raise RuntimeError("call reset() before step()")
         obs, reward, terminated, truncated, info = self._env.step(int(action))
