@@ -2,14 +2,18 @@
 ends: refused in one line naming the file and the field (right), a traceback, a hang, a silent
 acceptance, or an error that does not name the file and the field (all wrong).
 
-    python -m tests.bad_inputs [--out DIR] [--only scene|episodes|checkpoint|manifest|output]
-                               [--sample N] [--seed S] [--timeout SECONDS] [--list]
+    python -m tests.bad_inputs [--out DIR] [--only KIND] [--sample N] [--seed S] [--timeout SECONDS] [--list]
+
+KIND: scene, episodes, checkpoint, manifest, output, train or flags.
 
 The kinds follow the report of a new user's attempts (docs/RESULTS and the formats' docs): for
 each format, every field given values of the wrong type, non-finite and overlong numbers, physically
 impossible sizes and places, unknown format versions; broken files (truncated gzip, invalid UTF-8,
 200,000 nested brackets, not JSON); and each format's own faults (a start inside a wall, a goal
-the scene lacks, weights whose config was edited after training, a shard changed on disk).
+the scene lacks, weights whose config was edited after training, a shard changed on disk). The
+options are fed the same way: every ``dipp train`` option and ``--set`` field (the error names the
+option as its file), a training state with a field of the wrong type, outputs that cannot be
+written, and sampler flags given for a regression model.
 Every case is run in this process through ``dipp.cli.main`` (as the shell would run it), with a
 timeout. Exit status 1 when any case ends wrong.
 """
@@ -42,14 +46,15 @@ DELETE = object()  # a mutation value: remove the key
 NAN, INF, HUGE_FLOAT = "@@NaN@@", "@@Infinity@@", "@@1e400@@"  # literals json.dumps cannot write
 BIG_INT = 10**400  # a 401-digit integer
 OUTCOMES = ("refused", "traceback", "hang", "accepted", "unnamed")
+KINDS = ("scene", "episodes", "checkpoint", "manifest", "output", "train", "flags")
 
 
 @dataclass
 class Case:
     name: str
     kind: str
-    file: Path  # the file the error must name
-    field: str  # the field it must name ("<file>" for the file as a whole)
+    file: Path | str  # the file the error must name (an option, for a bad option)
+    field: str  # the field it must name ("<file>" for the file as a whole, "" for an option without fields)
     argv: list[str]
     write: Callable[[], None]  # makes the bad input on disk
 
@@ -116,6 +121,17 @@ class Base:
         self.checkpoint_doc = json.loads((self.checkpoint / "config.json").read_text())
         self.dataset = chair_room_dataset(root / "ds")[1].out_dir
         self.manifest_doc = json.loads((self.dataset / "manifest.json").read_text())
+        self._run: Path | None = None
+
+    @property
+    def run(self) -> Path:
+        """A training run stopped after one step (made when a case first needs it)."""
+        if self._run is None:
+            from dipp.train import train_command
+
+            self._run = self.root / "run"
+            train_command("synthetic:4", str(self._run), **RUN_OPTIONS, max_steps=1, progress=False)
+        return self._run
 
     def wall_point(self) -> list[float]:
         line = self.world.scene.walls()[0]
@@ -390,8 +406,175 @@ def output_cases(base: Base, root: Path) -> list[Case]:
         d.mkdir(parents=True, exist_ok=True)
         (d / "eps.json.gz").write_bytes(b"precious")
 
-    return [Case("episodes generate --out an existing file", "output", d / "eps.json.gz", "<file>",
-                 ["episodes", "generate", "--scenes", str(base.scenes), "--out", str(d / "eps.json.gz")], write)]
+    cases = [Case("episodes generate --out an existing file", "output", d / "eps.json.gz", "<file>",
+                  ["episodes", "generate", "--scenes", str(base.scenes), "--out", str(d / "eps.json.gz")], write)]
+    # outputs that cannot be written: refused before the work, not after it
+    folder = _case_dir(root, "output")
+    blocker = folder / "a-file"
+    for name, out in (("under a file", blocker / "out.json"), ("a folder", folder)):
+        cases.append(Case(f"episodes generate --out {name} --overwrite", "output", out, "<file>",
+                          ["episodes", "generate", "--scenes", str(base.scenes), "--out", str(out), "--overwrite"],
+                          lambda: _write(blocker, b"x")))
+        cases.append(Case(f"model quality --out {name}", "output", out, "<file>",
+                          ["model", "quality", "--checkpoint", str(base.checkpoint), "--data", str(base.dataset),
+                           "--pairs", "1", "--out", str(out)], lambda: _write(blocker, b"x")))
+    # a system error is one line naming the path, not "[Errno 17] File exists: ..."
+    cases.append(Case("scenes generate --out under a file", "output", blocker / "scenes", "",
+                      ["scenes", "generate", "--out", str(blocker / "scenes"), "--count", "1"],
+                      lambda: _write(blocker, b"x")))
+    return cases
+
+
+RUN_OPTIONS = {"preset": "cpu-paper", "batch_size": 2}  # the run's options, which a resume must repeat
+TRAIN_ARGV = ["--preset", "cpu-paper", "--batch-size", "2", "--max-steps", "1"]
+
+
+def train_cases(base: Base, root: Path) -> list[Case]:
+    """dipp train: every TrainConfig field given through --set values of the wrong type, NaN, Infinity and
+    out of range, some of the model's and the schedule's, every option's limits, a run that is not there
+    to resume, an output that is a file, a damaged shard, and a training state with bad fields."""
+    import dataclasses
+    import typing
+
+    from dipp.config import StageConfig, TrainConfig
+
+    specs: list[tuple[str, str]] = []  # (--set item, the field named)
+
+    def add(key: str, values: list, field: str | None = None) -> None:
+        specs.extend((f"{key}={v}", field or key) for v in values)
+
+    hints = typing.get_type_hints(TrainConfig)
+    for f in dataclasses.fields(TrainConfig):
+        tp, key = hints[f.name], f"train.{f.name}"
+        optional = type(None) in typing.get_args(tp)
+        if optional:  # X | None: None is a value; the rest as for X
+            tp = next(a for a in typing.get_args(tp) if a is not type(None))
+        if tp is int:
+            add(key, ["abc", "1.5", "null", "true", "-1", "9" * 20])
+        elif tp is float:
+            add(key, ["abc", "nan", "true", "NaN", "Infinity", "1e400", "-1"] + ([] if optional else ["null"]))
+        elif tp is bool:
+            add(key, ['"yes"', "1", "null"])
+        elif tp is StageConfig:
+            add(key, ["5", "{}"])
+            add(f"{key}.epochs", ["abc", "0", "-1", "1.5"])
+            add(f"{key}.lambda_topo", ["abc", "-1", "NaN"])
+            add(f"{key}.goal_drop_prob", ["1.5", "-0.1", "abc"])
+            add(f"{key}.mask_nav", ['"yes"', "1"])
+        else:
+            add(key, ["5", "[]", "no-such-" + f.name])
+    add("train.adam_betas", ["[0.9]", '[0.9, "x"]'])
+    add("train.adam_betas", ["[0.9, 1.5]"], "train.adam_betas[1]")
+    add("train.ema_decay", ["1.0", "2"])
+    add("train.snr_gamma", ["0"])
+    add("train.batch_size", ["0"])
+    add("model.input_size", ["abc", "0", "33", "NaN"])
+    add("model.map_concat", ['"yes"'])
+    add("model.block_out_channels", ['"abc"', "[16, -1]"], "model.block_out_channels")
+    add("diffusion.guidance_scale", ["NaN", "abc"])
+    add("diffusion.prediction_type", ["x0"])
+    add("train.no_such_field", ["1"])
+    cases = [_train_case(f"--set {item}", f"--set {item!r}", field, root, ["--set", item]) for item, field in specs]
+    options = [("--max-steps", ["-1", "0"]), ("--epochs-scale", ["nan", "0", "-1", "inf"]),
+               ("--max-minutes", ["inf", "nan", "0", "-5"])]
+    cases += [_train_case(f"{o} {v}", o, "", root, [o, v]) for o, values in options for v in values]
+    cases += [_train_case(f"--seed {v}", f"--seed {v}", "train.seed", root, ["--seed", v]) for v in ("-1", str(2**40))]
+    cases += [_train_case("--mixed-precision fp8", "--mixed-precision fp8", "train.mixed_precision", root,
+                          ["--mixed-precision", "fp8"])]
+    cases += [_train_case("--data synthetic:0", "--data 'synthetic:0'", "", root, [], data="synthetic:0")]
+    d = _case_dir(root, "train")
+    cases.append(Case("--resume a run that is not there", "train", d / "run", "<folder>",
+                      ["train", "--data", "synthetic:4", "--out", str(d / "run"), *TRAIN_ARGV, "--resume"],
+                      lambda: None))
+    d = _case_dir(root, "train")
+    cases.append(Case("--out an existing file", "train", d / "run", "<folder>",
+                      ["train", "--data", "synthetic:4", "--out", str(d / "run"), *TRAIN_ARGV],
+                      lambda d=d: _write(d / "run", b"not a folder")))
+    d = _case_dir(root, "train")
+    cases.append(Case("--val a folder that is not there", "train", f"--val {d / 'none'}", "",
+                      ["train", "--data", "synthetic:4", "--out", str(d / "run"), *TRAIN_ARGV, "--val",
+                       str(d / "none")], lambda: None))
+    for name, how in (("a shard whose sha256 differs from the manifest", "flip"), ("a truncated shard", "cut")):
+        cases.append(_shard_case(name, how, root, base))
+    for name, path, value in (("epoch='abc'", ("epoch",), "abc"), ("epoch=-1", ("epoch",), -1),
+                              ("step=None", ("step",), None), ("epoch deleted", ("epoch",), DELETE),
+                              ("stage=5", ("stage",), 5), ("ema.decay=2.0", ("ema", "decay"), 2.0),
+                              ("ema.num_updates='x'", ("ema", "num_updates"), "x"),
+                              ("rng.torch='x'", ("rng", "torch"), "x"), ("optimizer deleted", ("optimizer",), DELETE),
+                              ("complete='yes'", ("complete",), "yes")):
+        cases.append(_train_state_case(f"train_state.pt {name}", path, value, field_name(path), root, base))
+    cases.append(_train_state_case("train_state.pt of another optimizer", ("optimizer", "param_groups", 0, "params"),
+                                   [0], "<file>", root, base))
+    return cases
+
+
+def flag_cases(base: Base, root: Path) -> list[Case]:
+    """Sampler flags given for a regression model (one forward pass: they would be ignored)."""
+    from dipp.model.checkpoint import SHIPPED_REGRESSION
+
+    flags = [["--sampler", "ddim"], ["--steps", "3"], ["--guidance", "2.0"], ["--samples", "2"],
+             ["--sampler", "ddim", "--steps", "3"]]
+    cases = []
+    for given in flags:
+        field = ", ".join(f"{a} {b}" for a, b in zip(given[::2], given[1::2]))
+        d = _case_dir(root, "flags")
+        cases.append(Case(f"eval --agent dipp-regress {' '.join(given)}", "flags", SHIPPED_REGRESSION.resolve(), field,
+                          _eval_argv(base.episodes, d, "dipp-regress") + given, lambda: None))
+        cases.append(Case(f"model quality on a regression model {' '.join(given)}", "flags", SHIPPED_REGRESSION,
+                          field, ["model", "quality", "--checkpoint", str(SHIPPED_REGRESSION), "--data",
+                                  str(base.dataset), *given], lambda: None))
+    d = _case_dir(root, "flags")
+    cases.append(Case("eval --agent dipp-hier on a regression model --steps 3", "flags", SHIPPED_REGRESSION.resolve(),
+                      "--steps 3", _eval_argv(base.episodes, d, "dipp-hier", SHIPPED_REGRESSION) + ["--steps", "3"],
+                      lambda: None))
+    return cases
+
+
+def _train_case(name: str, file: str, field: str, root: Path, extra: list[str], data: str = "synthetic:4") -> Case:
+    d = _case_dir(root, "train")
+    return Case(name, "train", file, field, ["train", "--data", data, "--out", str(d / "run"), *TRAIN_ARGV, *extra],
+                lambda: None)
+
+
+def _shard_case(name: str, how: str, root: Path, base: Base) -> Case:
+    d = _case_dir(root, "train")
+    ds = d / "ds"
+    shard = base.manifest_doc["splits"]["train"]["shards"][0]["file"]
+
+    def write() -> None:
+        shutil.copytree(base.dataset, ds)
+        data = bytearray((ds / shard).read_bytes())
+        if how == "flip":
+            data[len(data) // 2] ^= 0xFF
+        else:
+            data = data[:-100]
+        (ds / shard).write_bytes(bytes(data))
+
+    return Case(name, "train", ds / shard, "<file>", ["train", "--data", str(ds), "--out", str(d / "run"),
+                                                      *TRAIN_ARGV], write)
+
+
+def _train_state_case(name: str, path: tuple, value: Any, field: str, root: Path, base: Base) -> Case:
+    """The run's checkpoint with one field of its train_state.pt changed (its sha256 recorded anew)."""
+    d = _case_dir(root, "train")
+    run = d / "run"
+    ck = run / "checkpoints" / "stage1-step00000001"  # where the one step of Base.run was saved
+    state_file = ck / "train_state.pt"
+
+    def write() -> None:
+        import torch
+
+        from dipp.fileio import file_sha256
+
+        shutil.copytree(base.run, run)
+        state = torch.load(state_file, weights_only=True)
+        torch.save(mutated(state, path, value), state_file)
+        cfg = json.loads((ck / "config.json").read_text())
+        cfg["files"][state_file.name] = file_sha256(state_file)
+        (ck / "config.json").write_text(json.dumps(cfg))
+
+    return Case(name, "train", state_file, field, ["train", "--data", "synthetic:4", "--out", str(run), *TRAIN_ARGV,
+                                                   "--resume"], write)
 
 
 # ------------------------------------------------------------------------------- case makers
@@ -513,7 +696,7 @@ def _short(v: Any) -> str:
 def all_cases(root: Path) -> list[Case]:
     base = Base(root / "base")
     return (scene_cases(base, root) + episode_cases(base, root) + checkpoint_cases(base, root)
-            + manifest_cases(base, root) + output_cases(base, root))
+            + manifest_cases(base, root) + output_cases(base, root) + train_cases(base, root) + flag_cases(base, root))
 
 
 # ------------------------------------------------------------------------------------ running
@@ -554,14 +737,15 @@ def run_case(case: Case, timeout: float = 60.0) -> tuple[str, str]:
     if code in (0, None):
         return "accepted", text
     lines = [line for line in text.splitlines() if line.strip()]
-    ok = (len(lines) == 1 and lines[0].startswith("error: ") and f"{case.file}: {case.field}" in lines[0])
+    named = f"{case.file}: {case.field}" if case.field else f"{case.file}: "
+    ok = len(lines) == 1 and lines[0].startswith("error: ") and named in lines[0]
     return ("refused" if ok else "unnamed"), text
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=None, help="work folder (default: a temporary one, removed)")
-    ap.add_argument("--only", choices=("scene", "episodes", "checkpoint", "manifest", "output"), default=None)
+    ap.add_argument("--only", choices=KINDS, default=None)
     ap.add_argument("--sample", type=int, default=None, help="run only N cases, drawn with --seed")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds before a case counts as a hang")

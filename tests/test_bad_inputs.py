@@ -1,5 +1,5 @@
 """The bad inputs of tests/bad_inputs.py through the dipp command: every one refused in one line
-naming the file and the field (a seeded sample here; all of them with -m slow)."""
+naming the file (or the option) and the field (a seeded sample here; all of them with -m slow)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from tests.bad_inputs import OUTCOMES, all_cases, run_case
+from tests.bad_inputs import KINDS, OUTCOMES, all_cases, run_case
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def _check(cases) -> None:
 
 def test_every_kind_is_covered(cases):
     kinds = {c.kind for c in cases}
-    assert kinds == {"scene", "episodes", "checkpoint", "manifest", "output"} and len(cases) >= 393
+    assert kinds == set(KINDS) and len(cases) >= 393 + 200
 
 
 def test_a_sample_of_bad_inputs_is_refused_in_one_line(cases):
