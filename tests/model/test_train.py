@@ -17,6 +17,7 @@ from dipp.config import DiffusionConfig, StageConfig, TrainConfig
 from dipp.model import CheckpointError, SyntheticPairs, TopoDiff, make_scheduler, sample
 from dipp.model.checkpoint import file_sha256, load_train_state, periodic_checkpoints, read_config
 from dipp.model.losses import compute_loss
+from dipp.model.presets import PRESETS
 from dipp.train import PairCollator, TrainingDiverged, load_pairs, train, train_command
 from dipp.train_options import train_configs
 from dipp.validation import InputError, LockError
@@ -433,5 +434,7 @@ def test_every_numeric_training_field_has_a_range():
     for name in numeric:
         with pytest.raises(InputError, match=rf"--set 'train\.{name}=-1': train\.{name}: .*must be"):
             train_configs("cpu", settings=[f"train.{name}=-1"])
+    for preset in PRESETS:  # every preset's own values pass
+        train_configs(preset)
     model, _, cfg = train_configs("cpu-paper", 0.5, "bf16", 2, 7, ["train.snr_gamma=5", "model.goal_planes=true"])
     assert (cfg.mixed_precision, cfg.batch_size, cfg.seed, cfg.snr_gamma, model.goal_planes) == ("bf16", 2, 7, 5, True)
