@@ -351,24 +351,34 @@ def field_in_message(message: str, d: dict, where: str) -> str:
     return join(where, min(hits)[1]) if hits else where
 
 
-def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:
+def check_field_type(p: Fields, v: Any, cls: type, name: str, where: str) -> None:
+    """Refuse a value ``v`` of another type than field ``name`` of dataclass ``cls`` is annotated
+    with (int, float, bool, str, tuples of those, ``X | None``), or a number that is not finite;
+    ranges are left to the caller."""
+    _check_typed(p, v, typing.get_type_hints(cls)[name], None, where, bounded=False)
+
+
+def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str, bounded: bool = True) -> None:
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
         if v is None and type(None) in args:
             return
         rest = [a for a in args if a is not type(None)]
         if len(rest) == 1:
-            _check_typed(p, v, rest[0], default, where)
+            _check_typed(p, v, rest[0], default, where, bounded)
         return
     if tp is bool:
         if not isinstance(v, bool):
             p.fail(where, f"must be true or false, got {show(v)}")
     elif tp is int:
+        if not bounded:
+            p.check_integer(v, where, -int(MAX_ABS_NUMBER), int(MAX_ABS_NUMBER))
+            return
         lo = 1 if isinstance(default, int) and default >= 1 else (0 if isinstance(default, int) and default >= 0
                                                                    else -MAX_CONFIG_INT)
         p.check_integer(v, where, lo, MAX_CONFIG_INT)
     elif tp is float:
-        p.check_number(v, where, lo=0.0 if isinstance(default, (int, float)) and default >= 0 else None)
+        p.check_number(v, where, lo=0.0 if bounded and isinstance(default, (int, float)) and default >= 0 else None)
     elif tp is str:
         p.check_string(v, where, max_len=1000)
     elif origin is tuple:
@@ -381,7 +391,7 @@ def _check_typed(p: Fields, v: Any, tp: Any, default: Any, where: str) -> None:
             item_types = list(args)
         example = default[0] if isinstance(default, tuple) and default else None
         for k, (x, t) in enumerate(zip(items, item_types)):
-            _check_typed(p, x, t, example, f"{where}[{k}]")
+            _check_typed(p, x, t, example, f"{where}[{k}]", bounded)
 
 
 # ------------------------------------------------------------------------------------- the lock
@@ -400,6 +410,8 @@ def folder_lock(folder: str | os.PathLike, command: str, error: type[InputError]
         folder.mkdir(parents=True, exist_ok=True)
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
     except OSError as e:
+        if folder.exists() and not folder.is_dir():
+            raise error(str(folder), "<folder>", "exists and is not a folder") from None
         raise error(str(folder), "<folder>", f"output folder is not writable ({e.strerror or e})") from None
     try:
         try:
@@ -430,3 +442,49 @@ def refuse_existing(path: str | os.PathLike, overwrite: bool) -> None:
     path = Path(path)
     if path.exists() and not overwrite:
         raise InputError(str(path), "<file>", "exists; pass --overwrite to replace it")
+
+
+def check_output_file(path: str | os.PathLike) -> None:
+    """Refuse an output file that could not be written once the work is done: a name that is a
+    folder, or a folder that cannot be made or written in. Nothing is created: a command refused
+    later leaves no empty folders behind."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(str(path), "<file>", "is a folder; give a file name")
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(str(path), "<file>", f"cannot be made: {ancestor} is not a folder")
+    if not os.access(ancestor, os.W_OK | os.X_OK):  # atomic writes need the folder, not the file
+        raise InputError(str(path), "<file>", f"cannot be written: no permission to write in {ancestor}")
+
+
+# ------------------------------------------------------------------------------ system errors
+_OS_PROBLEMS = {
+    errno.EEXIST: "exists already",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.ENOENT: "no such file or folder",
+    errno.ENOTDIR: "a part of the path is not a folder",
+    errno.EISDIR: "is a folder, not a file",
+    errno.ENOTEMPTY: "the folder is not empty",
+    errno.ENOSPC: "no space left on the device",
+    errno.EDQUOT: "the disk quota is used up",
+    errno.EROFS: "on a read-only file system",
+    errno.ENAMETOOLONG: "the name is too long",
+}
+
+
+def os_error_line(e: OSError) -> str:
+    """An OSError in one line as ``PATH: what is wrong`` (not ``[Errno 17] File exists: 'PATH'``);
+    one raised with a message of its own, naming no file, keeps its message."""
+    if e.filename is None:
+        return one_line(str(e))
+    problem = _OS_PROBLEMS.get(e.errno) or one_line(e.strerror or type(e).__name__).lower()
+    where = f"{e.filename} -> {e.filename2}" if e.filename2 is not None else str(e.filename)
+    return f"{where}: {problem}"
+
+
+class Interrupted(Exception):
+    """A run stopped by Ctrl-C: its message says in one line what was kept and how to resume."""
