@@ -124,3 +124,18 @@ def test_goal_must_be_a_goal_category(flat):
     with pytest.raises(ValueError, match="not a goal category"):
         FrontierAgent().reset(bad)
     assert category_index("sink") >= 6
+
+
+def test_the_near_search_finds_the_frontier_the_whole_search_does(monkeypatch):
+    # the frontier search marches only so far from the agent first: the same target as the whole
+    # march, whether the nearest frontier lies within that distance or beyond it
+    import dipp.agents.fbe as fbe
+
+    spec = GridSpec((0.0, 0.0), 0.05, (120, 120))
+    smap = _room_map(spec)
+    for pose in (np.array([2.0, 3.0, 0.0]), np.array([4.2, 1.2, 0.0]), np.array([1.2, 1.2, 0.0])):
+        for near_m in (1.5, 3.0):
+            monkeypatch.setattr(fbe, "NEAR_SEARCH_M", near_m)
+            near = nearest_frontier(smap, pose, 0.18, min_distance=1.0, min_cells=4)
+            monkeypatch.setattr(fbe, "NEAR_SEARCH_M", None)
+            assert near == nearest_frontier(smap, pose, 0.18, min_distance=1.0, min_cells=4)

@@ -72,3 +72,16 @@ def test_success_zone_stops_at_walls():
     zone = success_zone(passable, passable, goal, 0.05, 1.0)
     assert zone[10, 30] and not zone[34, 30]  # 0.35 m away but behind the wall
     assert not zone[27, 55] and zone[27, 45]
+
+
+def test_a_march_to_a_distance_gives_the_whole_march_there():
+    rng = np.random.default_rng(3)
+    free = rng.random((120, 120)) > 0.25
+    src = np.zeros_like(free)
+    src[60, 60] = free[60, 60] = True
+    whole = geodesic_distance(free, src, 0.05)
+    near = geodesic_distance(free, src, 0.05, max_distance=1.5)
+    inside = whole < 1.5 - 0.05
+    assert inside.sum() > 100
+    assert np.array_equal(near[inside], whole[inside])
+    assert np.all(np.isinf(near[whole > 1.5 + 0.05]))

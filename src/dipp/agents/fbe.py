@@ -39,6 +39,9 @@ from dipp.mapping.frontier import frontier_mask
 from dipp.mapping.mapper import SemanticMap
 
 _EIGHT = np.ones((3, 3), dtype=bool)
+# The nearest frontier is looked for within this distance first (the march costs the cells it reaches)
+# and over the whole map only when none is there: the same frontier either way.
+NEAR_SEARCH_M = 5.0
 FRONTIER_REACH_MARGIN_M = 0.25  # frontier cells nearer than the planner's reach plus this do not count
 BACK_OFF_M = 0.5  # with nothing left to explore, a goal given up while blocked is retried this far from there
 
@@ -91,6 +94,10 @@ class FrontierAgent(MapAgent):
 
     def pick_frontier(self, smap: SemanticMap, pose: np.ndarray) -> tuple[float, float] | None:
         """The frontier target now (the list of given-up targets is cleared once when it hides all)."""
+        with self.stage("frontiers"):
+            return self._pick_frontier(smap, pose)
+
+    def _pick_frontier(self, smap: SemanticMap, pose: np.ndarray) -> tuple[float, float] | None:
         kw = dict(agent_radius=self.cfg.sim.task.agent_radius, min_distance=self.min_frontier_m,
                   min_cells=self.frontier_cfg.min_frontier_cells, clear_radius_m=self.cfg.planner.agent_clear_radius_m)
         target = nearest_frontier(smap, pose, exclude=self.given_up,
@@ -172,18 +179,22 @@ def nearest_frontier(smap: SemanticMap, pose: np.ndarray, agent_radius: float, m
     free[rr[ok], cc[ok]] = True
     src = np.zeros(spec.shape, bool)
     src[agent[0], agent[1]] = True
-    d = geodesic_distance(free | frontier, src, spec.resolution)
-    allowed = frontier & (d >= min_distance)
     exclude = np.asarray(exclude, dtype=float).reshape(-1, 2)
-    if len(exclude) and exclude_radius > 0 and allowed.any():
-        cells = np.argwhere(allowed)
-        xy = spec.cell_to_world(cells)
-        gone = np.zeros(len(cells), dtype=bool)
-        for p in exclude:
-            gone |= np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]) <= exclude_radius
-        allowed[cells[gone, 0], cells[gone, 1]] = False
-    d = np.where(allowed, d, np.inf)
-    best = np.unravel_index(int(np.argmin(d)), d.shape)
+    for limit in (NEAR_SEARCH_M, None):
+        d = geodesic_distance(free | frontier, src, spec.resolution, max_distance=limit)
+        allowed = frontier & (d >= min_distance)
+        if len(exclude) and exclude_radius > 0 and allowed.any():
+            cells = np.argwhere(allowed)
+            xy = spec.cell_to_world(cells)
+            gone = np.zeros(len(cells), dtype=bool)
+            for p in exclude:
+                gone |= np.hypot(xy[:, 0] - p[0], xy[:, 1] - p[1]) <= exclude_radius
+            allowed[cells[gone, 0], cells[gone, 1]] = False
+        d = np.where(allowed, d, np.inf)
+        best = np.unravel_index(int(np.argmin(d)), d.shape)
+        # within the limit (less a cell, the march's own edge), no cell beyond it can be nearer
+        if limit is None or d[best] < limit - spec.resolution:
+            break
     if not np.isfinite(d[best]):
         return None
     x, y = spec.cell_to_world(best)

@@ -10,12 +10,15 @@ import skfmm
 from scipy import ndimage
 
 
-def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: float) -> np.ndarray:
+def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: float,
+                      max_distance: float | None = None) -> np.ndarray:
     """Distance (metres) from every traversable cell to the nearest source cell, moving only through
     traversable cells; 0 on sources, ``inf`` where no path exists or off the traversable space.
 
     Source cells count as traversable. Fast marching measures Euclidean-like lengths (not the
-    8-connected grid metric); the zero level set lies on the source cell centres.
+    8-connected grid metric); the zero level set lies on the source cell centres. With
+    ``max_distance`` the march stops there: cells farther read ``inf``, the others the very values of
+    the whole march (it accepts cells in order of distance), at the cost of the nearer cells only.
     """
     traversable = np.asarray(traversable, dtype=bool)
     sources = np.asarray(sources, dtype=bool)
@@ -28,8 +31,10 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
     # Only the components that touch a source can be reached; marching the others wastes time and
     # skfmm needs every masked-in region to touch the zero level set. 4-connected: fast marching
     # does not cross a diagonal touch between two cells.
-    labels, _ = ndimage.label(domain)
-    reach = np.isin(labels, np.unique(labels[sources]))
+    labels, n = ndimage.label(domain)
+    touches = np.zeros(n + 1, dtype=bool)
+    touches[labels[sources]] = True  # sources lie in the domain: never label 0
+    reach = touches[labels]
     # phi < 0 on sources, > 0 elsewhere; the zero contour lies half a cell outside the sources, so
     # add that half cell to measure from the source cell centres.
     phi = np.where(sources, -1.0, 1.0)
@@ -37,7 +42,8 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
     if reach.sum() == sources.sum():
         out[sources] = 0.0
         return out
-    d = skfmm.distance(phi, dx=resolution)
+    d = skfmm.distance(phi, dx=resolution) if max_distance is None else skfmm.distance(
+        phi, dx=resolution, narrow=max(float(max_distance) - resolution / 2, resolution))
     d = np.ma.filled(d, np.inf)
     d = np.where(sources, 0.0, d + resolution / 2)
     out[reach] = d[reach]
