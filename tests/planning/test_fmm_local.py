@@ -266,3 +266,83 @@ def test_coarse_to_fine_settings_are_checked():
         PlannerConfig(fine_radius_m=0.5)
     with pytest.raises(ValueError, match="coarse_beyond_m"):
         PlannerConfig(coarse_beyond_m=1.0)
+
+
+def _marches(monkeypatch) -> list[int]:
+    """Counts the planner's fast marches (one entry per call)."""
+    import dipp.planning.fmm_local as fmm
+
+    calls: list[int] = []
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return geodesic_distance(*args, **kwargs)
+
+    monkeypatch.setattr(fmm, "geodesic_distance", counted)
+    return calls
+
+
+def test_a_kept_field_gives_the_fresh_plans_on_an_unchanging_map(monkeypatch):
+    # in an empty room nothing changes between steps: the kept field is the field the planner
+    # would march afresh, so every action is the same, at a fraction of the marches
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    goal = np.array([4.5, 3.5])
+    runs = {}
+    for keep in (0, 8):
+        calls = _marches(monkeypatch)
+        planner = FMMLocalPlanner(PlannerConfig(keep_field_steps=keep), spec)
+        _, actions, _ = drive(planner, m[CH_OBSTACLE] > 0, nav, (1.0, 1.0, 0.0), goal, stop_allowed=False,
+                              max_steps=25)
+        runs[keep] = actions, len(calls)
+    assert runs[8][0] == runs[0][0]
+    assert runs[8][1] <= runs[0][1] / 3
+
+
+def test_a_kept_field_goes_when_an_obstacle_is_mapped_on_its_path():
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    obstacle = m[CH_OBSTACLE] > 0
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    goal, pose = np.array([3.5, 1.0]), (1.0, 1.0, 0.0)
+    _, first = planner.plan(obstacle, pose, goal)
+    # a new obstacle far off the path (in the room's far corner) keeps the field ...
+    corner = obstacle.copy()
+    corner[spec.world_to_cell((1.0, 4.5))[0], spec.world_to_cell((1.0, 4.5))[1]] = True
+    planner.plan(corner, pose, goal)
+    assert planner._kept.age == 1
+    # ... a wall across the path does not: the distance is marched afresh, round it
+    wall = corner.copy()
+    c = spec.world_to_cell((2.5, 0.0))[1]
+    r0, r1 = spec.world_to_cell((0.0, 0.0))[0], spec.world_to_cell((0.0, 2.0))[0]
+    wall[r0:r1, c] = True
+    _, after = planner.plan(wall, pose, goal)
+    assert planner._kept.age == 0
+    assert after.distance_to_goal > first.distance_to_goal + 0.5
+
+
+def test_the_traversable_cells_of_a_box_are_those_of_its_window():
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    from dipp.planning.fmm_local import _MapView
+
+    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    view = _MapView(m, spec.shape)
+    a = tuple(int(v) for v in spec.world_to_cell((4.7, 3.6)))  # beside the chair
+    window = (a[0] - 40, a[0] + 30, a[1] - 50, a[1] + 20)
+    whole = planner._traversable(view, window, a)
+    for box in [(a[0] - 22, a[0] + 23, a[1] - 30, a[1] + 15), (a[0] - 5, a[0] + 5, window[2], window[3])]:
+        part = planner._traversable(view, box, a, window)
+        assert np.array_equal(part, whole[box[0] - window[0]:box[1] - window[0], box[2] - window[2]:box[3] - window[2]])
+
+
+def test_descent_path_falls_to_the_source():
+    from dipp.planning.fmm_local import descent_path
+
+    free = np.ones((30, 30), dtype=bool)
+    free[5:25, 15] = False
+    src = np.zeros_like(free)
+    src[10, 25] = True
+    d = geodesic_distance(free, src, 0.05)
+    path = descent_path(d, (12, 5))
+    assert tuple(path[0]) == (12, 5) and tuple(path[-1]) == (10, 25)
+    assert np.all(np.diff(d[path[:, 0], path[:, 1]]) < 0)
+    assert free[path[:, 0], path[:, 1]].all()
+

@@ -170,6 +170,12 @@ class PlannerConfig:
     coarse_beyond_m: float | None = 3.0
     coarse_factor: int = 4
     fine_radius_m: float = 2.0
+    # A kept field (ours, a speed-up; dipp.planning.fmm_local says when it is kept): the distance
+    # field to an unchanged target is used for up to keep_field_steps steps while no newly mapped
+    # obstacle lies within keep_field_reach_m of the path it plans. 0: marched afresh every step (the
+    # planner before it, the reference its paths are compared with).
+    keep_field_steps: int = 8
+    keep_field_reach_m: float = 0.5
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
     agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)
     collision_depth_m: float = 0.1  # a failed forward move closes to the agent's centre a strip this deep ...
@@ -225,6 +231,9 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.fmm_window_margin_m is not None and self.fmm_window_margin_m < 0:
             raise ValueError(f"PlannerConfig.fmm_window_margin_m must be >= 0 or None, got {self.fmm_window_margin_m}")
+        if self.keep_field_steps < 0 or self.keep_field_reach_m < 0:
+            raise ValueError(f"PlannerConfig.keep_field_steps and keep_field_reach_m must be >= 0, got "
+                             f"{self.keep_field_steps!r} and {self.keep_field_reach_m!r}")
         if self.coarse_factor < 2:
             raise ValueError(f"PlannerConfig.coarse_factor must be >= 2, got {self.coarse_factor!r}")
         if not self.fine_radius_m > self.lookahead_m:

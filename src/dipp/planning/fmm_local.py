@@ -51,12 +51,23 @@ leaves the window, e.g. through a door behind the agent) the whole map is planne
 target cannot be reached there either does the agent settle for the window's cell nearest the goal.
 On a map larger than 24 m (houses wider than the model's window), "the whole map" is the part that
 holds what is mapped, with a margin (``_whole``).
+
+The field is kept (``keep_field_steps``, 8): a step towards the same target (the same goal cells and
+stop zone) reads the distance field marched for it before, for up to that many steps, as long as the
+collision map has not changed, the agent's lookahead stays inside where the field holds (the window;
+the fine square of a coarse-to-fine march) and no obstacle mapped since lies within
+``keep_field_reach_m`` (0.5 m) of the path the field planned (steepest descent from where the agent
+was). Step 1's traversable cells are always those of the map of the moment round the agent, so a
+heading whose next move is newly blocked is never chosen; a kept field that would give the target up
+(unreachable, no progress) is marched afresh instead. Marching costs most of a step on large houses,
+and between two marches the agent mostly sees what lies off its path: newly seen free space (a
+shorter way) waits for the next march. 0 marches afresh every step.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
@@ -98,12 +109,16 @@ class FMMLocalPlanner:
         self.collision_map = np.zeros(spec.shape, dtype=bool)
         self.collision_hits = np.zeros(spec.shape, dtype=np.uint16)  # failed moves per cell, never forgotten
         self.collisions_cleared = 0  # times the collision map was dropped because it alone cut the agent off
+        self._collision_version = 0  # changes with every change of the collision map (a kept field then goes)
+        self._kept: _KeptField | None = None
 
     def reset(self) -> None:
         """Forget the collisions (a new episode)."""
         self.collision_map[:] = False
         self.collision_hits[:] = 0
         self.collisions_cleared = 0
+        self._collision_version += 1
+        self._kept = None
 
     @property
     def confirmed_collisions(self) -> np.ndarray:
@@ -127,6 +142,7 @@ class FMMLocalPlanner:
         rc = self.spec.world_to_cell(pts)
         rc = np.unique(rc[self.spec.contains_cell(rc)], axis=0)
         self.collision_map[rc[:, 0], rc[:, 1]] = True
+        self._collision_version += 1
         hits = self.collision_hits[rc[:, 0], rc[:, 1]]
         self.collision_hits[rc[:, 0], rc[:, 1]] = np.minimum(hits.astype(np.int64) + 1, np.iinfo(np.uint16).max)
 
@@ -135,9 +151,7 @@ class FMMLocalPlanner:
         """One action towards ``goal``: world (x, y) or a (H, W) bool mask on the map grid (e.g. the
         goal category's channel). ``semantic_map`` is the (C, H, W) map in MAP_CHANNELS layout or a
         (H, W) obstacle mask. Returns (action, LocalPlan)."""
-        obstacle = self._obstacles(semantic_map)
-        m = np.asarray(semantic_map)
-        explored = m[CH_EXPLORED] > MAP_THRESHOLD if m.ndim == 3 else None
+        view = _MapView(semantic_map, self.spec.shape)
         spec, cfg = self.spec, self.cfg
         x, y, yaw = (float(v) for v in pose)
         agent = spec.world_to_cell((x, y))
@@ -148,48 +162,67 @@ class FMMLocalPlanner:
 
         stop_d, zone = None, None
         if stop_allowed:
-            zone, stop_d = self._stop_zone(obstacle, goal_cells, agent, explored)
+            zone, stop_d = self._stop_zone(view, goal_cells, agent)
             if stop_d <= self.task.success_distance - cfg.stop_margin_m:
+                self._kept = None
                 return STOP, LocalPlan(STOP, None, stop_d, stop_d, True, "stop",
                                        (agent[0], agent[0] + 1, agent[1], agent[1] + 1))
             # Head for the nearest place STOP is allowed, not for the object itself: the success
             # zone is a band around it, and its near edge is what a shortest approach reaches.
             if len(zone) == 0:
                 zone = None
+        exact = ((y - spec.origin[1]) / spec.resolution - 0.5, (x - spec.origin[0]) / spec.resolution - 0.5)
+        key = (stop_allowed, goal_cells.tobytes(), None if zone is None else zone.tobytes())
+        kept = self._from_kept(view, key, agent, (x, y, yaw), exact, stop_d)
+        if kept is not None:
+            return kept
 
         window = self._window(agent, goal_cells, cfg.fmm_window_margin_m)
-        dist, trav, reason = self._distance(obstacle, goal_cells, agent, window, zone, explored)
-        whole = self._whole(m, agent, goal_cells) if reason != "goal" else None
+        dist, trav, reason, valid = self._distance(view, goal_cells, agent, window, zone)
+        whole = self._whole(view, agent, goal_cells) if reason != "goal" else None
         if reason != "goal" and window != whole:
             # Not reachable inside the window: the way round may leave it (e.g. through a door
             # behind the agent), so plan on the whole map. If the goal cannot be reached there
             # either, keep the window's nearest cell: on the whole map the cell nearest the goal in
             # straight line can lie behind a wall, far away.
-            full = self._distance(obstacle, goal_cells, agent, whole, zone, explored,
-                                  reach_only=reason != "unreachable")
+            full = self._distance(view, goal_cells, agent, whole, zone, reach_only=reason != "unreachable")
             if full[2] == "goal" or reason == "unreachable":
                 window = whole
-                dist, trav, reason = full
+                dist, trav, reason, valid = full
         if reason != "goal" and self.collision_map.any():
             # Collision marks are where the centre failed to go once, not walls: a few of them in a
             # narrow door can seal it for good. If they alone cut the agent off, forget them, all
             # but the places it has failed at again and again (see the module docstring).
             marks = self.collision_map.copy()
             self.collision_map[:] = self.confirmed_collisions
-            retry = self._distance(obstacle, goal_cells, agent, window, zone, explored, reach_only=True)
+            retry = self._distance(view, goal_cells, agent, window, zone, reach_only=True)
             if retry[2] == "goal":
-                dist, trav, reason = retry
+                dist, trav, reason, valid = retry
                 self.collisions_cleared += 1
+                self._collision_version += 1
             else:
                 self.collision_map[:] = marks
         r0, _, c0, _ = window
         a = (agent[0] - r0, agent[1] - c0)
+        self._kept = None
+        if reason == "goal" and cfg.keep_field_steps > 0 and np.isfinite(dist[a]):
+            self._kept = _KeptField(key, window, dist, view.obstacle(window), self._collision_version,
+                                    _path_reach(dist, a, math.ceil(cfg.keep_field_reach_m / spec.resolution)),
+                                    (valid[0] + r0, valid[1] + r0, valid[2] + c0, valid[3] + c0))
+        return self._act(dist, trav, a, (x, y, yaw), (exact[0] - r0, exact[1] - c0), stop_d, reason, window)
+
+    def _act(self, dist: np.ndarray, trav: np.ndarray, a, pose, exact, stop_d, reason: str,
+             window) -> tuple[int, LocalPlan]:
+        """Steps 4 and 5 on a distance field (and the traversable cells) of ``window`` (map cells;
+        ``a`` and ``exact``: the agent in the field's frame; ``pose``: its world x, y, yaw)."""
+        cfg, spec = self.cfg, self.spec
+        r0, _, c0, _ = window
+        x, y, yaw = pose
         d_agent = float(dist[a])
         if not np.isfinite(d_agent):
             # Walled in (or the goal is): look around; the agent replans or the map changes.
             return TURN_LEFT, LocalPlan(TURN_LEFT, None, math.inf, stop_d, False, "unreachable", window)
         reached = d_agent <= cfg.subgoal_reach_m
-        exact = ((y - spec.origin[1]) / spec.resolution - 0.5 - r0, (x - spec.origin[0]) / spec.resolution - 0.5 - c0)
         stg = self._short_term_goal(dist, trav, a, yaw, exact)
         if stg is None:
             return TURN_LEFT, LocalPlan(TURN_LEFT, None, d_agent, stop_d, reached, "at_goal", window)
@@ -204,11 +237,38 @@ class FMMLocalPlanner:
         return action, LocalPlan(action, stg_xy, d_agent, stop_d, reached,
                                  why if reason == "goal" else reason, window)
 
+    def _from_kept(self, view: _MapView, key, agent, pose, exact, stop_d) -> tuple[int, LocalPlan] | None:
+        """The step on the kept field (see the module docstring), or None when it must be marched
+        afresh: another target, too old, the agent near the edge of where the field holds, new
+        collision marks, or a newly mapped obstacle within reach of the path it planned."""
+        k, cfg, res = self._kept, self.cfg, self.spec.resolution
+        if k is None or k.key != key or k.age >= cfg.keep_field_steps or k.collisions != self._collision_version:
+            return None
+        n = int(math.ceil(cfg.lookahead_m / res)) + 2  # the cells step 4 reads, and a margin
+        v0, v1, w0, w1 = k.valid
+        if not (v0 <= agent[0] - n and agent[0] + n < v1 and w0 <= agent[1] - n and agent[1] + n < w1):
+            return None
+        r0, r1, c0, c1 = k.window
+        new = view.obstacle(k.window) & ~k.obstacle
+        p0, p1, q0, q1 = k.near_box
+        if new[p0:p1, q0:q1][k.near].any():
+            return None
+        # Step 4 on the kept field, over the traversable cells as they are now round the agent.
+        box = (agent[0] - n, agent[0] + n + 1, agent[1] - n, agent[1] + n + 1)
+        trav = self._traversable(view, box, agent, k.window)
+        dist = k.dist[box[0] - r0:box[1] - r0, box[2] - c0:box[3] - c0]
+        a = (n, n)
+        action, plan = self._act(dist, trav, a, pose, (exact[0] - box[0], exact[1] - box[2]), stop_d, "goal", box)
+        if plan.reason not in ("forward", "turn"):
+            return None  # march afresh rather than give the target up on an old field
+        k.age += 1
+        return action, replace(plan, window=k.window)
+
     # --------------------------------------------------------------------------------- internals
     def _full(self) -> tuple[int, int, int, int]:
         return 0, self.spec.shape[0], 0, self.spec.shape[1]
 
-    def _whole(self, m: np.ndarray, agent, goal_cells: np.ndarray) -> tuple[int, int, int, int]:
+    def _whole(self, view: _MapView, agent, goal_cells: np.ndarray) -> tuple[int, int, int, int]:
         """What "the whole map" is planned on: all of a map up to the model's 24 m; on a larger one
         (a house wider than that), the box of what is mapped, the agent and the goal, grown by
         WHOLE_MARGIN_M and never smaller than the start-centred 24 m square, so a plan costs what the
@@ -217,7 +277,7 @@ class FMMLocalPlanner:
         h, w = self.spec.shape
         if h <= WINDOW_CELLS and w <= WINDOW_CELLS:
             return self._full()
-        seen = (m[CH_OBSTACLE] > MAP_THRESHOLD) | (m[CH_EXPLORED] > MAP_THRESHOLD) if m.ndim == 3 else m > 0
+        seen = view.seen()
         rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
         hr, hc = (h - WINDOW_CELLS) // 2, (w - WINDOW_CELLS) // 2
         lo_r = min([hr, agent[0], int(goal_cells[:, 0].min())] + ([rows[0]] if len(rows) else []))
@@ -226,18 +286,6 @@ class FMMLocalPlanner:
         hi_c = max([hc + WINDOW_CELLS - 1, agent[1], int(goal_cells[:, 1].max())] + ([cols[-1]] if len(cols) else []))
         g = int(math.ceil(WHOLE_MARGIN_M / self.spec.resolution))
         return max(0, lo_r - g), min(h, hi_r + g + 1), max(0, lo_c - g), min(w, hi_c + g + 1)
-
-    def _obstacles(self, semantic_map: np.ndarray) -> np.ndarray:
-        m = np.asarray(semantic_map)
-        if m.ndim == 3:
-            m = m[CH_OBSTACLE] > MAP_THRESHOLD
-        elif m.ndim == 2:
-            m = m.astype(bool)
-        else:
-            raise ValueError(f"FMMLocalPlanner.plan: expected a (C, H, W) map or (H, W) obstacle mask, got {m.shape}")
-        if m.shape != tuple(self.spec.shape):
-            raise ValueError(f"FMMLocalPlanner.plan: map of shape {m.shape} does not match the grid {self.spec.shape}")
-        return m
 
     def _goal_cells(self, goal) -> np.ndarray:
         """(K, 2) goal cells on the map."""
@@ -265,18 +313,41 @@ class FMMLocalPlanner:
         c1 = min(w, max(agent[1], int(goal_cells[:, 1].max())) + m + 1)
         return r0, r1, c0, c1
 
-    def _distance(self, obstacle, goal_cells, agent, window, zone=None, explored=None, reach_only=False):
+    def _traversable(self, view: _MapView, box, agent, window=None) -> np.ndarray:
+        """Step 1 on ``box`` (map cells), as it is on the part of ``window`` (default ``box``) that
+        the box covers: the obstacles of the window only are dilated, so a box inside a window gets
+        the window's cells. Cells of the box outside the window are not traversable."""
+        r0, r1, c0, c1 = box
+        wr0, wr1, wc0, wc1 = box if window is None else window
+        res = self.spec.resolution
+        g = int(math.ceil(self._radius / res + 0.5)) + 1  # how far dilation reaches
+        i0, i1, j0, j1 = max(r0, wr0), min(r1, wr1), max(c0, wc0), min(c1, wc1)  # the box inside the window
+        b0, b1, d0, d1 = max(wr0, i0 - g), min(wr1, i1 + g), max(wc0, j0 - g), min(wc1, j1 + g)
+        grown = dilate(view.obstacle((b0, b1, d0, d1)), self._radius, res)
+        trav = np.zeros((r1 - r0, c1 - c0), dtype=bool)
+        trav[i0 - r0:i1 - r0, j0 - c0:j1 - c0] = (~grown[i0 - b0:i1 - b0, j0 - d0:j1 - d0]
+                                                  & ~self.collision_map[i0:i1, j0:j1])
+        _clear_around(trav, (agent[0] - r0, agent[1] - c0), self.cfg.agent_clear_radius_m / res)
+        return trav
+
+    @property
+    def _radius(self) -> float:
+        return self.task.agent_radius + self.cfg.obstacle_inflation_m
+
+    def _distance(self, view: _MapView, goal_cells, agent, window, zone=None, reach_only=False):
         """Fast-marching distance (window-sized) over the traversable window from the goal, or from
         the stop zone's cells (K, 2) where the agent can stand in any. When the goal cannot be reached,
-        from the agent's component's cell nearest to it (straight line); with ``explored``, of the
-        part of that component joined to the agent through explored cells. With ``reach_only`` an
-        unreachable goal returns (None, trav, "fallback_nearest") without marching."""
+        from the agent's component's cell nearest to it (straight line); with the map's explored
+        channel, of the part of that component joined to the agent through explored cells. With
+        ``reach_only`` an unreachable goal returns (None, trav, "fallback_nearest", None) without
+        marching. Returns (distance, traversable, reason, the box of the window (its own cells) where
+        the distance holds)."""
         r0, r1, c0, c1 = window
         res = self.spec.resolution
-        radius = self.task.agent_radius + self.cfg.obstacle_inflation_m
-        trav = ~dilate(obstacle[r0:r1, c0:c1], radius, res) & ~self.collision_map[r0:r1, c0:c1]
+        radius = self._radius
+        obstacle, explored = view.obstacle(window), view.explored(window)
+        trav = self._traversable(view, window, agent)
         a = (agent[0] - r0, agent[1] - c0)
-        _clear_around(trav, a, self.cfg.agent_clear_radius_m / res)
         goal = np.zeros_like(trav)
         g = goal_cells - [r0, c0]
         inside = (g[:, 0] >= 0) & (g[:, 0] < trav.shape[0]) & (g[:, 1] >= 0) & (g[:, 1] < trav.shape[1])
@@ -295,11 +366,11 @@ class FMMLocalPlanner:
             sources = goal = standing  # the fallback below then aims at the zone too
         elif (goal & ~trav).any():
             grow = int(math.ceil(radius / res)) + 2
-            passable = ~obstacle[r0:r1, c0:c1] | goal
+            passable = ~obstacle | goal
             if explored is not None:
                 # only through space seen to be free: the wall behind a goal is hidden by it, and
                 # growing through that unmapped gap would join the goal to the outside of the house
-                passable &= explored[r0:r1, c0:c1] | goal
+                passable &= explored | goal
             sources |= ndimage.binary_dilation(goal & ~trav, structure=np.ones((3, 3), dtype=bool),
                                                iterations=grow, mask=passable)
         reason = "goal"
@@ -309,43 +380,46 @@ class FMMLocalPlanner:
             # The goal is not reachable from the agent's component: head for the cell of that
             # component nearest (straight line) to the goal instead.
             if reach_only and labels[a] != 0 and goal.any():
-                return None, trav, "fallback_nearest"
+                return None, trav, "fallback_nearest", None
             own = labels == labels[a]
             if explored is not None:
                 # Optimistic unknown space joins the agent to the far side of every wall: the cell
                 # nearest the goal there is often behind the wall the goal stands against, round
                 # the house. Prefer the space the agent is known to reach: explored cells joined to
                 # it through explored cells.
-                seen = trav & explored[r0:r1, c0:c1]
+                seen = trav & explored
                 seen[a] = True
                 seen_labels, _ = ndimage.label(seen)
                 known = seen_labels == seen_labels[a]
                 if known.sum() > 1:
                     own = known
             if not goal.any() or not own.any():
-                return np.full(trav.shape, np.inf), trav, "unreachable"
+                return np.full(trav.shape, np.inf), trav, "unreachable", (0, 0, 0, 0)
             to_goal = ndimage.distance_transform_edt(~goal)
             k = np.argmin(np.where(own, to_goal, np.inf))
             sources = np.zeros_like(trav)
             sources[np.unravel_index(k, trav.shape)] = True
             reason = "fallback_nearest"
-        return self._march(trav, sources, a), trav, reason
+        dist, valid = self._march(trav, sources, a)
+        return dist, trav, reason, valid
 
-    def _march(self, trav: np.ndarray, sources: np.ndarray, a) -> np.ndarray:
+    def _march(self, trav: np.ndarray, sources: np.ndarray, a) -> tuple[np.ndarray, tuple[int, int, int, int]]:
         """Fast-marching distance (m) from ``sources`` over ``trav``, where the agent (cell ``a``)
         needs it: everywhere at full resolution, or, for a target farther than ``coarse_beyond_m``,
-        coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond."""
+        coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond.
+        Returns it and the box (r0, r1, c0, c1) of ``trav`` where it holds."""
         beyond = self.cfg.coarse_beyond_m
-        out = None
         if beyond is not None:
             src = np.argwhere(sources)
             if len(src) and np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min() * self.spec.resolution > beyond:
                 out = self._coarse_to_fine(trav, sources, a)
-        return geodesic_distance(trav, sources, self.spec.resolution) if out is None else out
+                if out is not None:
+                    return out
+        return geodesic_distance(trav, sources, self.spec.resolution), (0, trav.shape[0], 0, trav.shape[1])
 
-    def _coarse_to_fine(self, trav: np.ndarray, sources: np.ndarray, a) -> np.ndarray | None:
-        """The coarse-to-fine field of ``_march``; None when no coarse grid joins the agent to the
-        target or no border cell of the fine square leads on to it."""
+    def _coarse_to_fine(self, trav: np.ndarray, sources: np.ndarray, a) -> tuple[np.ndarray, tuple] | None:
+        """The coarse-to-fine field of ``_march`` and its fine square; None when no coarse grid joins
+        the agent to the target or no border cell of the fine square leads on to it."""
         cfg, res = self.cfg, self.spec.resolution
         coarse, f = None, cfg.coarse_factor
         while coarse is None and f >= 2:
@@ -374,7 +448,7 @@ class FMMLocalPlanner:
         exit_[rr[k], cc[k]] = True
         out = np.full(trav.shape, np.inf)
         out[r0:r1, c0:c1] = geodesic_distance(near, exit_, res) + coarse[(rr[k] + r0) // f, (cc[k] + c0) // f]
-        return out
+        return out, (r0, r1, c0, c1)
 
     def _coarse_distance(self, trav: np.ndarray, sources: np.ndarray, a, f: int) -> np.ndarray | None:
         """Fast-marching distance (m) from ``sources`` over the blocks of f x f cells that are wholly
@@ -441,12 +515,11 @@ class FMMLocalPlanner:
             return None  # nothing nearer the goal in reach: the agent is at the goal
         return int(rr[k]), int(cc[k])
 
-    def _stop_zone(self, obstacle: np.ndarray, goal_cells: np.ndarray, agent,
-                   explored: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    def _stop_zone(self, view: _MapView, goal_cells: np.ndarray, agent) -> tuple[np.ndarray, float]:
         """The cells (K, 2) within success_distance - stop_margin of the goal's surface, and the agent's
         distance (m) to that surface (inf when farther than the zone's box). Distances run by fast
-        marching over the free cells, undilated: walls count, as they do for success; with
-        ``explored``, only over cells seen to be free (an unseen wall is no passage)."""
+        marching over the free cells, undilated: walls count, as they do for success; on a (C, H, W)
+        map, only over cells seen to be free (an unseen wall is no passage)."""
         res = self.spec.resolution
         thr = self.task.success_distance - self.cfg.stop_margin_m
         m = int(math.ceil(thr / res)) + 3
@@ -455,9 +528,10 @@ class FMMLocalPlanner:
         c0, c1 = max(0, int(goal_cells[:, 1].min()) - m), min(w, int(goal_cells[:, 1].max()) + m + 1)
         goal = np.zeros((r1 - r0, c1 - c0), dtype=bool)
         goal[goal_cells[:, 0] - r0, goal_cells[:, 1] - c0] = True
-        passable = ~obstacle[r0:r1, c0:c1] | goal
+        passable = ~view.obstacle((r0, r1, c0, c1)) | goal
+        explored = view.explored((r0, r1, c0, c1))
         if explored is not None:
-            passable &= explored[r0:r1, c0:c1] | goal  # not through the unseen wall behind a goal
+            passable &= explored | goal  # not through the unseen wall behind a goal
         a = (agent[0] - r0, agent[1] - c0)
         inside = 0 <= a[0] < goal.shape[0] and 0 <= a[1] < goal.shape[1]
         if inside:
@@ -475,3 +549,86 @@ def _clear_around(trav: np.ndarray, a, radius_cells: float) -> None:
     c0, c1 = max(0, a[1] - r), min(trav.shape[1], a[1] + r + 1)
     rr, cc = np.mgrid[r0:r1, c0:c1]
     trav[r0:r1, c0:c1] |= (rr - a[0]) ** 2 + (cc - a[1]) ** 2 <= radius_cells * radius_cells
+
+
+class _MapView:
+    """The map as the planner reads it: the obstacle and explored cells of any box, thresholded only
+    there (a 60 m map has 1.4 million cells, and a step reads a few boxes of it)."""
+
+    def __init__(self, semantic_map: np.ndarray, shape):
+        m = np.asarray(semantic_map)
+        if m.ndim not in (2, 3):
+            raise ValueError(f"FMMLocalPlanner.plan: expected a (C, H, W) map or (H, W) obstacle mask, got {m.shape}")
+        if m.shape[-2:] != tuple(shape):
+            raise ValueError(f"FMMLocalPlanner.plan: map of shape {m.shape[-2:]} does not match the grid "
+                             f"{tuple(shape)}")
+        self.m = m
+
+    def obstacle(self, box) -> np.ndarray:
+        r0, r1, c0, c1 = box
+        if self.m.ndim == 2:
+            return self.m[r0:r1, c0:c1].astype(bool)
+        return self.m[CH_OBSTACLE, r0:r1, c0:c1] > MAP_THRESHOLD
+
+    def explored(self, box) -> np.ndarray | None:
+        """None for a bare obstacle mask (no explored channel)."""
+        r0, r1, c0, c1 = box
+        return None if self.m.ndim == 2 else self.m[CH_EXPLORED, r0:r1, c0:c1] > MAP_THRESHOLD
+
+    def seen(self) -> np.ndarray:
+        """Every cell mapped, obstacle or explored."""
+        if self.m.ndim == 2:
+            return self.m > 0
+        return (self.m[CH_OBSTACLE] > MAP_THRESHOLD) | (self.m[CH_EXPLORED] > MAP_THRESHOLD)
+
+
+@dataclass
+class _KeptField:
+    """A distance field kept for the steps after it was marched (the module docstring)."""
+
+    key: tuple  # the target it was marched to: stop_allowed, the goal cells, the stop zone
+    window: tuple[int, int, int, int]  # map cells it covers
+    dist: np.ndarray  # window-sized
+    obstacle: np.ndarray  # the window's obstacle cells it was marched on
+    collisions: int  # the collision map's version it was marched on
+    reach: tuple[np.ndarray, tuple[int, int, int, int]]  # cells near its path (a mask of the box), the box
+    valid: tuple[int, int, int, int]  # map cells where it holds (the fine square of a coarse-to-fine march)
+    age: int = 0  # steps it has been used for since
+
+    @property
+    def near(self) -> np.ndarray:
+        return self.reach[0]
+
+    @property
+    def near_box(self) -> tuple[int, int, int, int]:
+        return self.reach[1]
+
+
+def descent_path(dist: np.ndarray, start) -> np.ndarray:
+    """(K, 2) cells from ``start`` down the field ``dist`` to where it stops falling (a source, or the
+    exit of a coarse-to-fine field's fine square), each step to the 8-neighbour of least distance."""
+    h, w = dist.shape
+    r, c = int(start[0]), int(start[1])
+    path = [(r, c)]
+    for _ in range(h * w):
+        r0, c0 = max(r - 1, 0), max(c - 1, 0)
+        nb = dist[r0:r + 2, c0:c + 2]
+        k = int(np.argmin(nb))
+        nr, nc = r0 + k // nb.shape[1], c0 + k % nb.shape[1]
+        if not dist[nr, nc] < dist[r, c]:
+            break
+        r, c = nr, nc
+        path.append((r, c))
+    return np.array(path, dtype=int)
+
+
+def _path_reach(dist: np.ndarray, a, reach_cells: int) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """The cells within ``reach_cells`` of the path down ``dist`` from ``a``, as a mask of the path's
+    box grown by that much (clipped to the field), and the box."""
+    path = descent_path(dist, a)
+    h, w = dist.shape
+    r0, r1 = max(0, path[:, 0].min() - reach_cells), min(h, path[:, 0].max() + reach_cells + 1)
+    c0, c1 = max(0, path[:, 1].min() - reach_cells), min(w, path[:, 1].max() + reach_cells + 1)
+    on = np.ones((r1 - r0, c1 - c0), dtype=bool)
+    on[path[:, 0] - r0, path[:, 1] - c0] = False
+    return ndimage.distance_transform_edt(on) <= reach_cells, (r0, r1, c0, c1)
