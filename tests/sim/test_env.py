@@ -126,3 +126,17 @@ def test_random_walks_never_enter_obstacles(world, actions, yaw):
         assert clearance[r, c] >= FAST.task.agent_radius - g.spec.resolution
         if trunc:
             break
+
+
+def test_without_rgb_every_other_observation_is_the_same(world):
+    # an evaluation renders no RGB (the agents read depth and semantics); nothing else changes, and
+    # render() still shows the frame
+    ep = episode((2.0, 3.7), 0.3)
+    envs = [ObjectNavEnv(world, seed=4), ObjectNavEnv(world, seed=4, rgb=False)]
+    obs = [env.reset(options={"episode": ep})[0] for env in envs]
+    assert "rgb" not in obs[1] and "rgb" not in envs[1].observation_space.spaces
+    for action in [MOVE_FORWARD, TURN_LEFT, MOVE_FORWARD, TURN_RIGHT, MOVE_FORWARD]:
+        assert all(np.array_equal(obs[0][k], obs[1][k]) for k in obs[1])
+        assert np.array_equal(envs[1].render(), obs[0]["rgb"])
+        obs = [env.step(action)[0] for env in envs]
+    assert envs[1].observation_space.contains(obs[1])

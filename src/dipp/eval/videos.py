@@ -47,7 +47,7 @@ def write_videos(job, worker, episodes: Sequence, records: Sequence[dict[str, An
             part_clip, part_picture = clip.with_name(f".part-{clip.name}"), picture.with_name(f".part-{picture.name}")
             with one_thread_here(job):  # the evaluation's arithmetic: the replay is the evaluated episode
                 agent = episode_agent(job, ep, worker)
-                info, _ = record_episode(episode_env(job, worker.world(ep.scene_path)), agent, ep,
+                info, _ = record_episode(episode_env(job, worker.world(ep.scene_path), rgb=True), agent, ep,
                                          video=part_clip, summary=part_picture, every=2)
             os.replace(part_picture, picture)
             os.replace(part_clip, clip)  # last: a video there means both files are whole

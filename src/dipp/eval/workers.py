@@ -192,14 +192,15 @@ def episode_agent(job: Job, ep, worker: Worker):
                       **agent_kwargs(job))
 
 
-def episode_env(job: Job, world):
-    """The environment of the job's episodes in ``world``: its step limit, detector model and pose noise."""
+def episode_env(job: Job, world, rgb: bool = False):
+    """The environment of the job's episodes in ``world``: its step limit, detector model and pose noise.
+    RGB only with ``rgb`` (for a video): the agents do not read it."""
     from dipp.sim.env import ObjectNavEnv
 
     cfg = replace(world.config, task=replace(world.config.task, max_steps=job.max_steps,
                                              odometry_noise=job.odometry_noise or world.config.task.odometry_noise))
     perception = None if job.perception is None else from_dict(PerceptionConfig, job.perception)
-    return ObjectNavEnv(world, cfg, seed=job.seed, perception=perception)
+    return ObjectNavEnv(world, cfg, seed=job.seed, perception=perception, rgb=rgb)
 
 
 def run_episode(job: Job, ep, worker: Worker) -> dict[str, Any]:

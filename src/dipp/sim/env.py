@@ -6,7 +6,9 @@ slides along the obstacle (the blocked axis is dropped) as Habitat does, and rep
 
 Observations: ``rgb``, ``depth``, ``semantic``, ``instance`` (see dipp.sim.sensor), ``pose``
 (world x, y, yaw; with odometry noise when enabled, drifting from the true pose) and
-``objectgoal`` (goal index). ``info`` carries what the metrics need.
+``objectgoal`` (goal index). ``info`` carries what the metrics need. With ``rgb=False`` there is no
+``rgb`` (an evaluation: the agents read depth and semantics only); ``render()`` then draws the frame
+of the moment on demand.
 """
 
 from __future__ import annotations
@@ -37,8 +39,9 @@ class ObjectNavEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"]}
 
     def __init__(self, world: World, cfg: SimConfig | None = None, seed: int = 0,
-                 perception: PerceptionConfig | None = None):
+                 perception: PerceptionConfig | None = None, rgb: bool = True):
         self.world = world
+        self.rgb = bool(rgb)
         self.cfg = cfg or world.config
         # a detector's errors on the semantic image (dipp.sim.perception); None or disabled: ground truth
         self.perception = perception if perception is not None and perception.enabled else None
@@ -47,7 +50,7 @@ class ObjectNavEnv(gym.Env):
         s = self.cfg.sensor
         self.action_space = gym.spaces.Discrete(4)
         self.observation_space = gym.spaces.Dict({
-            "rgb": gym.spaces.Box(0, 255, (s.height, s.width, 3), np.uint8),
+            **({"rgb": gym.spaces.Box(0, 255, (s.height, s.width, 3), np.uint8)} if self.rgb else {}),
             "depth": gym.spaces.Box(s.min_depth, s.max_depth, (s.height, s.width), np.float32),
             "semantic": gym.spaces.Box(-1, 127, (s.height, s.width), np.int16),
             "instance": gym.spaces.Box(-1, 2**31 - 1, (s.height, s.width), np.int32),
@@ -114,7 +117,11 @@ class ObjectNavEnv(gym.Env):
         return self._observe(), reward, terminated, truncated, info
 
     def render(self):
-        return self._last_obs["rgb"] if hasattr(self, "_last_obs") else None
+        if self.episode is None:
+            return None
+        if self.rgb:
+            return self._last_obs["rgb"]
+        return self.sensor.picture(float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
 
     # ---------------------------------------------------------------------------------- internals
     def _forward(self) -> None:
@@ -158,7 +165,8 @@ class ObjectNavEnv(gym.Env):
 
     def _observe(self) -> dict[str, Any]:
         seg_rng = self._seg_rng if self.cfg.sensor.seg_noise else None
-        obs = self.sensor.render(float(self.pose[0]), float(self.pose[1]), float(self.pose[2]), rng=seg_rng)
+        obs = self.sensor.render(float(self.pose[0]), float(self.pose[1]), float(self.pose[2]), rng=seg_rng,
+                                 rgb=self.rgb)
         if self.detector is not None:
             obs["semantic"] = self.detector.apply(obs["semantic"], obs["instance"], obs["depth"])
         assert self.episode is not None

@@ -117,10 +117,12 @@ class Sensor:
         """The CATEGORIES index (or -1) of the faces ``cast`` hit (int16, -1 where nothing is hit)."""
         return self._semantic_lut.take(prim)
 
-    def render(self, x: float, y: float, yaw: float, rng: np.random.Generator | None = None) -> dict:
+    def render(self, x: float, y: float, yaw: float, rng: np.random.Generator | None = None,
+               rgb: bool = True) -> dict:
         """One frame at world pose (x, y, yaw): "rgb" (H, W, 3) uint8, "depth" (H, W) float32 z-depth
         in metres clipped to [min_depth, max_depth], "semantic" (H, W) int16 CATEGORIES index or -1,
-        "instance" (H, W) int32 object index or -1.
+        "instance" (H, W) int32 object index or -1. Without ``rgb`` there is no "rgb" (the agents read
+        depth and semantics; the colours cost a tenth of a frame).
 
         With ``cfg.seg_noise`` the semantic image is a detector-like corruption of the ground truth
         (see :func:`noisy_segmentation`) drawn from ``rng``, which is then required; "instance"
@@ -133,6 +135,21 @@ class Sensor:
         depth = np.clip(t, cfg.min_depth, cfg.max_depth)
         semantic = self._semantic_lut.take(prim).reshape(shape)
         instance = self._instance_lut.take(prim).reshape(shape)
+        if cfg.seg_noise:
+            semantic = noisy_segmentation(semantic, instance, self._instance_category, cfg, rng)
+        out = {"rgb": self._colours(prim, depth, shape)} if rgb else {}
+        out.update(depth=depth.reshape(shape), semantic=semantic, instance=instance)
+        return out
+
+    def picture(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """The RGB frame (H, W, 3) uint8 at world pose (x, y, yaw), as ``render`` draws it."""
+        t, prim = self.cast(x, y, yaw)
+        return self._colours(prim, np.clip(t, self.cfg.min_depth, self.cfg.max_depth),
+                             (self.cfg.height, self.cfg.width))
+
+    def _colours(self, prim: np.ndarray, depth: np.ndarray, shape) -> np.ndarray:
+        """The shaded picture (H, W, 3) uint8 of a cast's faces and (flat) depths."""
+        cfg = self.cfg
         # Colour channel by channel: 1-D gathers and arithmetic are ~3x faster than on (N, 3) rows.
         fog = depth * np.float32(FOG_AT_MAX_DEPTH / cfg.max_depth)
         keep = 1.0 - fog
@@ -142,10 +159,7 @@ class Sensor:
             ch *= keep
             ch += self._fog_rgb[k] * fog
             rgb[:, k] = ch
-        rgb = rgb.reshape(shape + (3,))
-        if cfg.seg_noise:
-            semantic = noisy_segmentation(semantic, instance, self._instance_category, cfg, rng)
-        return {"rgb": rgb, "depth": depth.reshape(shape), "semantic": semantic, "instance": instance}
+        return rgb.reshape(shape + (3,))
 
 
 # ----------------------------------------------------------------------------------------- helpers
