@@ -11,8 +11,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "src" / "dipp"
 AGENT_STACK = ("mapping", "graph", "planning", "agents", "model")
-# the simulator types the agent stack may name: the scene it is in, the episode it runs
-SIM_TYPES = {"dipp.sim.scene", "dipp.sim.episodes"}
+# the simulator types the agent stack may name: the scene it is in (and its rooms), the episode it runs
+SIM_TYPES = {"dipp.sim.scene", "dipp.sim.rooms", "dipp.sim.episodes"}
 MAX_MODULE_LINES = 700
 MAX_FUNCTION_LINES = 80
 

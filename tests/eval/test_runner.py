@@ -361,4 +361,4 @@ def test_cli_oracle_mode_and_the_paper_planner_are_recorded(episodes_file, tmp_p
     assert rec["settings"]["mode"] == "fusion"
     r = CliRunner().invoke(app, ["eval", "--agent", "fbe", "--episodes", str(episodes_file), "--out",
                                  str(tmp_path / "f"), "--mode", "fusion", "--limit", "1"])
-    assert r.exit_code != 0 and "--mode is for oracle-potential" in str(r.exception)
+    assert r.exit_code != 0 and "--mode is for the oracles" in str(r.exception)

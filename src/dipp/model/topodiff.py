@@ -30,6 +30,8 @@ def resize_map(m: torch.Tensor, size: int) -> torch.Tensor:
     shrinking (as SemExp/PONI downsample semantic maps); bilinear when growing."""
     if m.shape[-2:] == (size, size):
         return m
+    if m.shape[-2] % size == 0 and m.shape[-1] % size == 0:  # whole blocks: the same result, faster
+        return F.max_pool2d(m, (m.shape[-2] // size, m.shape[-1] // size))
     if m.shape[-2] >= size and m.shape[-1] >= size:
         return F.adaptive_max_pool2d(m, size)
     return F.interpolate(m, size=(size, size), mode="bilinear", align_corners=False)
@@ -54,7 +56,13 @@ def resize_classes(c: torch.Tensor, size: int, num_classes: int, unknown: int) -
         return F.interpolate(c[:, None].float(), size=(size, size), mode="nearest")[:, 0].long()
     other = (c < 0) | (c >= num_classes)
     onehot = F.one_hot(torch.where(other, torch.full_like(c, num_classes), c), num_classes + 1)
-    share = F.interpolate(onehot.permute(0, 3, 1, 2).float(), size=(size, size), mode="area")
+    b, h, w = c.shape
+    if h % size == 0 and w % size == 0:  # whole blocks: count each block's classes
+        fh, fw = h // size, w // size
+        share = onehot.reshape(b, size, fh, size, fw, num_classes + 1).sum(dim=(2, 4)).permute(0, 3, 1, 2)
+        share = share.float() / (fh * fw)
+    else:
+        share = F.interpolate(onehot.permute(0, 3, 1, 2).float(), size=(size, size), mode="area")
     out = share[:, :num_classes].argmax(dim=1)
     return torch.where(share[:, num_classes] > 0.5, torch.full_like(out, unknown), out)
 
