@@ -1,0 +1,126 @@
+"""Which Û_nav to read from a model that imagines the layout: the candidates, scored the same way.
+
+A model with layout heads (``RegressorConfig.layout_head``) gives, in one pass, the goal head's U_nav,
+every goal's U_nav (``nav_all``) and the room-class probabilities of every cell. Off the map, the room
+probabilities times the goal-in-room rates (``dipp.eval.layout_quality``: how often a traversable
+cell of each class lies near the goal's zone in the training pairs) is a third field. This scores
+each candidate, and blends of the every-goal field with the rates field, with ``dipp model quality``'s
+tests: the argmax hit on and off the map (off the map with its one-sided binomial p against the pairs'
+own chance), and the off-map ranking of the goal's cells among the unseen ones (ROC area), on the
+pairs of a split. Choose on ``--split train`` and read the choice on ``val`` (houses never trained on).
+
+    python benchmarks/bench_layout_fields.py --checkpoint CK --data ds50k [--pairs 400] [--split val]
+        [--out fields.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from dipp.categories import CH_EXPLORED, goal_on_map
+from dipp.config import PotentialsConfig
+from dipp.data.dataset import PairDataset
+from dipp.eval.field_scores import near_zone, ranking_auc, traversable
+from dipp.eval.layout_quality import fit_layout_stats, rates_field
+from dipp.eval.model_quality import LAYOUT_FIT_PAIRS, pair_indices
+from dipp.model.inference import has_layout, load_model, predict_layout
+
+BLEND_WEIGHTS = (0.25, 0.5, 0.75)
+
+
+def candidates(out: dict, goal: int, rates: np.ndarray) -> dict[str, np.ndarray]:
+    """The candidate Û_nav fields of one pair (the pair's grid)."""
+    rooms = rates_field(out["rooms"], rates[goal])
+    top = float(rooms.max())
+    rooms_n = rooms / top if top > 0 else rooms
+    fields = {"goal head": out["nav"], "every-goal head": out["nav_all"][goal], "rooms x rates": rooms_n}
+    for w in BLEND_WEIGHTS:
+        fields[f"every-goal + {w:g} rooms"] = (1 - w) * out["nav_all"][goal] + w * rooms_n
+    return fields
+
+
+def score(fields: dict[str, np.ndarray], item: dict, cutoff: float) -> dict[str, dict]:
+    target = np.asarray(item["target"])
+    near, trav = near_zone(target[1], cutoff), traversable(target)
+    explored = np.asarray(item["map"])[CH_EXPLORED] > 0
+    unseen = trav & ~explored
+    on_map = goal_on_map(item["map"], int(item["goal"]))
+    chance = float(near[trav].mean()) if trav.any() else 0.0
+    unseen_chance = float(near[unseen].mean()) if unseen.any() else chance
+    rows = {}
+    for name, f in fields.items():
+        r, c = np.unravel_index(int(np.argmax(f)), f.shape)
+        row = {"on_map": on_map, "hit": bool(near[r, c]), "chance": chance, "unseen_chance": unseen_chance,
+               "auc": float("nan")}
+        if not on_map and explored.any():
+            row["auc"] = ranking_auc(f, near, unseen)
+        rows[name] = row
+    return rows
+
+
+def summarize(rows: list[dict]) -> dict:
+    on = [r for r in rows if r["on_map"]]
+    off = [r for r in rows if not r["on_map"]]
+    hits = sum(r["hit"] for r in off)
+    chance = float(np.mean([r["chance"] for r in off])) if off else 0.0
+    unseen = float(np.mean([r["unseen_chance"] for r in off])) if off else 0.0
+    auc = np.array([r["auc"] for r in off], dtype=float)
+    return {"goal_hit_on_map": float(np.mean([r["hit"] for r in on])) if on else None,
+            "goal_hit_off_map": hits / len(off) if off else None, "off_map_hits": int(hits),
+            "off_map_pairs": len(off), "chance_off_map": chance, "unseen_chance_off_map": unseen,
+            "p_off_map": float(stats.binomtest(hits, len(off), chance, "greater").pvalue) if off else None,
+            "p_off_map_unseen": float(stats.binomtest(hits, len(off), unseen, "greater").pvalue) if off else None,
+            "goal_auc_off_map": float(np.nanmean(auc)) if np.isfinite(auc).any() else None}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--pairs", type=int, default=400)
+    ap.add_argument("--split", default="val", choices=("val", "train"))
+    ap.add_argument("--out", type=Path)
+    a = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(1)
+    model = load_model(a.checkpoint)
+    if not has_layout(model):
+        raise SystemExit(f"{a.checkpoint}: not a model with layout heads")
+    train = PairDataset(a.data, split="train", augment=False)
+    data = train if a.split == "train" else PairDataset(a.data, split=a.split, augment=False)
+    cfg = data.manifests[0].get("config", {})
+    mpc = float(cfg.get("cell_size", 0.25))
+    cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
+    t0 = time.perf_counter()
+    rates = fit_layout_stats(train, pair_indices(len(train), LAYOUT_FIT_PAIRS), mpc, cutoff).rates()
+    per: dict[str, list[dict]] = {}
+    for i in pair_indices(len(data), a.pairs):
+        item = {k: np.asarray(v) for k, v in data[int(i)].items()}
+        out = predict_layout(model, item["map"], int(item["goal"]), out_size=item["map"].shape[-1])
+        for name, row in score(candidates(out, int(item["goal"]), rates), item, cutoff).items():
+            per.setdefault(name, []).append(row)
+    res = {name: summarize(rows) for name, rows in per.items()}
+    print(f"{a.split} pairs of {a.data}, {a.checkpoint} ({time.perf_counter() - t0:.0f} s)")
+    first = next(iter(res.values()))
+    print(f"off the map: chance {first['chance_off_map']:.3f} (a random traversable cell), unseen chance "
+          f"{first['unseen_chance_off_map']:.3f} (a random unseen one, privileged); p: one-sided binomial")
+    print(f"{'U_nav read as':28s}{'on map':>8s}{'off map':>9s}{'hits':>9s}{'p chance':>10s}{'p unseen':>10s}"
+          f"{'ROC off':>9s}")
+    for name, s in res.items():
+        print(f"{name:28s}{s['goal_hit_on_map']:8.3f}{s['goal_hit_off_map']:9.3f}"
+              f"{s['off_map_hits']:>5d}/{s['off_map_pairs']:<3d}{s['p_off_map']:10.1e}{s['p_off_map_unseen']:10.1e}"
+              f"{s['goal_auc_off_map']:9.3f}")
+    if a.out:
+        a.out.write_text(json.dumps({"checkpoint": a.checkpoint, "data": a.data, "split": a.split,
+                                     "pairs": a.pairs, "candidates": res}, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
