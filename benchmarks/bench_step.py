@@ -51,16 +51,19 @@ ENV_STAGES = ("render", "detector", "env other")
 AGENT_STAGES = ("mapping", "window", "frontiers", "graph", "sampling", "planning", "local", "agent other")
 
 
-def old_job(job: Job) -> Job:
-    """The job with every speed-up that changes what the agent does switched off: the local planner
-    marches afresh every step (PlannerConfig.keep_field_steps 0)."""
+KEPT_FIELD_STEPS = 8  # the kept field measured as "new" (PlannerConfig.keep_field_steps; off by default)
+
+
+def with_kept_field(job: Job, steps: int) -> Job:
+    """The job with the local planner's field kept for up to ``steps`` steps (0: marched afresh every step)."""
     agent = job.config.agent
-    planner = replace(agent.planner, keep_field_steps=0)
+    planner = replace(agent.planner, keep_field_steps=steps)
     return replace(job, config=replace(job.config, agent=replace(agent, planner=planner)))
 
 
 # variant: (the job, whether the env renders RGB too, as every evaluation did before)
-VARIANTS = {"new": (lambda job: job, False), "old": (old_job, True)}
+VARIANTS = {"new": (lambda job: with_kept_field(job, KEPT_FIELD_STEPS), False),
+            "old": (lambda job: with_kept_field(job, 0), True)}
 
 
 def episode_set(n: int) -> list:

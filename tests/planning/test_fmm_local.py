@@ -301,7 +301,7 @@ def test_a_kept_field_gives_the_fresh_plans_on_an_unchanging_map(monkeypatch):
 def test_a_kept_field_goes_when_an_obstacle_is_mapped_on_its_path():
     m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
     obstacle = m[CH_OBSTACLE] > 0
-    planner = FMMLocalPlanner(PlannerConfig(), spec)
+    planner = FMMLocalPlanner(PlannerConfig(keep_field_steps=8), spec)
     goal, pose = np.array([3.5, 1.0]), (1.0, 1.0, 0.0)
     _, first = planner.plan(obstacle, pose, goal)
     # a new obstacle far off the path (in the room's far corner) keeps the field ...
