@@ -26,6 +26,8 @@ app.add_typer(episodes_app, name="episodes")
 app.add_typer(dataset_app, name="dataset")
 model_app = typer.Typer(no_args_is_help=True, help="Inspect trained potential models.")
 app.add_typer(model_app, name="model")
+export_app = typer.Typer(no_args_is_help=True, help="Write episodes and scenes in other simulators' layouts.")
+app.add_typer(export_app, name="export")
 
 
 def main(argv: list[str] | None = None, prog: str = "dipp") -> None:
@@ -227,6 +229,51 @@ def episodes_benchmark(
     m = make_benchmark(out, cfg)
     typer.echo(f"{m['name']}: {m['episodes']} episodes in {m['houses']} houses "
                f"({', '.join(f'{k} {v}' for k, v in m['by_category'].items())}) in {out}")
+
+
+@episodes_app.command("import-habitat")
+def episodes_import_habitat(
+    episodes: Annotated[Path, typer.Option(help="Habitat ObjectNav-v1 episode file (.json.gz; with its content/ "
+                                                "folder when there is one)")],
+    scenes: Annotated[Path, typer.Option(help="folder the episodes' scene_ids are relative to (HM3D-style: "
+                                              "<name>.glb, <name>.semantic.glb, <name>.semantic.txt)")],
+    out: Annotated[Path, typer.Option(help="folder for episodes.json.gz and scenes/")],
+    skip_invalid: Annotated[bool, typer.Option(
+        "--skip-invalid", help="leave out episodes that cannot run here (start off the floor or not navigable, goal "
+                               "unreachable, not one of the six goals) instead of refusing the file")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace OUT/episodes.json.gz if it exists")] = False,
+) -> None:
+    """Import Habitat ObjectNav episodes and HM3D-style scenes as a dipp episode file and scenes
+    (docs/habitat.md)."""
+    from dipp.sim.habitat_import import import_habitat
+
+    refuse_existing(out / "episodes.json.gz", overwrite)
+    check_output_file(out / "episodes.json.gz")
+    r = import_habitat(episodes, scenes, out, skip_invalid=skip_invalid)
+    typer.echo(f"wrote {r['episodes']} episodes in {r['scenes']} scenes to {r['file']}"
+               + (f"; left out {len(r['skipped'])} that cannot run here" if r["skipped"] else ""))
+    if r["demoted"]:
+        typer.echo(f"note: {r['demoted']} instance(s) named like a goal but not among the file's goals were imported "
+                   "as unlabelled structure (Habitat does not count them either)")
+
+
+@export_app.command("habitat")
+def export_habitat_command(
+    episodes: Annotated[Path, typer.Option(help="dipp episode file (.json.gz) whose scenes are dipp-scene/1 files")],
+    out: Annotated[Path, typer.Option(help="folder for objectnav/SPLIT/ (ObjectNav-v1 episodes) and scenes/ "
+                                           "(y-up .glb stages with HM3D-style semantics)")],
+    split: Annotated[str, typer.Option(help="split name of the episode files")] = "val",
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace an earlier export in OUT")] = False,
+) -> None:
+    """Export episodes and their scenes in Habitat's ObjectNav-v1 layout, y-up (docs/habitat.md)."""
+    from dipp.sim.habitat import export_habitat
+
+    top = out / "objectnav" / split / f"{split}.json.gz"
+    refuse_existing(top, overwrite)
+    check_output_file(top)
+    r = export_habitat(episodes, out, split=split)
+    typer.echo(f"wrote {r['episodes']} episodes, {r['goals']} goals with {r['view_points']} view points and "
+               f"{r['scenes']} scenes under {out}; habitat-lab: data_path={r['file']}, scenes_dir={out}")
 
 
 # ----------------------------------------------------------------------------------------- dataset

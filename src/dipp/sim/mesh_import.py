@@ -27,6 +27,7 @@ by its specification, so GLBs are rotated by +90 degrees about x (glTF (x, y, z)
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -235,6 +236,25 @@ def load_glb(path: str | os.PathLike, *, up: str = "y") -> ImportedMesh:
         raise MeshImportError(path, "contains no triangle geometry")
     return _finish(path, np.concatenate(verts), np.concatenate(faces), np.concatenate(inst), cats,
                    list(keys), up)
+
+
+def write_ply(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, object_ids: np.ndarray,
+              face_property: str = "object_id") -> None:
+    """A binary PLY that :func:`load_ply` reads: triangles with one integer object id each."""
+    vertices = np.asarray(vertices, "<f4")
+    faces = np.asarray(faces, "<i4")
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(vertices)}", "property float x",
+              "property float y", "property float z", f"element face {len(faces)}",
+              "property list uchar int vertex_indices", f"property int {face_property}", "end_header"]
+    rec = np.zeros(len(faces), np.dtype([("n", "u1"), ("v", "<i4", (3,)), ("id", "<i4")]))
+    rec["n"], rec["v"], rec["id"] = 3, faces, np.asarray(object_ids, "<i4")
+    Path(path).write_bytes(("\n".join(header) + "\n").encode() + vertices.tobytes() + rec.tobytes())
+
+
+def write_sidecar(path: str | os.PathLike, objects: dict[int, str]) -> None:
+    """The ``dipp-mesh-objects/1`` sidecar of a PLY: object id -> category or obstacle kind."""
+    doc = {"format": SIDECAR_FORMAT, "objects": {str(k): v for k, v in sorted(objects.items())}}
+    Path(path).write_text(json.dumps(doc, indent=1) + "\n")
 
 
 def category_from_name(name: str) -> str | None:
