@@ -224,3 +224,26 @@ def test_nav_source_all_reads_the_goal_s_entry_of_the_every_goal_head():
     assert torch.equal(fields[2, 1], both["fields"][2, 1])  # no goal: the goal head's field
     with pytest.raises(ValueError, match="nav_source"):
         dataclasses.replace(SMALL, nav_source="all")
+
+
+def test_nav_source_blend_mixes_the_every_goal_field_with_the_rooms_rates():
+    from dipp.categories import NUM_ROOM_CLASSES
+    from dipp.eval.layout_quality import rates_field
+
+    torch.manual_seed(0)
+    model = PotentialRegressor(LAYOUT).eval()
+    m = torch.rand(2, NUM_MAP_CHANNELS, 16, 16)
+    goals = torch.tensor([1, 6])
+    both = model.predict_layout(m, goals)
+    rates = np.linspace(0.0, 1.0, 6 * NUM_ROOM_CLASSES).reshape(6, NUM_ROOM_CLASSES)
+    model.config = dataclasses.replace(LAYOUT, nav_source="blend", nav_rooms_weight=0.25,
+                                       goal_room_rates=tuple(tuple(r) for r in rates))
+    nav = model.predict(m, goals)[:, 1]
+    rooms = rates_field(both["rooms"][0].numpy(), rates[1])
+    expect = 0.75 * both["nav_all"][0, 1].numpy() + 0.25 * rooms / rooms.max()
+    np.testing.assert_allclose(nav[0].numpy(), expect, atol=1e-5)
+    assert torch.equal(nav[1], both["fields"][1, 1])  # no goal: the goal head's field
+    with pytest.raises(ValueError, match="goal_room_rates"):
+        dataclasses.replace(LAYOUT, nav_source="blend")
+    with pytest.raises(ValueError, match="goal_room_rates must be"):
+        dataclasses.replace(LAYOUT, goal_room_rates=((0.5,) * 3,) * 6)

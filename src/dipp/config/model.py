@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 # ------------------------------------------------------------------------------ model and training
 # (imported here so the model's defaults follow the one category list)
-from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS  # noqa: E402
+from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS, NUM_ROOM_CLASSES  # noqa: E402
 from dipp.config.sim import GridConfig, SimConfig
 from dipp.config.stack import MapperConfig, PotentialsConfig
 
@@ -116,16 +116,31 @@ class RegressorConfig:
     # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
     layout_head: bool = False
     # where a decision's U_nav comes from with layout heads: "goal" the goal-conditioned field head (as
-    # without them), "all" the goal's entry of the every-goal head (docs/model-recipe.md measures both)
+    # without them), "all" the goal's entry of the every-goal head, "blend" that entry and the room
+    # probabilities times goal_room_rates (scaled to 1 at the window's best cell), weighted
+    # nav_rooms_weight (docs/model-recipe.md measures each)
     nav_source: str = "goal"
+    nav_rooms_weight: float = 0.5
+    # (goals, ROOM_CLASSES): how often a traversable cell of each room class lies near the goal's
+    # success zone in the training pairs (dipp.eval.layout_quality.LayoutStats.rates); "blend" reads it
+    goal_room_rates: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.widths or any(w < 1 or w % self.norm_num_groups for w in self.widths):
             raise ValueError(f"RegressorConfig: widths {self.widths} must be positive multiples of "
                              f"norm_num_groups={self.norm_num_groups}")
-        if self.nav_source not in ("goal", "all") or (self.nav_source == "all" and not self.layout_head):
-            raise ValueError(f"RegressorConfig: nav_source must be 'goal' or, with layout_head, 'all'; got "
-                             f"{self.nav_source!r}")
+        if self.nav_source not in ("goal", "all", "blend") or (self.nav_source != "goal" and not self.layout_head):
+            raise ValueError(f"RegressorConfig: nav_source must be 'goal' or, with layout_head, 'all' or 'blend'; "
+                             f"got {self.nav_source!r}")
+        if not (isinstance(self.nav_rooms_weight, (int, float)) and 0.0 <= self.nav_rooms_weight <= 1.0):
+            raise ValueError(f"RegressorConfig: nav_rooms_weight must be in [0, 1], got {self.nav_rooms_weight!r}")
+        rates = self.goal_room_rates
+        if rates and (len(rates) != self.num_goals or any(len(r) != NUM_ROOM_CLASSES for r in rates)
+                      or not all(isinstance(v, (int, float)) and 0.0 <= v <= 1.0 for r in rates for v in r)):
+            raise ValueError(f"RegressorConfig: goal_room_rates must be {self.num_goals} rows of {NUM_ROOM_CLASSES} "
+                             "shares in [0, 1]")
+        if self.nav_source == "blend" and not rates:
+            raise ValueError("RegressorConfig: nav_source 'blend' reads goal_room_rates; none are given")
         if self.input_size < 1 or self.input_size % 2 ** (len(self.widths) - 1):
             raise ValueError(f"RegressorConfig: input_size {self.input_size} must be divisible by "
                              f"{2 ** (len(self.widths) - 1)} (one halving per level)")

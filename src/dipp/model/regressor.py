@@ -73,15 +73,23 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
 
     def decision_fields(self, map: torch.Tensor, goal: Any) -> dict[str, torch.Tensor]:
         """What a decision reads, in one pass: ``fields`` [U_topo, U_nav] with U_nav from
-        ``RegressorConfig.nav_source`` (the null goal keeps the goal head's), and with layout heads
+        ``RegressorConfig.nav_source`` (the null goal keeps the goal head's; "blend" as the benchmark
+        benchmarks/bench_layout_fields.py computes it), and with layout heads
         ``room_logits`` and ``nav_all`` too."""
         if not self.config.layout_head:
             return {"fields": self(map, goal)}
         out = self(map, goal, layout=True)
-        if self.config.nav_source == "all":
+        c = self.config
+        if c.nav_source in ("all", "blend"):
             g = self.goal_tensor(goal, map.shape[0])
-            real = g < self.config.num_goals
-            pick = out["nav_all"][torch.arange(len(g)), g.clamp(max=self.config.num_goals - 1)]
+            real = g < c.num_goals
+            g = g.clamp(max=c.num_goals - 1)
+            pick = out["nav_all"][torch.arange(len(g)), g]
+            if c.nav_source == "blend":  # the rooms' rates, 1 at the window's likeliest cell
+                rates = torch.as_tensor(c.goal_room_rates, dtype=pick.dtype, device=pick.device)[g]
+                rooms = torch.einsum("bk,bkhw->bhw", rates, torch.softmax(out["room_logits"].float(), dim=1))
+                rooms = rooms / rooms.amax(dim=(1, 2), keepdim=True).clamp(min=1e-6)
+                pick = (1 - c.nav_rooms_weight) * pick + c.nav_rooms_weight * rooms
             nav = torch.where(real[:, None, None], pick, out["fields"][:, 1])
             out["fields"] = torch.stack([out["fields"][:, 0], nav], dim=1)
         return out
