@@ -4,7 +4,8 @@ A model with layout heads (``RegressorConfig.layout_head``) gives, in one pass, 
 every goal's U_nav (``nav_all``) and the room-class probabilities of every cell. Off the map, the room
 probabilities times the goal-in-room rates (``dipp.eval.layout_quality``: how often a traversable
 cell of each class lies near the goal's zone in the training pairs) is a third field. This scores
-each candidate, and blends of the every-goal field with the rates field, with ``dipp model quality``'s
+each candidate, and the blends (``RegressorConfig.nav_source = "blend"``: the goal head where the goal
+is marked on the map, else the every-goal field mixed with the rates field), with ``dipp model quality``'s
 tests: the argmax hit on and off the map (off the map with its one-sided binomial p against the pairs'
 own chance), and the off-map ranking of the goal's cells among the unseen ones (ROC area), on the
 pairs of a split. Choose on ``--split train`` and read the choice on ``val`` (houses never trained on).
@@ -31,17 +32,18 @@ from dipp.eval.layout_quality import fit_layout_stats, rates_field
 from dipp.eval.model_quality import LAYOUT_FIT_PAIRS, pair_indices
 from dipp.model.inference import has_layout, load_model, predict_layout
 
-BLEND_WEIGHTS = (0.25, 0.5, 0.75)
+BLEND_WEIGHTS = (0.25, 0.5, 0.75, 1.0)
 
 
-def candidates(out: dict, goal: int, rates: np.ndarray) -> dict[str, np.ndarray]:
-    """The candidate Û_nav fields of one pair (the pair's grid)."""
+def candidates(out: dict, goal: int, rates: np.ndarray, seen: bool) -> dict[str, np.ndarray]:
+    """The candidate Û_nav fields of one pair (the pair's grid). ``seen``: the goal is marked on the map,
+    which the agent sees too; the "blend" candidates read the goal head then (RegressorConfig.nav_source)."""
     rooms = rates_field(out["rooms"], rates[goal])
     top = float(rooms.max())
     rooms_n = rooms / top if top > 0 else rooms
     fields = {"goal head": out["nav"], "every-goal head": out["nav_all"][goal], "rooms x rates": rooms_n}
     for w in BLEND_WEIGHTS:
-        fields[f"every-goal + {w:g} rooms"] = (1 - w) * out["nav_all"][goal] + w * rooms_n
+        fields[f"blend {w:g}"] = out["nav"] if seen else (1 - w) * out["nav_all"][goal] + w * rooms_n
     return fields
 
 
@@ -104,7 +106,8 @@ def main() -> None:
     for i in pair_indices(len(data), a.pairs):
         item = {k: np.asarray(v) for k, v in data[int(i)].items()}
         out = predict_layout(model, item["map"], int(item["goal"]), out_size=item["map"].shape[-1])
-        for name, row in score(candidates(out, int(item["goal"]), rates), item, cutoff).items():
+        seen = goal_on_map(item["map"], int(item["goal"]))
+        for name, row in score(candidates(out, int(item["goal"]), rates, seen), item, cutoff).items():
             per.setdefault(name, []).append(row)
     res = {name: summarize(rows) for name, rows in per.items()}
     print(f"{a.split} pairs of {a.data}, {a.checkpoint} ({time.perf_counter() - t0:.0f} s)")

@@ -227,13 +227,14 @@ def test_nav_source_all_reads_the_goal_s_entry_of_the_every_goal_head():
 
 
 def test_nav_source_blend_mixes_the_every_goal_field_with_the_rooms_rates():
-    from dipp.categories import NUM_ROOM_CLASSES
+    from dipp.categories import CH_FIRST_CATEGORY, NUM_ROOM_CLASSES
     from dipp.eval.layout_quality import rates_field
 
     torch.manual_seed(0)
     model = PotentialRegressor(LAYOUT).eval()
-    m = torch.rand(2, NUM_MAP_CHANNELS, 16, 16)
-    goals = torch.tensor([1, 6])
+    m = torch.rand(3, NUM_MAP_CHANNELS, 16, 16)
+    m[0, CH_FIRST_CATEGORY + 1] = 0  # the couch is not on the first map; it is on the third
+    goals = torch.tensor([1, 6, 1])
     both = model.predict_layout(m, goals)
     rates = np.linspace(0.0, 1.0, 6 * NUM_ROOM_CLASSES).reshape(6, NUM_ROOM_CLASSES)
     model.config = dataclasses.replace(LAYOUT, nav_source="blend", nav_rooms_weight=0.25,
@@ -243,6 +244,7 @@ def test_nav_source_blend_mixes_the_every_goal_field_with_the_rooms_rates():
     expect = 0.75 * both["nav_all"][0, 1].numpy() + 0.25 * rooms / rooms.max()
     np.testing.assert_allclose(nav[0].numpy(), expect, atol=1e-5)
     assert torch.equal(nav[1], both["fields"][1, 1])  # no goal: the goal head's field
+    assert torch.equal(nav[2], both["fields"][2, 1])  # the goal on the map: its own head's field
     with pytest.raises(ValueError, match="goal_room_rates"):
         dataclasses.replace(LAYOUT, nav_source="blend")
     with pytest.raises(ValueError, match="goal_room_rates must be"):

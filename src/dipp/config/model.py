@@ -116,9 +116,10 @@ class RegressorConfig:
     # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
     layout_head: bool = False
     # where a decision's U_nav comes from with layout heads: "goal" the goal-conditioned field head (as
-    # without them), "all" the goal's entry of the every-goal head, "blend" that entry and the room
-    # probabilities times goal_room_rates (scaled to 1 at the window's best cell), weighted
-    # nav_rooms_weight (docs/model-recipe.md measures each)
+    # without them), "all" the goal's entry of the every-goal head, "blend" the goal head where the goal
+    # is marked on the map and elsewhere that entry mixed with the room probabilities times
+    # goal_room_rates (scaled to 1 at the window's best cell), weighted nav_rooms_weight
+    # (docs/model-recipe.md measures each)
     nav_source: str = "goal"
     nav_rooms_weight: float = 0.5
     # (goals, ROOM_CLASSES): how often a traversable cell of each room class lies near the goal's

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dipp.categories import NUM_ROOM_CLASSES
+from dipp.categories import CH_FIRST_CATEGORY, NUM_ROOM_CLASSES
 from dipp.config import RegressorConfig, to_dict
 from dipp.model.base import PotentialModelMixin, goal_planes, stored_config
 from dipp.model.checkpoint import CheckpointError, load_into, loaded_info, open_checkpoint
@@ -90,6 +90,9 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
                 rooms = torch.einsum("bk,bkhw->bhw", rates, torch.softmax(out["room_logits"].float(), dim=1))
                 rooms = rooms / rooms.amax(dim=(1, 2), keepdim=True).clamp(min=1e-6)
                 pick = (1 - c.nav_rooms_weight) * pick + c.nav_rooms_weight * rooms
+                # where the goal is marked on the map, its own head knows where it stands
+                seen = map[torch.arange(len(g)), CH_FIRST_CATEGORY + g].flatten(1).amax(dim=1) > 0
+                real = real & ~seen
             nav = torch.where(real[:, None, None], pick, out["fields"][:, 1])
             out["fields"] = torch.stack([out["fields"][:, 0], nav], dim=1)
         return out
