@@ -150,7 +150,7 @@ def checkpoint(tmp_path_factory) -> Path:
 @settings(SETTINGS, max_examples=40)
 @given(data=st.data())
 def test_checkpoint_config_fields(checkpoint, tmp_path, data):
-    from dipp.model.checkpoint import check_weights
+    from dipp.model.inference import check_weights
 
     doc = json.loads((checkpoint / "config.json").read_text())
     doc.pop("train", None)  # the training section is the trainer's to read

@@ -85,3 +85,75 @@ def test_no_pointer_to_documents_outside_the_repository():
     hits = [f"{p.relative_to(ROOT)}:{i}" for p in files for i, line in enumerate(p.read_text().splitlines(), 1)
             if pattern.search(line)]
     assert hits == []
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = path.relative_to(root.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def import_graph(root: Path = PACKAGE) -> dict[str, set[str]]:
+    """Module -> the package's modules it imports, at any depth: an import deferred into a function
+    is still a dependency of the design, so it counts. ``from a import b`` is an edge to module a.b
+    where that is a module, else to a."""
+    paths = {_module_name(p, root): p for p in _modules(root)}
+
+    def known(name: str) -> str | None:
+        while name and name not in paths:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph = {}
+    for name, path in paths.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        targets = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets |= {known(a.name) for a in node.names}
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = package.split(".")[:len(package.split(".")) - node.level + 1]
+                    base = ".".join(up + ([node.module] if node.module else []))
+                targets |= {known(f"{base}.{a.name}") for a in node.names}
+        graph[name] = targets - {None, name}
+    return graph
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The cycles (a -> ... -> a) a depth-first walk of the graph closes."""
+    cycles, finished, path = [], set(), []
+
+    def visit(node: str) -> None:
+        path.append(node)
+        for nxt in sorted(graph[node]):
+            if nxt in path:
+                cycles.append(path[path.index(nxt):] + [nxt])
+            elif nxt not in finished:
+                visit(nxt)
+        path.pop()
+        finished.add(node)
+
+    for node in sorted(graph):
+        if node not in finished:
+            visit(node)
+    return cycles
+
+
+def test_imports_run_one_way():
+    assert import_cycles(import_graph()) == []
+
+
+def test_the_cycle_check_finds_a_deferred_import_back(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg.sub import b\n")
+    (pkg / "sub" / "b.py").write_text("from . import c\n")
+    (pkg / "sub" / "c.py").write_text("def f():\n    import pkg.a\n")
+    graph = import_graph(pkg)
+    assert graph["pkg.a"] == {"pkg.sub.b"} and graph["pkg.sub.b"] == {"pkg.sub.c"}
+    assert import_cycles(graph) == [["pkg.a", "pkg.sub.b", "pkg.sub.c", "pkg.a"]]
+    (pkg / "sub" / "c.py").write_text("import pkg.sub\n")
+    assert import_cycles(import_graph(pkg)) == []

@@ -310,7 +310,8 @@ SHIPPED_INPUT_SIZE = json.loads((Path(__file__).resolve().parents[1] / "src/dipp
     (lambda c: c["model"].update(bogus=1), "model.bogus: unknown field of ModelConfig"),
 ])
 def test_checkpoint_configs_are_refused_naming_the_field(checkpoint, tmp_path, edit, field):
-    from dipp.model.checkpoint import CheckpointError, check_weights
+    from dipp.model.checkpoint import CheckpointError
+    from dipp.model.inference import check_weights
 
     bad = _edited(checkpoint, tmp_path / "bad", edit)
     with pytest.raises(CheckpointError) as e:
@@ -321,7 +322,8 @@ def test_checkpoint_configs_are_refused_naming_the_field(checkpoint, tmp_path, e
 def test_a_valid_checkpoint_passes_and_records_its_config(checkpoint):
     from safetensors import safe_open
 
-    from dipp.model.checkpoint import WEIGHTS_CONFIG_KEY, check_weights
+    from dipp.model.checkpoint import WEIGHTS_CONFIG_KEY
+    from dipp.model.inference import check_weights
 
     assert check_weights(checkpoint)["model"]["input_size"] == SHIPPED_INPUT_SIZE
     with safe_open(str(checkpoint / "ema.safetensors"), "pt") as f:
@@ -447,7 +449,8 @@ def test_weights_without_a_recorded_config_are_checked_by_their_shapes(tmp_path)
     from safetensors.torch import load_file
 
     from dipp.fileio import file_sha256
-    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, CheckpointError, check_weights, save_weights
+    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, CheckpointError, save_weights
+    from dipp.model.inference import check_weights
 
     # weights written before they recorded their model config (as older checkpoints are)
     old = tmp_path / "old"

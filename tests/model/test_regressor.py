@@ -104,7 +104,7 @@ def test_dipp_train_trains_the_twin_with_the_curriculum_and_resumes(tmp_path):
 def test_regression_checkpoints_are_validated_by_their_own_config(tmp_path):
     import json
 
-    from dipp.model.checkpoint import check_weights
+    from dipp.model.inference import check_weights
 
     torch.manual_seed(0)
     PotentialRegressor(SMALL).save_pretrained(tmp_path / "reg")
@@ -127,7 +127,8 @@ def test_an_edited_input_size_on_the_shipped_checkpoint_is_caught(tmp_path):
     import json
     import shutil
 
-    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, check_weights
+    from dipp.model.checkpoint import SHIPPED_CHECKPOINT
+    from dipp.model.inference import check_weights
 
     copy = tmp_path / "shipped"
     shutil.copytree(SHIPPED_CHECKPOINT, copy)

@@ -458,7 +458,8 @@ def _checked_checkpoint(agent: str, checkpoint, options: dict[str, Any], window:
         return None
     if agent not in CHECKPOINT_AGENTS:
         raise AgentError(f"{agent} takes no checkpoint (only {', '.join(CHECKPOINT_AGENTS)} do)")
-    from dipp.model.checkpoint import check_weights, read_config, resolve_checkpoint
+    from dipp.model.checkpoint import read_config, resolve_checkpoint
+    from dipp.model.inference import check_weights
 
     if not Path(checkpoint).exists():
         raise AgentError(f"{agent}: checkpoint {checkpoint} does not exist")

@@ -31,7 +31,7 @@ from safetensors.torch import save as save_bytes
 
 from dipp.config import to_dict
 from dipp.fileio import file_sha256
-from dipp.validation import Fields, InputError, check_config_fields, field_in_message, read_json, show
+from dipp.validation import Fields, InputError, check_config_fields, read_json, show
 
 FORMAT = "dipp-checkpoint/1"
 CONFIG_NAME = "config.json"
@@ -167,19 +167,16 @@ def verify_file(directory: Path, name: str, cfg: Mapping[str, Any]) -> Path:
     return path
 
 
-def check_weights(directory: Path, weights: str = "auto") -> dict[str, Any]:
-    """Everything about a checkpoint that can be checked without building the model: its config
-    (read_config), the weights file's sha256, its tensor names and shapes against the model the
-    config describes (built on the meta device, so a huge config allocates nothing), and the model
-    config recorded in the weights against config.json. Returns the config."""
-    from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, from_dict
-    from dipp.model.regressor import PotentialRegressor
-    from dipp.model.topodiff import TopoDiff
+def check_weights_file(directory: Path, weights: str = "auto") -> tuple[dict[str, Any], str, dict[str, tuple]]:
+    """Everything about a checkpoint's files that can be checked without a model: its config
+    (read_config), the weights file's sha256, and the model config recorded in the weights against
+    config.json. Returns (config, weights file name, tensor shapes by name); the shapes are held
+    against a model by ``dipp.model.inference.check_weights``, which knows both kinds of model."""
+    from dipp.config import ModelConfig, RegressorConfig, from_dict
 
     directory = Path(directory)
     raw = read_config(directory)
-    regression = raw.get("kind") == "regression"
-    model_cls = RegressorConfig if regression else ModelConfig
+    model_cls = RegressorConfig if raw.get("kind") == "regression" else ModelConfig
     name = weights_file(directory, weights)
     path = verify_file(directory, name, raw)
     try:
@@ -203,30 +200,7 @@ def check_weights(directory: Path, weights: str = "auto") -> dict[str, Any]:
             raise CheckpointError(source, f"model.{k}", f"{found[k]!r} here, but the weights in {name} were trained "
                                   f"with {trained[k]!r}" + (f" ({len(diffs) - 1} more field(s) differ)"
                                                             if len(diffs) > 1 else ""))
-    diffusion = None if regression else from_dict(DiffusionConfig, raw["diffusion"])
-    try:
-        with torch.device("meta"):
-            model = (PotentialRegressor(from_dict(RegressorConfig, raw["model"])) if regression
-                     else TopoDiff(from_dict(ModelConfig, raw["model"]), diffusion))
-    except Exception as e:  # noqa: BLE001 - diffusers raises several types for a layout it cannot build
-        raise CheckpointError(source, field_in_message(str(e), raw["model"], "model"), f"describes no model that "
-                              f"can be built ({type(e).__name__}: {e})") from None
-    from dipp.model.sampling import SAMPLERS, make_scheduler
-
-    for sampler in SAMPLERS if diffusion is not None else ():  # every sampler takes one step with this schedule
-        try:
-            scheduler = make_scheduler(sampler, diffusion)
-            scheduler.set_timesteps(2)
-            x = torch.zeros(1, 1, 2, 2)
-            scheduler.step(torch.zeros_like(x), scheduler.timesteps[0], x)
-        except Exception as e:  # noqa: BLE001 - as above, for the schedulers
-            raise CheckpointError(source, field_in_message(str(e), raw["diffusion"], "diffusion"),
-                                  f"the {sampler} sampler refuses this schedule ({type(e).__name__}: {e})") from None
-    expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
-    problems = shape_problems(expected, shapes)
-    if problems:
-        raise CheckpointError(source, "model", f"does not match the weights in {name}: {problems}")
-    return raw
+    return raw, name, shapes
 
 
 def load_weights(directory: Path, name: str, cfg: Mapping[str, Any]) -> dict[str, torch.Tensor]:

@@ -9,12 +9,13 @@ from typing import Any
 
 import torch
 
-from dipp.config import ModelConfig, RegressorConfig, from_dict
-from dipp.model.checkpoint import CheckpointError, open_checkpoint
+from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, from_dict
+from dipp.model.checkpoint import CONFIG_NAME, CheckpointError, check_weights_file, open_checkpoint, shape_problems
 from dipp.model.regressor import KIND as REGRESSION
 from dipp.model.regressor import PotentialRegressor
-from dipp.model.sampling import as_map_tensor, sample, split_fields
+from dipp.model.sampling import SAMPLERS, as_map_tensor, make_scheduler, sample, split_fields
 from dipp.model.topodiff import TopoDiff, resize_field
+from dipp.validation import field_in_message
 
 PotentialModel = TopoDiff | PotentialRegressor
 
@@ -24,6 +25,37 @@ def load_model(path: str | Path, weights: str = "auto", map_location: str | torc
     _, raw, _ = open_checkpoint(Path(path), weights)
     cls = PotentialRegressor if raw.get("kind") == REGRESSION else TopoDiff
     return cls.from_pretrained(path, weights=weights, map_location=map_location)
+
+
+def check_weights(directory: str | Path, weights: str = "auto") -> dict[str, Any]:
+    """Everything about a checkpoint that can be checked without loading the weights: its files
+    (``check_weights_file``: config, sha256, the config the weights were trained with), that every
+    sampler takes a step with its noise schedule, and its tensor names and shapes against the model
+    the config describes (built on the meta device, so a huge config allocates nothing). Returns the config."""
+    raw, name, shapes = check_weights_file(Path(directory), weights)
+    source = str(Path(directory) / CONFIG_NAME)
+    regression = raw.get("kind") == REGRESSION
+    diffusion = None if regression else from_dict(DiffusionConfig, raw["diffusion"])
+    try:
+        with torch.device("meta"):
+            model = (PotentialRegressor(from_dict(RegressorConfig, raw["model"])) if regression
+                     else TopoDiff(from_dict(ModelConfig, raw["model"]), diffusion))
+    except Exception as e:  # noqa: BLE001 - diffusers raises several types for a layout it cannot build
+        raise CheckpointError(source, field_in_message(str(e), raw["model"], "model"), f"describes no model that "
+                              f"can be built ({type(e).__name__}: {e})") from None
+    for sampler in SAMPLERS if diffusion is not None else ():  # every sampler takes one step with this schedule
+        try:
+            scheduler = make_scheduler(sampler, diffusion)
+            scheduler.set_timesteps(2)
+            x = torch.zeros(1, 1, 2, 2)
+            scheduler.step(torch.zeros_like(x), scheduler.timesteps[0], x)
+        except Exception as e:  # noqa: BLE001 - as above, for the schedulers
+            raise CheckpointError(source, field_in_message(str(e), raw["diffusion"], "diffusion"),
+                                  f"the {sampler} sampler refuses this schedule ({type(e).__name__}: {e})") from None
+    problems = shape_problems({k: tuple(v.shape) for k, v in model.state_dict().items()}, shapes)
+    if problems:
+        raise CheckpointError(source, "model", f"does not match the weights in {name}: {problems}")
+    return raw
 
 
 def checkpoint_model_config(checkpoint: Any) -> ModelConfig | RegressorConfig:

@@ -21,7 +21,6 @@ import logging
 import os
 import random
 import shutil
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -667,16 +666,3 @@ def train_command(data: str, out: str, preset: str = "cpu", stage: str = "both",
     return train(train_data, out, model_cfg=model_cfg, diffusion_cfg=diffusion_cfg, train_cfg=train_cfg,
                  stage=stage, init=init, resume=resume, val_data=val_data, max_steps=max_steps, progress=progress,
                  max_minutes=max_minutes)
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m dipp.train`` / ``accelerate launch -m dipp.train`` / ``torchrun -m dipp.train``:
-    the ``dipp train`` command itself, so the two take the same options (one parser)."""
-    from dipp.cli import main as cli_main
-
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    cli_main(["train", *(sys.argv[1:] if argv is None else argv)], prog="python -m dipp.train")
-
-
-if __name__ == "__main__":
-    main()
