@@ -737,7 +737,8 @@ def run_case(case: Case, timeout: float = 60.0) -> tuple[str, str]:
     if code in (0, None):
         return "accepted", text
     lines = [line for line in text.splitlines() if line.strip()]
-    named = f"{case.file}: {case.field}" if case.field else f"{case.file}: "
+    # the file as a whole is named by the file alone ("FILE: no such file")
+    named = f"{case.file}: {case.field}" if case.field not in ("", "<file>") else f"{case.file}: "
     ok = len(lines) == 1 and lines[0].startswith("error: ") and named in lines[0]
     return ("refused" if ok else "unnamed"), text
 

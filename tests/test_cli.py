@@ -67,3 +67,36 @@ def test_bare_ray_is_a_local_ray_and_without_ray_installed_one_line_says_how(tmp
     err = capsys.readouterr().err.strip()
     assert err == "error: --ray needs Ray, which is not installed here: pip install -e '.[ray]'"
     assert not (tmp_path / "ds").exists()  # refused before any work
+
+
+def _commands(group, path=()):
+    for name, cmd in group.commands.items():
+        if hasattr(cmd, "commands"):
+            yield from _commands(cmd, (*path, name))
+        else:
+            yield (*path, name), cmd
+
+
+def test_every_help_prints_its_brackets_and_no_flag_shows_a_type():
+    """A help string's brackets (pip install -e '.[ray]') print as written, not eaten as markup,
+    and a flag, which takes no value, shows no type label."""
+    import re
+
+    import typer
+
+    def squeeze(text):  # the help is wrapped to the terminal: compare without the whitespace
+        return "".join(text.split())
+
+    checked = 0
+    for path, cmd in _commands(typer.main.get_command(app)):
+        r = runner.invoke(app, [*path, "--help"])
+        assert r.exit_code == 0, (path, r.output)
+        out = squeeze(r.output)
+        texts = [cmd.help or "", *(p.help or "" for p in cmd.params)]
+        for bracket in re.findall(r"\[[^\]]*\]", " ".join(texts)):
+            assert squeeze(bracket) in out, (path, bracket)
+            checked += 1
+        for flag in (p for p in cmd.params if getattr(p, "is_flag", False)):
+            line = next(ln for ln in r.output.splitlines() if ln.strip().startswith(flag.opts[0]))
+            assert "<" not in line.split("  ")[0], (path, line)
+    assert checked >= 1  # the --ray help's [ray] at least

@@ -40,7 +40,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_nesting_and_size_are_bounded_before_parsing(tmp_path):
     deep = tmp_path / "deep.json"
     deep.write_bytes(b"[" * 200_000 + b"]" * 200_000)
-    with pytest.raises(InputError, match=r"deep.json: <file>: nested 200000 levels deep"):
+    with pytest.raises(InputError, match=r"deep.json: nested 200000 levels deep"):
         read_json(deep, max_bytes=10**7, max_containers=10**6)
     many = tmp_path / "many.json"
     many.write_text(json.dumps([[]] * 1000))
@@ -138,6 +138,21 @@ def test_episodes_generate_keeps_an_existing_file(tmp_path):
     assert json.loads(gzip.decompress(out.read_bytes()))["format"] == "dipp-episodes/1"
 
 
+def test_episodes_generate_that_draws_no_episode_is_an_error_naming_why(tmp_path, example_scene_dict):
+    from typer.testing import CliRunner
+
+    from dipp.cli import app
+
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    bare = {**example_scene_dict, "objects": []}  # no goal object to find
+    (scenes / "bare.json").write_text(json.dumps(bare))
+    out = tmp_path / "eps.json.gz"
+    r = CliRunner().invoke(app, ["episodes", "generate", "--scenes", str(scenes), "--out", str(out)])
+    assert r.exit_code != 0 and not out.exists()
+    assert f"{scenes}: no episode could be drawn in its 1 scene(s): none has a goal object" in str(r.exception)
+
+
 def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, monkeypatch, capsys):
     from dipp.cli import main
 
@@ -147,7 +162,7 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, m
     assert not (tmp_path / "new").exists()  # and none is made by the check
     for out, problem in ((blocker / "out.json", f"cannot be made: {blocker} is not a folder"),
                          (tmp_path, "is a folder; give a file name")):
-        with pytest.raises(InputError, match=f"{out}: <file>: {problem}"):
+        with pytest.raises(InputError, match=f"{out}: {problem}"):
             check_output_file(out)
 
     def no_work(*args, **kwargs):
@@ -161,7 +176,18 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, m
         with pytest.raises(SystemExit) as e:
             main()
         err = capsys.readouterr().err.strip()
-        assert e.value.code == 2 and err == f"error: {argv[-1]}: <file>: cannot be made: {blocker} is not a folder"
+        assert e.value.code == 2 and err == f"error: {argv[-1]}: cannot be made: {blocker} is not a folder"
+
+
+def test_a_missing_input_file_is_named_with_no_field(tmp_path, monkeypatch, capsys):
+    from dipp.cli import main
+
+    missing = tmp_path / "nope" / "episodes.json.gz"
+    monkeypatch.setattr(sys, "argv", ["dipp", "eval", "--agent", "fbe", "--episodes", str(missing),
+                                      "--out", str(tmp_path / "run")])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2 and capsys.readouterr().err.strip() == f"error: {missing}: no such file"
 
 
 def test_system_errors_are_one_line_naming_the_path(tmp_path, monkeypatch, capsys):

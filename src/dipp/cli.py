@@ -16,7 +16,9 @@ import typer
 from dipp.agents.registry import AGENT_NAMES
 from dipp.validation import Interrupted, check_output_file, one_line, os_error_line, refuse_existing
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+# plain help (no Rich markup): a help string's brackets, as in pip install -e '.[ray]', print as
+# written, and a flag shows no type label (it takes no value); the sub-commands inherit it
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="DIPP: diffusion-based potential planner for ObjectNav.")
 scenes_app = typer.Typer(no_args_is_help=True, help="Generate, inspect and draw scenes.")
 episodes_app = typer.Typer(no_args_is_help=True, help="Generate ObjectNav episodes.")

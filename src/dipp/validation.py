@@ -37,11 +37,13 @@ MAX_NUMBER_CHARS = 64  # digits of an integer literal read as an int; a longer o
 MAX_ABS_NUMBER = 1e15  # no field of any format means a number beyond this
 _GZIP_MAGIC = b"\x1f\x8b"
 _SHOW = 60  # characters of a bad value quoted in a message
+WHOLE_FILE = "<file>"  # an InputError's field when the problem is the file as a whole
 
 
 class InputError(ValueError):
     """A bad input file: ``source`` (the file), ``field`` (its path inside, e.g. ``rooms[2].polygon``
-    or ``<file>`` for the file as a whole) and what is wrong, rendered on one line."""
+    or ``<file>`` for the file as a whole, which the message leaves out) and what is wrong, rendered
+    on one line."""
 
     def __init__(self, source: str, field: str | None = None, problem: str | None = None):
         if field is None or problem is None:  # a message already written out (no one field to name)
@@ -49,7 +51,9 @@ class InputError(ValueError):
             super().__init__(self.problem)
             return
         self.source, self.field, self.problem = str(source), str(field), one_line(problem)
-        super().__init__(f"{self.source}: {self.field}: {self.problem}")
+        # the file as a whole has no field to name: "episodes.json.gz: no such file"
+        where = self.source if self.field == WHOLE_FILE else f"{self.source}: {self.field}"
+        super().__init__(f"{where}: {self.problem}")
 
 
 class LockError(InputError):

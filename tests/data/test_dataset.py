@@ -172,7 +172,7 @@ def test_every_shard_is_hashed_before_use_and_a_checked_one_not_again(built, tmp
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x55  # same size, another mtime: found before any pair of it is read
     path.write_bytes(bytes(data))
-    with pytest.raises(ShardError, match=rf"{path.name}: <file>: corrupt shard: its sha256 differs"):
+    with pytest.raises(ShardError, match=rf"{path.name}: corrupt shard: its sha256 differs"):
         PairDataset(out).check_shards()
     (out / SHARD_CHECKS).write_text("{not json")  # an unreadable record: every shard hashed again
     with pytest.raises(ShardError, match="sha256 differs"):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dipp.eval.demo import episode_table, pick_episode
+from dipp.eval.demo import demo_time, episode_table, evaluation_time, pick_episode
 
 
 def _rec(eid, success, steps, nr=0.5):
@@ -24,3 +24,11 @@ def test_episode_table_has_a_row_per_episode_and_the_means():
     assert "| a | bed | yes | 0.500 | 0.00 | 40 | 3 | 0.50 |" in rows
     assert "| b | bed | no | 0.000 | 2.00 | 500 | 3 | - |" in rows
     assert rows[-1].startswith("| **mean of 2** | | SR 0.500 [0.00, 1.00] | 0.250 [0.00, 0.50]")
+
+
+def test_each_duration_says_what_it_counts():
+    line = evaluation_time({"n": 6, "seconds": 52.4}, 22.2, 2)
+    assert line.startswith("6 episodes: 52 s of episode time (each episode from its start to its end, summed over "
+                           "2 worker(s)); this run's evaluation took 22 s of wall clock")
+    assert demo_time(32.4, 22.2) == ("in 32 s of wall clock (the evaluation 22 s, then the recorded replay with its "
+                                     "picture and video 10 s)")

@@ -175,9 +175,9 @@ def test_mismatched_checkpoint_is_refused_before_any_episode(episodes_file, tmp_
 
 def test_different_settings_or_episodes_into_the_same_folder_are_refused(fbe_run, tmp_path, flat):
     cfg = json.loads((fbe_run / "config.json").read_text())
-    with pytest.raises(ValueError, match="different settings.*retarget_every"):
+    with pytest.raises(ValueError, match="other settings .--retarget-every 5 here, --retarget-every 10 there"):
         evaluate("fbe", cfg["episodes"], fbe_run, options={"retarget_every": 5}, progress=False, max_steps=MAX_STEPS)
-    with pytest.raises(ValueError, match="different settings.*max_steps"):
+    with pytest.raises(ValueError, match=f"other settings .--max-steps 500 here, --max-steps {MAX_STEPS} there"):
         evaluate("fbe", cfg["episodes"], fbe_run, progress=False)
     other = tmp_path / "other.json.gz"
     save_episodes(other, [_episode(flat, (4.0, 2.0), 0.0, "toilet", "x")], EXAMPLE_SCENE.parent)
@@ -190,6 +190,28 @@ def test_different_settings_or_episodes_into_the_same_folder_are_refused(fbe_run
     with pytest.raises(AgentError, match="takes no checkpoint"):
         evaluate("fbe", other, tmp_path / "c", checkpoint=tmp_path, progress=False)
     assert not any((tmp_path / d).exists() for d in "abc")
+
+
+def test_a_folder_of_another_run_is_refused_before_any_work_in_the_options_words(fbe_run, episodes_file, tmp_path,
+                                                                                 monkeypatch):
+    def no_work(*args, **kwargs):
+        raise AssertionError("the inputs were prepared before the folder was checked")
+
+    monkeypatch.setattr("dipp.eval.runner._prepare", no_work)
+    with pytest.raises(ValueError, match=f"{fbe_run}: holds a run of --agent fbe, not --agent dipp-fusion; use "):
+        evaluate("dipp-fusion", episodes_file, fbe_run, options={"alpha": 0.5}, progress=False)
+    out = tmp_path / "fusion"
+    out.mkdir()
+    cfg = json.loads((fbe_run / "config.json").read_text())
+    cfg["agent"] = cfg["settings"]["agent"] = "dipp-fusion"
+    cfg["settings"]["alpha"] = 0.3
+    (out / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ValueError, match=r"other settings \(--alpha 0.5 here, --alpha 0.3 there\)"):
+        evaluate("dipp-fusion", episodes_file, out, options={"alpha": 0.5}, progress=False, max_steps=MAX_STEPS)
+    del cfg["settings"]["alpha"]
+    (out / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ValueError, match=r"\(--alpha 0.5 here, not recorded there\)"):
+        evaluate("dipp-fusion", episodes_file, out, options={"alpha": 0.5}, progress=False, max_steps=MAX_STEPS)
 
 
 def test_workers_give_the_same_results(fbe_run, episodes_file, tmp_path):

@@ -42,6 +42,18 @@ def episode_table(records: list[dict], summary: dict) -> list[str]:
     return rows
 
 
+def evaluation_time(summary: dict, t_eval: float, workers: int) -> str:
+    """What the evaluation's two durations count: the episodes' own time and this run's wall clock."""
+    return (f"{summary['n']} episodes: {summary.get('seconds') or 0:.0f} s of episode time (each episode from "
+            f"its start to its end, summed over {workers} worker(s)); this run's evaluation took {t_eval:.0f} s "
+            "of wall clock, worker start-up included (0 when the folder already held every episode)")
+
+
+def demo_time(total: float, t_eval: float) -> str:
+    return (f"in {total:.0f} s of wall clock (the evaluation {t_eval:.0f} s, then the recorded replay with its "
+            f"picture and video {total - t_eval:.0f} s)")
+
+
 def run_demo(out: str | Path = "out/demo", checkpoint: str | Path | None = None, episodes: str | Path | None = None,
              workers: int = 2, video: bool = True, echo=print) -> Path:
     """Run the demo (see the module docstring); returns the report's path."""
@@ -94,8 +106,8 @@ def run_demo(out: str | Path = "out/demo", checkpoint: str | Path | None = None,
              f"{evaluated['steps']} steps)")
 
     lines = ["# dipp demo: DIPP (hierarchical) on the bundled demo episodes", "",
-             f"Checkpoint `{summary['settings'].get('checkpoint')}`, episodes `{episodes}`, "
-             f"{summary['n']} episodes in {t_eval:.0f} s with {workers} worker(s).", "",
+             f"Checkpoint `{summary['settings'].get('checkpoint')}`, episodes `{episodes}`. "
+             f"{evaluation_time(summary, t_eval, workers)}.", "",
              *episode_table(records, summary), "",
              f"## Episode {chosen} (find {ep.object_category}): "
              f"{'success' if info['success'] else 'failure'} after {info['steps']} steps", "",
@@ -108,6 +120,6 @@ def run_demo(out: str | Path = "out/demo", checkpoint: str | Path | None = None,
     atomic_write_text(report, "\n".join(lines) + "\n")
     for row in episode_table(records, summary):
         echo(row)
-    echo(f"wrote {report}, {out / 'episode.png'}" + (f", {clip}" if video else "") +
-         f" in {time.time() - t0:.0f} s")
+    echo(f"wrote {report}, {out / 'episode.png'}" + (f", {clip}" if video else "") + " " +
+         demo_time(time.time() - t0, t_eval))
     return report

@@ -67,6 +67,7 @@ from dipp.config import (
     to_dict,
 )
 from dipp.eval.metrics import bootstrap_ci
+from dipp.eval.resume import check_given_settings
 from dipp.eval.workers import (
     Job,
     Worker,
@@ -332,6 +333,7 @@ def evaluate(agent: str, episodes: str | Path, out: str | Path, *, checkpoint: s
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: exists and is not a folder")
+    check_given_settings(out / CONFIG_NAME, agent, options, seed, max_steps)  # before seconds of preparation
 
     def prepare() -> tuple[dict[str, Any], Job, Worker, _Plan]:
         return _prepare(agent, Path(episodes).resolve(), checkpoint, options, max_steps, per_category, limit,

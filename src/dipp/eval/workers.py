@@ -388,13 +388,21 @@ def episode_results(job: Job, pending: list, workers: int, parent: Worker,
             for ep in pending:
                 yield parent.run(ep)
         return
+    # chunksize 1 in scene order: a worker meets each scene in one run of episodes
+    yield from pool_results(_run_in_worker, pending, min(workers, len(pending)), _init_pool_worker, (job,))
+
+
+def pool_results(fn, items: list, processes: int, initializer=None, initargs: tuple = ()) -> Iterator[Any]:
+    """``fn(item)`` for each item on a spawn pool of one-thread workers, in the order they finish.
+    Done, the workers are let exit by themselves: a terminated one (the pool's way when stopped early)
+    leaves behind the semaphores it made, tqdm's lock among them, and Python warns of them at exit."""
     ctx = multiprocessing.get_context("spawn")
     with _one_thread_env(), _sigint_ignored():
-        pool = ctx.Pool(min(workers, len(pending)), initializer=_init_pool_worker, initargs=(job,))
+        pool = ctx.Pool(processes, initializer=initializer, initargs=initargs)
     try:
-        # chunksize 1 in scene order: a worker meets each scene in one run of episodes
-        yield from pool.imap_unordered(_run_in_worker, pending, chunksize=1)
+        yield from pool.imap_unordered(fn, items, chunksize=1)
         pool.close()
+        pool.join()
     finally:
         pool.terminate()
         pool.join()

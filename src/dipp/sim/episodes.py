@@ -332,6 +332,10 @@ def generate_episode_file(scenes_dir: str | Path, out: str | Path, per_scene: in
                                 map_size_cells=config.grid.map_size_cells)
         skipped += len(eps) < per_scene
         episodes.extend(eps)
+    if not episodes:  # an empty file would only fail later, in whatever reads it
+        raise EpisodeError(f"{scenes_dir}: no episode could be drawn in its {len(paths)} scene(s): none has a goal "
+                           "object reachable on foot from a start 1-30 m away whose agent map "
+                           f"({config.grid.map_size_m:g} m across) holds the whole house; {out} not written")
     save_episodes(out, episodes, scenes_dir,
                   {"size_cells": config.grid.map_size_cells, "resolution": config.grid.resolution})
     if skipped:
