@@ -12,7 +12,15 @@ from dipp.agents.dipp import DippAgent, OraclePotentials
 from dipp.agents.fbe import FrontierAgent
 from dipp.config import ModelConfig
 from dipp.sim.env import ObjectNavEnv
-from dipp.viz.episode_plot import NODE_RGB, EpisodeRecorder, heat_lut, mp4_available, record_episode
+from dipp.viz.episode_plot import (
+    NODE_RGB,
+    TARGET_RGB,
+    EpisodeRecorder,
+    heat_lut,
+    legend_strip,
+    mp4_available,
+    record_episode,
+)
 from tests.agents.helpers import episode
 
 
@@ -34,6 +42,15 @@ def test_record_episode_writes_gif_and_summary(flat, tmp_path):
     assert np.isin(p["topo"].reshape(-1, 3) @ [1, 256, 65536], greens @ [1, 256, 65536]).mean() > 0.05
     f0, f1 = rec.frame(0), rec.frame(len(rec) - 1)
     assert f0.shape == f1.shape  # every frame on the same box
+    # the legend names every mark drawn, the colours of the map and the objects the map shows
+    legend = {label: (mark, rgb) for label, mark, rgb in rec.legend()}
+    assert legend["current target (node or goal estimate)"] == ("ring", TARGET_RGB)
+    assert legend["graph node"] == ("dot", NODE_RGB)
+    marks = {"unexplored", "explored", "obstacle", "trajectory", "agent, pointing where it faces", "graph edge",
+             "Û_topo, low to high", "goal object's outline", "current target (node or goal estimate)", "graph node"}
+    assert marks <= set(legend) and set(legend) - marks  # and the object categories on the map
+    strip = legend_strip(rec.legend(), f1.shape[1])
+    assert np.array_equal(f1[-strip.shape[0]:], strip)  # under every video frame
 
 
 def test_recorder_without_potentials_and_mp4(flat, tmp_path):
@@ -47,7 +64,8 @@ def test_recorder_without_potentials_and_mp4(flat, tmp_path):
         a = agent.act(obs)
         rec.add(obs, agent)
         obs, *_ = env.step(a)
-    assert len(rec) == 4 and rec.frame(0).shape[0] == rec.height + 18
+    frame = rec.frame(0)
+    assert len(rec) == 4 and frame.shape[0] == rec.height + 18 + legend_strip(rec.legend(), frame.shape[1]).shape[0]
     with pytest.raises(ValueError, match=".gif or .mp4"):
         rec.save_video(tmp_path / "x.avi")
     if mp4_available():

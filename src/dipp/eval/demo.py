@@ -111,8 +111,8 @@ def run_demo(out: str | Path = "out/demo", checkpoint: str | Path | None = None,
              *episode_table(records, summary), "",
              f"## Episode {chosen} (find {ep.object_category}): "
              f"{'success' if info['success'] else 'failure'} after {info['steps']} steps", "",
-             "First-person view with the map and trajectory inset (top), the generated topological potential "
-             "Û_topo in green with the graph's nodes in yellow (bottom).", "",
+             "First-person view (top), the map with the trajectory (middle), the generated topological potential "
+             "Û_topo in green with the graph's nodes in yellow (bottom); the legend names every mark.", "",
              "![episode](episode.png)", ""]
     if video:
         lines.append(f"Video: [{clip.name}]({clip.name})")

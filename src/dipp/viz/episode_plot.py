@@ -1,6 +1,7 @@
 """Episode pictures in the style of the paper's Fig. 5: the agent's first-person view, its map with
 the trajectory, and the generated topological potential Û_topo as a green heatmap with the graph
-(yellow nodes, their edges) on top; per step into a GIF or MP4, and a summary PNG of a few steps.
+(yellow nodes, their edges) on top; per step into a GIF or MP4, and a summary PNG of a few steps,
+each with a legend of every mark and colour.
 
 ``EpisodeRecorder.add(observation, agent)`` keeps, per step, what the pictures need (the RGB frame,
 the map crop as a picture, the explored / obstacle cells of that crop, the agent's latest Û_topo on
@@ -29,7 +30,18 @@ from skimage.draw import line as draw_line
 from skimage.draw import polygon as draw_polygon
 
 from dipp.categories import CATEGORIES
-from dipp.viz.map_plot import AGENT_RGB, OBSTACLE_RGB, UNEXPLORED_RGB, crop_box, fit_height, map_rgb
+from dipp.viz.map_plot import (
+    AGENT_RGB,
+    EXPLORED_RGB,
+    GOAL_OUTLINE_RGB,
+    OBSTACLE_RGB,
+    TRAIL_RGB,
+    UNEXPLORED_RGB,
+    crop_box,
+    fit_height,
+    map_rgb,
+)
+from dipp.viz.palette import CATEGORY_COLORS
 
 NODE_RGB = (255, 214, 0)  # the paper's yellow dots
 NODE_EDGE_RGB = (60, 50, 0)
@@ -144,6 +156,24 @@ class EpisodeRecorder:
             label=label,
         ))
 
+    def legend(self) -> list[tuple[str, str, tuple[int, int, int]]]:
+        """(label, mark, RGB) of every mark and colour the pictures use, the object categories as far
+        as the last map shows them; mark is "patch", "triangle", "ring", "dot", "line" or "heat"."""
+        out = [("unexplored", "patch", UNEXPLORED_RGB), ("explored", "patch", EXPLORED_RGB),
+               ("obstacle", "patch", OBSTACLE_RGB), ("trajectory", "patch", TRAIL_RGB),
+               ("agent, pointing where it faces", "triangle", AGENT_RGB),
+               ("current target (node or goal estimate)", "ring", TARGET_RGB),
+               ("graph node", "dot", NODE_RGB), ("graph edge", "line", EDGE_RGB),
+               ("Û_topo, low to high", "heat", tuple(int(v) for v in heat_lut()[200])),
+               ("goal object's outline", "patch", GOAL_OUTLINE_RGB)]
+        if self.records:
+            seen = {tuple(int(v) for v in c) for c in np.unique(self.records[-1].map_img.reshape(-1, 3), axis=0)}
+            for name in CATEGORIES:
+                rgb = tuple(round(255 * v) for v in CATEGORY_COLORS[name])
+                if rgb in seen:
+                    out.append((name.replace("_", " "), "patch", rgb))
+        return out
+
     # ------------------------------------------------------------------------------------ drawing
     def _union(self) -> tuple[int, int, int, int]:
         """(top, left, bottom, right) absolute cells covering every record's crop."""
@@ -207,9 +237,11 @@ class EpisodeRecorder:
         hgt = self.height
         row = np.concatenate([fit_height(p["view"], hgt), _pad(4, hgt), fit_height(p["map"], hgt), _pad(4, hgt),
                               fit_height(p["topo"], hgt)], axis=1)
-        return np.concatenate([_caption(self.records[k].label, row.shape[1]), row], axis=0)
+        return np.concatenate([_caption(self.records[k].label, row.shape[1]), row,
+                               legend_strip(self.legend(), row.shape[1])], axis=0)
 
     def frames(self, scale: int = 2) -> list[np.ndarray]:
+        """Every frame, each with the episode's whole legend, so all have one size."""
         if not self.records:
             return []
         return [self.frame(k, scale) for k in range(len(self.records))]
@@ -249,8 +281,9 @@ class EpisodeRecorder:
 
     def save_summary(self, path: str | Path, records: Sequence[int] | None = None, columns: int = 4,
                      title: str | None = None, dpi: int = 120, scale: int = 2) -> Path:
-        """The Fig. 5-style summary PNG: one column per chosen step; on top the first-person view
-        with the map and trajectory inset at its top right, below Û_topo with the graph."""
+        """The Fig. 5-style summary PNG: one column per chosen step, rows the first-person view, the
+        map with the trajectory and Û_topo with the graph, and a legend of every mark and colour (the
+        map gets a row of its own rather than Fig. 5's inset, which is too small to read)."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -261,19 +294,22 @@ class EpisodeRecorder:
         ks = list(records) if records is not None else self.summary_steps(columns)
         if not ks or any(not 0 <= k < len(self.records) for k in ks):
             raise ValueError(f"record indices must lie in 0..{len(self.records) - 1}, got {ks}")
-        fig, axes = plt.subplots(2, len(ks), figsize=(3.2 * len(ks), 5.6), squeeze=False)
+        fig, axes = plt.subplots(3, len(ks), figsize=(3.4 * len(ks), 8.4), squeeze=False)
         for j, k in enumerate(ks):
             p = self.panels(k, scale)
-            axes[0, j].imshow(_with_inset(p["view"], p["map"]))
+            axes[0, j].imshow(p["view"])
             axes[0, j].set_title(f"step {self.records[k].step}", fontsize=10)
-            axes[1, j].imshow(p["topo"])
+            axes[1, j].imshow(p["map"])
+            axes[2, j].imshow(p["topo"])
             for ax in axes[:, j]:
                 ax.set_xticks([])
                 ax.set_yticks([])
-        axes[0, 0].set_ylabel("first-person view + map", fontsize=9)
-        axes[1, 0].set_ylabel("Û_topo + graph", fontsize=9)
+        for ax, label in zip(axes[:, 0], ("first-person view", "map + trajectory", "Û_topo + graph"), strict=True):
+            ax.set_ylabel(label, fontsize=9)
         fig.suptitle(title or self.records[-1].label, fontsize=10)
-        fig.tight_layout()
+        handles = _legend_handles(self.legend())
+        fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8, frameon=False)
+        fig.tight_layout(rect=(0, 0.06 + 0.02 * ((len(handles) - 1) // 5), 1, 1))
         path = Path(path)
         fig.savefig(path, dpi=dpi)
         plt.close(fig)
@@ -368,16 +404,71 @@ def _caption(text: str, width: int, height: int = 18) -> np.ndarray:
     return np.asarray(im, dtype=np.uint8)
 
 
-def _with_inset(view: np.ndarray, map_img: np.ndarray, frac: float = 0.42) -> np.ndarray:
-    """The first-person view (scaled up) with the map in its top-right corner, as in Fig. 5."""
-    big = fit_height(view, 360)
-    side = int(frac * big.shape[0])
-    mh, mw = map_img.shape[:2]
-    s = side / max(mh, mw)
-    inset = fit_height(map_img, max(1, int(round(mh * s))))
-    inset = inset[:, :min(inset.shape[1], big.shape[1] - 6)]
-    out = big.copy()
-    h, w = inset.shape[:2]
-    out[2:4 + h, -w - 4:-2] = 255  # a thin white frame
-    out[3:3 + h, -w - 3:-3] = inset
-    return out
+def _legend_handles(entries) -> list:
+    """Matplotlib legend handles drawn as the pictures draw each mark."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    def c(rgb):
+        return np.asarray(rgb) / 255
+
+    dark = c(NODE_EDGE_RGB)
+    handles = []
+    for label, mark, rgb in entries:
+        if mark == "triangle":
+            handles.append(Line2D([], [], ls="", marker=">", ms=9, mfc=c(rgb), mec=c(rgb), label=label))
+        elif mark == "ring":
+            handles.append(Line2D([], [], ls="", marker="o", ms=9, mfc="none", mec=c(rgb), mew=1.8, label=label))
+        elif mark == "dot":
+            handles.append(Line2D([], [], ls="", marker="o", ms=7, mfc=c(rgb), mec=dark, label=label))
+        elif mark == "line":  # a pale line, shown on the heatmap's green as in the picture
+            handles.append(Line2D([], [], color=c(rgb), lw=2.5, label=label,
+                                  path_effects=_green_behind()))
+        elif mark == "heat":
+            handles.append(Patch(fc=c(heat_lut()[200]), ec=c(heat_lut()[40]), lw=3, label=label))
+        else:
+            handles.append(Patch(fc=c(rgb), ec="0.4", lw=0.4, label=label))
+    return handles
+
+
+def _green_behind():
+    from matplotlib import patheffects
+
+    return [patheffects.Stroke(linewidth=6, foreground=np.asarray(heat_lut()[200]) / 255), patheffects.Normal()]
+
+
+def legend_strip(entries, width: int, row_height: int = 18) -> np.ndarray:
+    """The legend as rows of marks and labels, ``width`` pixels wide, for the video's frames."""
+    from matplotlib import font_manager
+    from PIL import Image, ImageDraw, ImageFont
+
+    # matplotlib's own font: PIL's built-in one has no Û
+    font = ImageFont.truetype(font_manager.findfont("DejaVu Sans"), 11)
+    items, rows, x = [], 0, 4
+    for label, mark, rgb in entries:
+        w = 20 + int(font.getlength(label)) + 14
+        if x + w > width and x > 4:
+            rows, x = rows + 1, 4
+        items.append((x, rows, label, mark, rgb))
+        x += w
+    im = Image.new("RGB", (width, (rows + 1) * row_height + 2), (255, 255, 255))
+    d = ImageDraw.Draw(im)
+    for x, r, label, mark, rgb in items:
+        y = r * row_height + 3
+        box = (x, y, x + 12, y + 12)
+        if mark == "triangle":
+            d.polygon([(x, y), (x + 12, y + 6), (x, y + 12)], fill=rgb)
+        elif mark == "ring":
+            d.ellipse(box, outline=rgb, width=2)
+        elif mark == "dot":
+            d.ellipse((x + 2, y + 2, x + 10, y + 10), fill=rgb, outline=NODE_EDGE_RGB)
+        elif mark == "line":
+            d.rectangle(box, fill=tuple(int(v) for v in heat_lut()[200]))
+            d.line((x, y + 6, x + 12, y + 6), fill=rgb, width=2)
+        elif mark == "heat":
+            for i in range(12):
+                d.line((x + i, y, x + i, y + 12), fill=tuple(int(v) for v in heat_lut()[40 + 18 * i]))
+        else:
+            d.rectangle(box, fill=rgb, outline=(110, 110, 110))
+        d.text((x + 18, y - 1), label, fill=(0, 0, 0), font=font)
+    return np.asarray(im, dtype=np.uint8)
