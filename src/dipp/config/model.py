@@ -138,7 +138,7 @@ class RegressorConfig:
     def layout_cpu(cls) -> RegressorConfig:
         """The twin with layout heads and a fifth level (32-64-128-128-128): at 0.5 m cells the fifth
         halving sees 8 m blocks, the scale of a room and of which way the house goes on; measured on the
-        plain twin, it also lifts the on-map goal hit (RESULTS.md, "Capacity")."""
+        plain twin, it also lifts the on-map goal hit (docs/experiments/2026-12-22.md, "Capacity")."""
         return cls(widths=(32, 64, 128, 128, 128), layout_head=True)
 
 
@@ -177,7 +177,7 @@ class DiffusionConfig:
         """The CPU recipe's diffusion (docs/model-recipe.md): the network predicts x0 instead of the noise,
         and a decision is one DDIM step from pure noise without guidance (w = 1): the x0-predictor's
         estimate of E[x0 | map, goal]. On the recipe's first ablation that beat 5 and 20 steps, w = 3 and
-        7.5, and the mean of 4 samples on every goal and correlation figure (RESULTS.md)."""
+        7.5, and the mean of 4 samples on every goal and correlation figure (docs/experiments/2026-12-17.md)."""
         return cls(prediction_type="sample", decision_sampler="ddim", fast_steps=1, guidance_scale=1.0)
 
 
