@@ -46,7 +46,7 @@ def evaluation_time(summary: dict, t_eval: float, workers: int) -> str:
     """What the evaluation's two durations count: the episodes' own time and this run's wall clock."""
     return (f"{summary['n']} episodes: {summary.get('seconds') or 0:.0f} s of episode time (each episode from "
             f"its start to its end, summed over {workers} worker(s)); this run's evaluation took {t_eval:.0f} s "
-            "of wall clock, worker start-up included (0 when the folder already held every episode)")
+            "of wall clock, the input checks and worker start-up included")
 
 
 def demo_time(total: float, t_eval: float) -> str:

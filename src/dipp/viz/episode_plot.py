@@ -231,20 +231,24 @@ class EpisodeRecorder:
         img[obstacle] = OBSTACLE_RGB
         return img
 
-    def frame(self, k: int, scale: int = 2) -> np.ndarray:
-        """One video frame: [view | map | Û_topo + graph] at a common height, with a caption."""
+    def frame(self, k: int, scale: int = 2, legend: np.ndarray | None = None) -> np.ndarray:
+        """One video frame: [view | map | Û_topo + graph] at a common height, with a caption above and
+        the legend strip (``legend_strip`` of ``self.legend()``, drawn here when not given) below."""
         p = self.panels(k, scale)
         hgt = self.height
         row = np.concatenate([fit_height(p["view"], hgt), _pad(4, hgt), fit_height(p["map"], hgt), _pad(4, hgt),
                               fit_height(p["topo"], hgt)], axis=1)
-        return np.concatenate([_caption(self.records[k].label, row.shape[1]), row,
-                               legend_strip(self.legend(), row.shape[1])], axis=0)
+        if legend is None or legend.shape[1] != row.shape[1]:
+            legend = legend_strip(self.legend(), row.shape[1])
+        return np.concatenate([_caption(self.records[k].label, row.shape[1]), row, legend], axis=0)
 
     def frames(self, scale: int = 2) -> list[np.ndarray]:
         """Every frame, each with the episode's whole legend, so all have one size."""
         if not self.records:
             return []
-        return [self.frame(k, scale) for k in range(len(self.records))]
+        first = self.frame(0, scale)
+        legend = legend_strip(self.legend(), first.shape[1])  # one for all: the same box, the same width
+        return [first, *(self.frame(k, scale, legend) for k in range(1, len(self.records)))]
 
     # ------------------------------------------------------------------------------------- writing
     def save_video(self, path: str | Path, fps: float = 5.0, scale: int = 2) -> Path:
