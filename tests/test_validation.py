@@ -40,7 +40,7 @@ REPO = Path(__file__).resolve().parents[1]
 def test_nesting_and_size_are_bounded_before_parsing(tmp_path):
     deep = tmp_path / "deep.json"
     deep.write_bytes(b"[" * 200_000 + b"]" * 200_000)
-    with pytest.raises(InputError, match=r"deep.json: <file>: nested 200000 levels deep"):
+    with pytest.raises(InputError, match=r"deep.json: nested 200000 levels deep"):
         read_json(deep, max_bytes=10**7, max_containers=10**6)
     many = tmp_path / "many.json"
     many.write_text(json.dumps([[]] * 1000))
@@ -138,6 +138,21 @@ def test_episodes_generate_keeps_an_existing_file(tmp_path):
     assert json.loads(gzip.decompress(out.read_bytes()))["format"] == "dipp-episodes/1"
 
 
+def test_episodes_generate_that_draws_no_episode_is_an_error_naming_why(tmp_path, example_scene_dict):
+    from typer.testing import CliRunner
+
+    from dipp.cli import app
+
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    bare = {**example_scene_dict, "objects": []}  # no goal object to find
+    (scenes / "bare.json").write_text(json.dumps(bare))
+    out = tmp_path / "eps.json.gz"
+    r = CliRunner().invoke(app, ["episodes", "generate", "--scenes", str(scenes), "--out", str(out)])
+    assert r.exit_code != 0 and not out.exists()
+    assert f"{scenes}: no episode could be drawn in its 1 scene(s): none has a goal object" in str(r.exception)
+
+
 def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, monkeypatch, capsys):
     from dipp.cli import main
 
@@ -147,7 +162,7 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, m
     assert not (tmp_path / "new").exists()  # and none is made by the check
     for out, problem in ((blocker / "out.json", f"cannot be made: {blocker} is not a folder"),
                          (tmp_path, "is a folder; give a file name")):
-        with pytest.raises(InputError, match=f"{out}: <file>: {problem}"):
+        with pytest.raises(InputError, match=f"{out}: {problem}"):
             check_output_file(out)
 
     def no_work(*args, **kwargs):
@@ -161,7 +176,18 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path, m
         with pytest.raises(SystemExit) as e:
             main()
         err = capsys.readouterr().err.strip()
-        assert e.value.code == 2 and err == f"error: {argv[-1]}: <file>: cannot be made: {blocker} is not a folder"
+        assert e.value.code == 2 and err == f"error: {argv[-1]}: cannot be made: {blocker} is not a folder"
+
+
+def test_a_missing_input_file_is_named_with_no_field(tmp_path, monkeypatch, capsys):
+    from dipp.cli import main
+
+    missing = tmp_path / "nope" / "episodes.json.gz"
+    monkeypatch.setattr(sys, "argv", ["dipp", "eval", "--agent", "fbe", "--episodes", str(missing),
+                                      "--out", str(tmp_path / "run")])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2 and capsys.readouterr().err.strip() == f"error: {missing}: no such file"
 
 
 def test_system_errors_are_one_line_naming_the_path(tmp_path, monkeypatch, capsys):
@@ -310,7 +336,8 @@ SHIPPED_INPUT_SIZE = json.loads((Path(__file__).resolve().parents[1] / "src/dipp
     (lambda c: c["model"].update(bogus=1), "model.bogus: unknown field of ModelConfig"),
 ])
 def test_checkpoint_configs_are_refused_naming_the_field(checkpoint, tmp_path, edit, field):
-    from dipp.model.checkpoint import CheckpointError, check_weights
+    from dipp.model.checkpoint import CheckpointError
+    from dipp.model.inference import check_weights
 
     bad = _edited(checkpoint, tmp_path / "bad", edit)
     with pytest.raises(CheckpointError) as e:
@@ -321,7 +348,8 @@ def test_checkpoint_configs_are_refused_naming_the_field(checkpoint, tmp_path, e
 def test_a_valid_checkpoint_passes_and_records_its_config(checkpoint):
     from safetensors import safe_open
 
-    from dipp.model.checkpoint import WEIGHTS_CONFIG_KEY, check_weights
+    from dipp.model.checkpoint import WEIGHTS_CONFIG_KEY
+    from dipp.model.inference import check_weights
 
     assert check_weights(checkpoint)["model"]["input_size"] == SHIPPED_INPUT_SIZE
     with safe_open(str(checkpoint / "ema.safetensors"), "pt") as f:
@@ -447,7 +475,8 @@ def test_weights_without_a_recorded_config_are_checked_by_their_shapes(tmp_path)
     from safetensors.torch import load_file
 
     from dipp.fileio import file_sha256
-    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, CheckpointError, check_weights, save_weights
+    from dipp.model.checkpoint import SHIPPED_CHECKPOINT, CheckpointError, save_weights
+    from dipp.model.inference import check_weights
 
     # weights written before they recorded their model config (as older checkpoints are)
     old = tmp_path / "old"
