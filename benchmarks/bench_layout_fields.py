@@ -11,7 +11,11 @@ own chance), and the off-map ranking of the goal's cells among the unseen ones (
 pairs of a split. Choose on ``--split train`` and read the choice on ``val`` (houses never trained on).
 
     python benchmarks/bench_layout_fields.py --checkpoint CK --data ds50k [--pairs 400] [--split val]
-        [--out fields.json]
+        [--out fields.json] [--export DIR --weight W [--card CARD.md]]
+
+``--export`` writes CK's inference export (config and EMA weights, ``export_inference``) whose decisions
+read U_nav as the blend of weight W (``nav_source = "blend"``, ``nav_rooms_weight = W``), with the
+goal-in-room rates counted here over the training pairs stored in its config (``goal_room_rates``).
 """
 
 from __future__ import annotations
@@ -88,7 +92,12 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=400)
     ap.add_argument("--split", default="val", choices=("val", "train"))
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--export", type=Path, help="write an inference export that reads U_nav as the blend")
+    ap.add_argument("--weight", type=float, help="the export's nav_rooms_weight")
+    ap.add_argument("--card", type=Path, help="a MODEL_CARD.md for the export")
     a = ap.parse_args()
+    if a.export is not None and a.weight is None:
+        raise SystemExit("--export needs --weight")
     import torch
 
     torch.set_num_threads(1)
@@ -123,6 +132,26 @@ def main() -> None:
     if a.out:
         a.out.write_text(json.dumps({"checkpoint": a.checkpoint, "data": a.data, "split": a.split,
                                      "pairs": a.pairs, "candidates": res}, indent=1) + "\n")
+    if a.export is not None:
+        export_blend(Path(a.checkpoint), a.export, a.weight, rates, a.card)
+
+
+def export_blend(checkpoint: Path, out: Path, weight: float, rates: np.ndarray, card: Path | None) -> None:
+    """The inference export of ``checkpoint`` whose decisions read U_nav as the blend of ``weight``."""
+    import dataclasses
+
+    from dipp.config import RegressorConfig, from_dict, to_dict
+    from dipp.model.checkpoint import CONFIG_NAME, export_inference
+
+    export_inference(checkpoint, out, None if card is None else card.read_text())
+    path = out / CONFIG_NAME
+    raw = json.loads(path.read_text())
+    cfg = dataclasses.replace(from_dict(RegressorConfig, raw["model"]), nav_source="blend", nav_rooms_weight=weight,
+                              goal_room_rates=tuple(tuple(round(float(v), 6) for v in row) for row in rates))
+    raw["model"] = to_dict(cfg)
+    path.write_text(json.dumps(raw, indent=2))
+    load_model(out)  # it loads as it is written
+    print(f"wrote {out}: U_nav read as the blend {weight:g}")
 
 
 if __name__ == "__main__":
