@@ -63,6 +63,7 @@ from dipp.config.sim import (  # noqa: E402, F401
     PROCGEN_PRESETS,
     BenchmarkConfig,
     GridConfig,
+    LifelongConfig,
     PerceptionConfig,
     ProcgenConfig,
     SensorConfig,

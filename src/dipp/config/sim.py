@@ -255,3 +255,31 @@ class BenchmarkConfig:
 
 
 BENCHMARK_VERSIONS = ("v1", "v2")
+
+
+# --------------------------------------------------------------------------------- lifelong benchmark
+@dataclass(frozen=True)
+class LifelongConfig:
+    """Lifelong sequences on a benchmark's houses: several goals in a row in one house, no reset
+    between them (GOAT-Bench's setting: 5-10 goals per sequence)."""
+
+    name: str = "val-v2-lifelong"  # bump when anything below or the generator changes
+    source: str = "v2"  # the benchmark whose houses, agent map and detector settings the sequences take
+    per_scene: int = 3  # 48 val-v2 houses x 3 = 144 sequences (>= 100 for intervals a few points wide)
+    min_goals: int = 5  # goals per sequence, drawn evenly in [min_goals, max_goals] (GOAT-Bench's 5-10)
+    max_goals: int = 10
+    seed: int = 2800  # its own seed: val-v2's episodes use 2000, training 0
+    min_distance: float = 1.0  # geodesic bounds of each goal from where the previous one is reached (metres)
+    max_distance: float = 30.0
+
+    def __post_init__(self) -> None:
+        if self.source not in BENCHMARK_VERSIONS:
+            raise ValueError(f"LifelongConfig.source must be one of {BENCHMARK_VERSIONS}, got {self.source!r}")
+        if self.per_scene < 1:
+            raise ValueError(f"LifelongConfig.per_scene must be >= 1, got {self.per_scene}")
+        if not 1 <= self.min_goals <= self.max_goals:
+            raise ValueError(f"LifelongConfig: goals must be 1 <= min_goals <= max_goals, got {self.min_goals}.."
+                             f"{self.max_goals}")
+        if not 0 < self.min_distance <= self.max_distance:
+            raise ValueError(f"LifelongConfig: distances must be 0 < min <= max, got {self.min_distance}.."
+                             f"{self.max_distance}")

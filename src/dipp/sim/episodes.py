@@ -135,6 +135,9 @@ def read_episode_file(path: str | Path) -> tuple[list[Episode], dict | None]:
         raise EpisodeError(e.source, e.field, e.problem) from None
     p = _EpisodeFields(src)
     p.obj(doc, "<root>")
+    if doc.get("format") == "dipp-lifelong/1":
+        p.fail("format", "a lifelong file (several goals per record, dipp.sim.lifelong): run it with "
+                         "`dipp eval --lifelong`")
     if "format" in doc:  # Habitat's own files carry no format
         p.format(doc, FORMAT, "dipp-episodes")
     scene_dataset = p.string(doc, "scene_dataset", default=".", max_len=4096)
