@@ -229,6 +229,29 @@ def episodes_benchmark(
                f"({', '.join(f'{k} {v}' for k, v in m['by_category'].items())}) in {out}")
 
 
+@episodes_app.command("lifelong")
+def episodes_lifelong(
+    scenes: Annotated[Path, typer.Option(help="folder of scene JSON files (a benchmark's scenes/: its map and "
+                                              "detector settings too)")],
+    out: Annotated[Path, typer.Option(help="lifelong file to write (.json.gz)")],
+    per_scene: Annotated[int, typer.Option(min=1, help="sequences per scene")] = 3,
+    goals: Annotated[str, typer.Option(help="goals per sequence, MIN..MAX (drawn evenly)")] = "5..10",
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace --out if it exists")] = False,
+) -> None:
+    """Draw lifelong sequences: a start and several goals in a row per house, each goal's distance from where
+    the previous one is reached (docs/lifelong.md)."""
+    from dipp.sim.lifelong import generate_lifelong_file
+
+    lo, sep, hi = goals.partition("..")
+    if not (sep and lo.strip().isdigit() and hi.strip().isdigit()):
+        raise ValueError(f"--goals: expected MIN..MAX (e.g. 5..10), got {goals!r}")
+    refuse_existing(out, overwrite)
+    check_output_file(out)
+    seqs = generate_lifelong_file(scenes, out, per_scene, int(lo), int(hi), seed)
+    typer.echo(f"wrote {len(seqs)} sequences ({sum(len(s.goals) for s in seqs)} goals) to {out}")
+
+
 # ----------------------------------------------------------------------------------------- dataset
 @dataset_app.command("build")
 def dataset_build(
@@ -422,6 +445,12 @@ def eval_command(
     video: Annotated[int, typer.Option(
         min=0, metavar="K", help="then videos (Fig. 5 style) of the K worst episodes by SPL, in the result folder's "
                                  "videos/")] = 0,
+    lifelong: Annotated[bool, typer.Option(
+        "--lifelong", help="--episodes is a lifelong file (dipp episodes lifelong): several goals per house without "
+                           "reset, per-subtask and per-sequence results (docs/lifelong.md)")] = False,
+    memory: Annotated[str, typer.Option(
+        help="with --lifelong: what the agent keeps between goals: all (a), map (b: the graph rebuilt per goal) or "
+             "none (c: reset per goal)")] = "all",
 ) -> None:
     """Run an agent on an episode file: per-episode results and SR / SPL / DTS / Node Recall with 95% CIs.
     One run writes into a folder at a time (a second is refused)."""
@@ -435,6 +464,12 @@ def eval_command(
              "mode": mode, "num_nodes": num_nodes,
              **({"shortcut": False, "frontier_fallback": False, "verify_estimates": False} if paper_planner else {}),
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
+    if lifelong:
+        return _eval_lifelong(agent, episodes, out, checkpoint, {k: v for k, v in given.items() if v is not None},
+                              memory, workers, limit, seed, max_steps, skip_invalid, benchmark_noise,
+                              ray_config(ray, workers, ray_shared_fs), per_category, video)
+    if memory != "all":
+        raise ValueError("--memory goes with --lifelong")
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
                  workers=workers or 1, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
                  skip_invalid=skip_invalid, benchmark_noise=benchmark_noise,
@@ -451,6 +486,32 @@ def eval_command(
     state = "complete" if s["complete"] else f"{s['n']} of {s['total']} episodes done"
     skipped = f", {s['n_invalid']} left out as invalid" if s.get("n_invalid") else ""
     typer.echo(f"{s['n']} episodes, {s['n_errors']} with errors{skipped} ({state}); results in {out}")
+
+
+def _eval_lifelong(agent, episodes, out, checkpoint, options, memory, workers, limit, seed, max_steps, skip_invalid,
+                   benchmark_noise, ray, per_category, video) -> None:
+    """``dipp eval --lifelong``: the sequences of a lifelong file, one line of results per view."""
+    from dipp.eval.lifelong import evaluate_lifelong
+
+    if per_category is not None or video:
+        raise ValueError("--per-category and --video are for ordinary episodes, not --lifelong")
+    s = evaluate_lifelong(agent, episodes, out, memory=memory, checkpoint=checkpoint, options=options,
+                          workers=workers or 1, limit=limit, seed=seed, max_steps=max_steps, skip_invalid=skip_invalid,
+                          benchmark_noise=benchmark_noise, ray=ray)
+
+    def fmt(value, ci) -> str:
+        return "-" if value is None else f"{value:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+
+    c, q = s["ci"], s["sequences"]
+    typer.echo(f"{agent} ({memory}): subtasks SR {fmt(s['sr'], c['sr'])}  SPL {fmt(s['spl'], c['spl'])}  "
+               f"DTS {fmt(s['dts'], c['dts'])}")
+    typer.echo(f"after the first goal: SR {fmt(s['later']['sr'], c['later_sr'])}  "
+               f"SPL {fmt(s['later']['spl'], c['later_spl'])}")
+    typer.echo(f"per sequence: {fmt(q['subtasks_completed'], None)} subtasks completed, path "
+               f"{fmt(q['length_ratio'], None)} x the shortest through the goals")
+    state = "complete" if s["complete"] else f"{s['n']} of {s['total']} sequences done"
+    typer.echo(f"{s['n']} sequences, {s['n_subtasks']} subtasks, {s['n_errors']} with errors ({state}); "
+               f"results in {out}")
 
 
 # ------------------------------------------------------------------------------------ main jobs

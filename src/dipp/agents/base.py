@@ -3,7 +3,9 @@
 An agent sees only what Habitat's ObjectNav agent sees: the observation dict of ObjectNavEnv
 (rgb, depth, semantic, instance, pose, objectgoal) and, at reset, the episode's start position (to
 place its map) and goal. ``reset(episode)`` then ``act(observation) -> action`` each step;
-``diagnostics()`` returns what the evaluation records beside the metrics.
+``diagnostics()`` returns what the evaluation records beside the metrics. In a lifelong sequence
+(several goals in one house, docs/lifelong.md) ``retarget(episode)`` gives a map agent its next goal
+without a reset: the map stays, the goal's own state starts afresh.
 
 ``MapAgent`` is the part of every agent here that is not the choice of where to go: the semantic
 mapper, the FMM local planner, collision detection from the pose and the stop rule. Once the goal
@@ -174,6 +176,30 @@ class MapAgent:
         self.step_log = []
         self.on_reset()
 
+    def retarget(self, episode: Episode, keep_memory: bool = True) -> None:
+        """The next goal of a lifelong sequence (``episode``: its goal, from where the agent stands),
+        without a reset: the map and the local planner's collision marks are kept; what concerns the
+        old goal (its stall tracking, targets, the steps and timings of the subtask) starts afresh.
+        ``keep_memory`` False drops whatever else the agent has learnt beyond the map (the graph), as
+        ``on_retarget`` says per agent."""
+        if self.episode is None or self.local is None:
+            raise RuntimeError("call reset(episode) before retarget()")
+        if episode.object_category not in GOAL_CATEGORIES:
+            raise ValueError(f"{episode.episode_id}: {episode.object_category!r} is not a goal category")
+        self.episode = episode
+        self.goal_category = category_index(episode.object_category)
+        self.steps = 0
+        self._best_d, self._since_progress = math.inf, 0
+        self._reset_stall_state()
+        self.last_action = None
+        self.last_pose = None
+        self.trajectory = []
+        self.last_plan = None
+        self.stop_reason = None
+        self.times = StageTimes()
+        self.step_log = []
+        self.on_retarget(keep_memory)
+
     def act(self, observation: dict[str, Any]) -> int:
         if self.episode is None or self.local is None:
             raise RuntimeError("call reset(episode) before act()")
@@ -297,6 +323,10 @@ class MapAgent:
     # ---------------------------------------------------------------------------------- for subclasses
     def on_reset(self) -> None:
         pass
+
+    def on_retarget(self, keep_memory: bool) -> None:
+        """A subclass's own state for a new goal (``retarget``): its targets always afresh, what it
+        has learnt beyond the map kept only with ``keep_memory``."""
 
     def after_mapping(self, smap: SemanticMap, pose: np.ndarray) -> None:
         """Called every step after the map update."""

@@ -399,6 +399,21 @@ class DippAgent(MapAgent):
         self.window = MapWindow(self.spec)  # the 24 m the model reads (the whole map at 480 cells)
         self.potentials.reset(self.episode, self.window.spec)
         self.graph = self._load_graph()
+        self._reset_goal_state()
+
+    def on_retarget(self, keep_memory: bool) -> None:
+        """A new goal of a lifelong sequence: the potential source reset for it (its own sample
+        seeds; the oracle's fields of the new goal) on the window where it stands; the graph kept
+        with ``keep_memory``, else rebuilt from nothing; the targets, goal estimates and places given
+        up (all about the old goal) afresh."""
+        assert self.episode is not None
+        self.potentials.reset(self.episode, self.window.spec)
+        if not keep_memory:
+            self.graph = TopoGraph(self.graph_cfg, scene=Path(self.episode.scene_id).stem)
+        self._reset_goal_state()
+
+    def _reset_goal_state(self) -> None:
+        """The state of the search for one goal."""
         self.replans = 0
         self.since_replan = 0
         self.target: tuple[float, float] | None = None

@@ -66,6 +66,15 @@ class FrontierAgent(MapAgent):
         self.given_up: list[tuple[float, float]] = []
         self._stuck_at: tuple[float, float] | None = None  # where a blocked approach to the goal ended
 
+    def on_retarget(self, keep_memory: bool) -> None:
+        """A new goal: the target afresh; the frontiers given up (ones it could not observe or reach,
+        whatever the goal) kept with ``keep_memory``."""
+        self.target = None
+        self.since_target = 0
+        self._stuck_at = None
+        if not keep_memory:
+            self.given_up = []
+
     def choose_target(self, smap: SemanticMap, pose: np.ndarray, observation):
         self.since_target += 1
         if self.target is None or self.since_target >= self.frontier_cfg.retarget_every:

@@ -66,3 +66,33 @@ def paired_bootstrap_ci(a, b, n_resamples: int = 2000, level: float = 0.95, seed
         raise ValueError(f"paired values must be two 1-d arrays of one length, got {a.shape} and {b.shape}")
     # the mean of a resample's differences is the difference of its two means
     return bootstrap_ci(a - b, n_resamples=n_resamples, level=level, seed=seed)
+
+
+def cluster_bootstrap_ci(groups, n_resamples: int = 2000, level: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """Percentile bootstrap interval of the mean of every value of ``groups`` (lists of values, e.g.
+    the subtasks of each lifelong sequence), resampling whole groups: values of one group share its
+    house and its agent's memory, so they are not independent draws (NaNs dropped)."""
+    clean = [np.asarray(g, dtype=float) for g in groups]
+    clean = [g[np.isfinite(g)] for g in clean]
+    sums = np.array([g.sum() for g in clean if len(g)])
+    counts = np.array([len(g) for g in clean if len(g)], dtype=float)
+    if len(sums) == 0:
+        return (float("nan"), float("nan"))
+    rng = np.random.default_rng(seed)
+    pick = rng.integers(0, len(sums), size=(n_resamples, len(sums)))
+    means = sums[pick].sum(axis=1) / counts[pick].sum(axis=1)
+    lo, hi = np.quantile(means, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return float(lo), float(hi)
+
+
+def sequence_metrics(subtasks, shortest_path_length: float) -> dict:
+    """A lifelong sequence's own figures from its subtasks' records (each with ``success`` and
+    ``path_length``): the subtasks completed (also as a fraction), the path walked through all of
+    them, and its length over the shortest path through the goals in order (``shortest_path_length``,
+    the sum of the file's distances; inf when it is 0)."""
+    n = len(subtasks)
+    done = sum(bool(s["success"]) for s in subtasks)
+    walked = float(sum(float(s["path_length"]) for s in subtasks))
+    return {"num_subtasks": n, "subtasks_completed": done, "completed_fraction": done / n if n else 0.0,
+            "path_length": walked, "shortest_path_length": float(shortest_path_length),
+            "length_ratio": walked / shortest_path_length if shortest_path_length > 0 else float("inf")}

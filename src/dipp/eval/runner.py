@@ -540,9 +540,12 @@ def _effective_settings(job: Job, parent: Worker, first_episode, options: dict[s
 
 
 def _run_into(out: Path, config: dict[str, Any], job: Job, parent: Worker, plan: _Plan, workers: int, ray,
-              progress: bool, t_start: float) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+              progress: bool, t_start: float, summarize_fn=None) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """Run what the folder lacks of the selected episodes, appending each record as it comes; the
-    summary (written every few episodes and at the end, also after an interruption) and the records."""
+    summary (written every few episodes and at the end, also after an interruption) and the records.
+    ``summarize_fn`` (default ``summarize``) makes the summary of the records (a lifelong run's has
+    its own, dipp.eval.lifelong)."""
+    summarize_fn = summarize_fn or summarize
     from tqdm import tqdm
 
     settings = config["settings"]
@@ -560,7 +563,7 @@ def _run_into(out: Path, config: dict[str, Any], job: Job, parent: Worker, plan:
 
     def write_summary() -> dict[str, Any]:
         recs = sorted((r for r in done.values() if r["id"] in planned_ids), key=lambda r: order[r["id"]])
-        summary = summarize(recs, total=len(plan.planned), seed=job.seed, agent=job.agent, settings=settings)
+        summary = summarize_fn(recs, total=len(plan.planned), seed=job.seed, agent=job.agent, settings=settings)
         summary["wall_seconds"] = round(time.perf_counter() - t_start, 3)
         summary["n_invalid"], summary["invalid"] = len(plan.invalid), plan.invalid
         atomic_write_text(out / SUMMARY_NAME, json.dumps(summary, indent=2, allow_nan=False) + "\n")

@@ -86,6 +86,9 @@ class Job:
     config: EvalConfig = EvalConfig()  # every setting the agents run with (the episode file's agent map)
     perception: dict | None = None  # PerceptionConfig fields of the detector model, None: ground truth
     odometry_noise: bool = False
+    # lifelong sequences instead of episodes: what the agent keeps from one goal to the next
+    # (dipp.eval.lifelong.MEMORY); None: ordinary episodes, one goal each
+    memory: str | None = None
 
 
 class Worker:
@@ -215,6 +218,10 @@ def episode_env(job: Job, world, rgb: bool = False):
 def run_episode(job: Job, ep, worker: Worker) -> dict[str, Any]:
     """One episode, always a record: an exception in the agent (or the episode's scene) makes it a
     failure with ``error`` filled, measured where the agent stood."""
+    if job.memory is not None:  # a lifelong sequence (dipp.eval.lifelong), in any worker alike
+        from dipp.eval.lifelong import run_sequence
+
+        return run_sequence(job, ep, worker)
     t0 = time.perf_counter()
     env = agent = world = None
     diag: dict[str, Any] = {}

@@ -14,6 +14,7 @@ of the moment on demand.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -88,6 +89,29 @@ class ObjectNavEnv(gym.Env):
         self._distance = self.world.distance_to_goal(episode.object_category)
         self._zone = self.world.success_zone(episode.object_category)
         return self._observe(), self._info()
+
+    def retarget(self, category: str, episode_id: str | None = None):
+        """The next goal of a lifelong sequence, from where the agent stands: the pose, its estimate,
+        the noise streams and the detector go on; the step count, path length and STOP start afresh.
+        Returns the observation of the moment with the new goal in ``objectgoal`` (the frame is the
+        last one: the agent has not moved) and the info. ``episode_id`` names the new subtask."""
+        if self.episode is None:
+            raise RuntimeError("call reset() before retarget()")
+        if category not in self.world.categories_present():
+            raise ValueError(f"retarget: no {category} in {self.world.name}")
+        self._distance = self.world.distance_to_goal(category)
+        self._zone = self.world.success_zone(category)
+        self.episode = replace(self.episode, episode_id=episode_id or self.episode.episode_id,
+                               start_position=(float(self.pose[0]), float(self.pose[1])),
+                               start_yaw=float(self.pose[2]), object_category=category,
+                               geodesic_distance=self.distance_to_success())
+        self.steps = 0
+        self.path_length = 0.0
+        self.called_stop = False
+        self.collided = False
+        obs = dict(self._last_obs, objectgoal=goal_index(category))
+        self._last_obs = obs
+        return obs, self._info()
 
     def step(self, action: int):
         if self.episode is None:
