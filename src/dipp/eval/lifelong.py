@@ -79,7 +79,7 @@ def _subtask_record(k: int, seq, env, agent, start_distance: float, on_map: bool
             "called_stop": bool(env.called_stop), "stop_reason": diag.get("stop_reason"), "goal_on_map": on_map,
             "replans": diag.get("replans"), "replan_causes": diag.get("replan_causes"),
             "num_nodes": int(diag.get("num_nodes") or 0),
-            "nodes": diag.get("nodes"), "edges": diag.get("edges"), "path": path,
+            "nodes": diag.get("nodes"), "node_ids": diag.get("node_ids"), "edges": diag.get("edges"), "path": path,
             "seconds": round(time.perf_counter() - t0, 3), "error": error}
 
 
@@ -95,7 +95,7 @@ def _not_run(k: int, seq, world, xy, error: str) -> dict[str, Any]:
             "spl": 0.0, "dts": dts(d), "steps": 0, "path_length": 0.0, "geodesic_distance": d,
             "file_geodesic_distance": goal.geodesic_distance, "final_distance": d, "called_stop": False,
             "stop_reason": None, "goal_on_map": None, "replans": None, "replan_causes": None, "num_nodes": 0,
-            "nodes": None, "edges": None, "path": [], "seconds": 0.0, "error": error}
+            "nodes": None, "node_ids": None, "edges": None, "path": [], "seconds": 0.0, "error": error}
 
 
 def run_sequence(job: Job, seq, worker: Worker) -> dict[str, Any]:

@@ -445,6 +445,14 @@ def build_report(dirs: list[Path], sampling: Path | None = None, figure_dir: Pat
     ``quality``: ``dipp model quality --out`` files, shown as a table with the model targets."""
     if not dirs:
         raise ValueError("no evaluation folders given")
-    runs = [load_run(Path(d), seed=seed) for d in dirs]
-    return render(runs, today or date.today().isoformat(), sampling, figure_dir,
-                  report_dir if report_dir is not None else figure_dir, quality, seed)
+    from dipp.eval.report_lifelong import is_lifelong_folder, lifelong_section
+
+    lifelong = [Path(d) for d in dirs if is_lifelong_folder(Path(d))]  # their own section, not Tables I-III
+    runs = [load_run(Path(d), seed=seed) for d in dirs if Path(d) not in lifelong]
+    today = today or date.today().isoformat()
+    report_dir = report_dir if report_dir is not None else figure_dir
+    text = (render(runs, today, sampling, figure_dir, report_dir, quality, seed) if runs
+            else f"# DIPP evaluation report\n\nDate: {today}. Lifelong runs read: {len(lifelong)}.\n")
+    if lifelong:
+        text += "\n" + "\n".join(lifelong_section(lifelong, figure_dir, report_dir, seed)) + "\n"
+    return text
