@@ -269,3 +269,23 @@ def test_dataset_shard_lost_every_try_stops_the_build_and_a_rerun_resumes(one_pr
         res = build_dataset(scenes_dir, out, FEW, seed=SEED, cfg=TINY, progress=False, ray=LOCAL)
     assert len(k.killed) == 1
     assert res.manifest["complete"] and shard_hashes(res.manifest) == shard_hashes(one_process.manifest)
+
+
+def test_lifelong_eval_on_ray_gives_the_records_of_one_process(tmp_path):
+    from dipp.eval.lifelong import evaluate_lifelong
+    from dipp.sim.lifelong import save_sequences
+    from dipp.sim.world import load_world
+    from tests.conftest import EXAMPLE_SCENE
+    from tests.eval.test_lifelong import MAX_STEPS as LIFELONG_STEPS
+    from tests.eval.test_lifelong import WINDOW, _sequence
+    from tests.eval.test_lifelong import _stable as _stable_ll
+
+    world = load_world(EXAMPLE_SCENE)
+    path = tmp_path / "seqs.json.gz"
+    save_sequences(path, [_sequence(world, "s0", (4.0, 3.7), 3.14159, ("tv", "couch")),
+                          _sequence(world, "s1", (8.0, 3.7), 1.5708, ("chair", "bed"))], EXAMPLE_SCENE.parent, WINDOW)
+    evaluate_lifelong("fbe", path, tmp_path / "one", progress=False, max_steps=LIFELONG_STEPS)
+    s = evaluate_lifelong("fbe", path, tmp_path / "ray", ray=LOCAL, progress=False, max_steps=LIFELONG_STEPS)
+    one = {r["id"]: _stable_ll(r) for r in load_records(tmp_path / "one" / "episodes.jsonl")}
+    on_ray = {r["id"]: _stable_ll(r) for r in load_records(tmp_path / "ray" / "episodes.jsonl")}
+    assert on_ray == one and len(one) == 2 and s["complete"] and s["lifelong"] == "all"
