@@ -464,12 +464,10 @@ def eval_command(
              "mode": mode, "num_nodes": num_nodes,
              **({"shortcut": False, "frontier_fallback": False, "verify_estimates": False} if paper_planner else {}),
              "node_counts_from": None if node_counts_from is None else str(node_counts_from)}
-    if lifelong:
+    if lifelong or memory != "all":
         return _eval_lifelong(agent, episodes, out, checkpoint, {k: v for k, v in given.items() if v is not None},
                               memory, workers, limit, seed, max_steps, skip_invalid, benchmark_noise,
-                              ray_config(ray, workers, ray_shared_fs), per_category, video)
-    if memory != "all":
-        raise ValueError("--memory goes with --lifelong")
+                              ray_config(ray, workers, ray_shared_fs), per_category, video, lifelong)
     s = evaluate(agent, episodes, out, checkpoint=checkpoint, options={k: v for k, v in given.items() if v is not None},
                  workers=workers or 1, limit=limit, seed=seed, max_steps=max_steps, per_category=per_category,
                  skip_invalid=skip_invalid, benchmark_noise=benchmark_noise,
@@ -489,10 +487,12 @@ def eval_command(
 
 
 def _eval_lifelong(agent, episodes, out, checkpoint, options, memory, workers, limit, seed, max_steps, skip_invalid,
-                   benchmark_noise, ray, per_category, video) -> None:
+                   benchmark_noise, ray, per_category, video, lifelong) -> None:
     """``dipp eval --lifelong``: the sequences of a lifelong file, one line of results per view."""
     from dipp.eval.lifelong import evaluate_lifelong
 
+    if not lifelong:
+        raise ValueError("--memory goes with --lifelong")
     if per_category is not None or video:
         raise ValueError("--per-category and --video are for ordinary episodes, not --lifelong")
     s = evaluate_lifelong(agent, episodes, out, memory=memory, checkpoint=checkpoint, options=options,

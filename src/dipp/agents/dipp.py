@@ -402,18 +402,12 @@ class DippAgent(MapAgent):
         self._reset_goal_state()
 
     def on_retarget(self, keep_memory: bool) -> None:
-        """A new goal of a lifelong sequence: the potential source reset for it (its own sample
-        seeds; the oracle's fields of the new goal) on the window where it stands; the graph kept
-        with ``keep_memory``, else rebuilt from nothing; the targets, goal estimates and places given
-        up (all about the old goal) afresh."""
-        assert self.episode is not None
+        """A new goal: the potentials reset for it, the graph kept with ``keep_memory`` (else rebuilt)."""
         self.potentials.reset(self.episode, self.window.spec)
-        if not keep_memory:
-            self.graph = TopoGraph(self.graph_cfg, scene=Path(self.episode.scene_id).stem)
+        self.graph = self.graph if keep_memory else TopoGraph(self.graph_cfg, scene=Path(self.episode.scene_id).stem)
         self._reset_goal_state()
 
-    def _reset_goal_state(self) -> None:
-        """The state of the search for one goal."""
+    def _reset_goal_state(self) -> None:  # the search for one goal: targets, estimates, places given up
         self.replans = 0
         self.since_replan = 0
         self.target: tuple[float, float] | None = None
