@@ -106,3 +106,11 @@ def test_the_sequence_picture_has_a_panel_per_subtask(tmp_path):
     assert w > 2.5 * h  # three panels side by side
     with pytest.raises(ValueError, match="no subtasks"):
         plot_sequence(load_scene(EXAMPLE_SCENE), {"id": "x", "subtasks": []}, tmp_path / "none.png")
+
+
+def test_ordinary_and_lifelong_folders_share_one_report(folders, tmp_path):
+    ordinary = Path(__file__).resolve().parents[2] / "docs" / "results" / "eval-v2" / "fbe"
+    text = build_report([ordinary, folders["a"]], today="2026-01-01")
+    assert "Runs read: 1." in text and "## Lifelong: several goals per house without reset" in text
+    assert text.index("Table I") < text.index("## Lifelong")
+    assert "(No figures: give a figure folder" in text
