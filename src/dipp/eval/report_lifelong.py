@@ -141,6 +141,8 @@ def memory_differences(runs: Sequence[LifelongRun], seed: int = 0) -> list[Memor
 
 
 def differences_table(diffs: Sequence[MemoryDiff]) -> list[str]:
+    if not diffs:
+        return ["No agent has two memory settings among the folders given: nothing to compare."]
     rows = []
     for d in diffs:
         title = AGENTS[d.agent].title if d.agent in AGENTS else d.agent
@@ -242,6 +244,6 @@ def lifelong_section(folders: Sequence[Path], figure_dir: Path | None = None, re
     if pic is not None:
         path, run, record = pic
         lines += ["", f"One sequence ({record['id']}, {run.label}), after each subtask: its path in colour, the "
-                      "earlier ones grey, the goal's instances ringed, the graph as it stood then.", "",
+                      "earlier ones dotted, the goal's instances ringed, the graph as it stood then.", "",
                   f"![A lifelong sequence, subtask by subtask]({link(path)})"]
     return lines
