@@ -399,6 +399,15 @@ class DippAgent(MapAgent):
         self.window = MapWindow(self.spec)  # the 24 m the model reads (the whole map at 480 cells)
         self.potentials.reset(self.episode, self.window.spec)
         self.graph = self._load_graph()
+        self._reset_goal_state()
+
+    def on_retarget(self, keep_memory: bool) -> None:
+        """A new goal: the potentials reset for it, the graph kept with ``keep_memory`` (else rebuilt)."""
+        self.potentials.reset(self.episode, self.window.spec)
+        self.graph = self.graph if keep_memory else TopoGraph(self.graph_cfg, scene=Path(self.episode.scene_id).stem)
+        self._reset_goal_state()
+
+    def _reset_goal_state(self) -> None:  # the search for one goal: targets, estimates, places given up
         self.replans = 0
         self.since_replan = 0
         self.target: tuple[float, float] | None = None
