@@ -136,7 +136,8 @@ def test_a_second_goal_already_on_the_map_is_reached_without_exploring(flat, seq
     assert first["success"] and not first["goal_on_map"] and first["path_length"] > 2 * first["geodesic_distance"]
     # the couch came on the map on the way: straight there, no frontier chosen, a near-shortest path
     assert second["goal_on_map"] and second["success"] and second["replan_causes"] == {}
-    assert second["path_length"] < 1.5 * second["geodesic_distance"] and second["steps"] < 20
+    # (forward moves are 0.25 m: two more than the shortest path's are a turn's worth, no exploring)
+    assert second["path_length"] <= second["geodesic_distance"] + 0.5 and second["steps"] < 20
     assert second["path"][0] == first["path"][-1]  # it started where the first subtask ended
     # reset per goal (setting c), the couch is not on the new map
     job_c = Job("fbe", None, {}, 0, 500, memory="none")

@@ -38,118 +38,15 @@ from typing import Any
 import numpy as np
 
 from dipp.eval import runner
-from dipp.eval.metrics import bootstrap_ci, cluster_bootstrap_ci, dts, sequence_metrics, spl
-from dipp.eval.workers import Job, Worker, describe_error, episode_agent, episode_env, jsonable
+from dipp.eval.metrics import bootstrap_ci, cluster_bootstrap_ci
+
+# the memory settings and one sequence's run live with the workers that run them (imports run one way)
+from dipp.eval.workers import LIFELONG_AGENTS, MEMORY, MEMORY_TITLES, Job, Worker, jsonable, run_sequence  # noqa: F401
 from dipp.fileio import file_sha256
 from dipp.seeding import derive_seed
 from dipp.validation import folder_lock
 
-MEMORY = ("all", "map", "none")  # settings (a), (b), (c)
-MEMORY_TITLES = {"all": "(a) all kept", "map": "(b) map kept, graph rebuilt", "none": "(c) reset per goal"}
-# the map agents (the node baselines place nodes for Node Recall, per episode)
-LIFELONG_AGENTS = ("dipp-hier", "dipp-fusion", "dipp-regress", "fbe", "oracle-potential", "oracle-rooms")
-PATH_DECIMALS = 2  # the recorded paths, to the centimetre (a picture's needs)
 
-
-# ------------------------------------------------------------------------------------ one sequence
-def _goal_on_map(agent) -> bool:
-    """Whether the agent's map shows the goal category now (before the subtask's first step)."""
-    return bool(agent.mapper.map.category(agent.goal_category).any())
-
-
-def _point(env) -> list[float]:
-    return [round(float(env.pose[0]), PATH_DECIMALS), round(float(env.pose[1]), PATH_DECIMALS)]
-
-
-def _subtask_record(k: int, seq, env, agent, start_distance: float, on_map: bool, path: list, t0: float,
-                    error: str | None) -> dict[str, Any]:
-    """A subtask's record from the environment and the agent as they stand at its end."""
-    goal = seq.goals[k]
-    diag: dict[str, Any] = {}
-    try:
-        diag = agent.diagnostics() if agent is not None else {}
-    except Exception:  # noqa: BLE001 - the partial diagnostics of a failed agent are a bonus
-        diag = {}
-    ok = error is None and bool(env.called_stop and env.in_success_zone())
-    final = env.distance_to_success()
-    return {"index": k, "id": f"{seq.episode_id}/{k}", "category": goal.object_category, "success": ok,
-            "spl": spl(ok, start_distance, env.path_length), "dts": dts(final), "steps": env.steps,
-            "path_length": round(env.path_length, 6), "geodesic_distance": round(start_distance, 6),
-            "file_geodesic_distance": goal.geodesic_distance, "final_distance": final,
-            "called_stop": bool(env.called_stop), "stop_reason": diag.get("stop_reason"), "goal_on_map": on_map,
-            "replans": diag.get("replans"), "replan_causes": diag.get("replan_causes"),
-            "num_nodes": int(diag.get("num_nodes") or 0),
-            "nodes": diag.get("nodes"), "node_ids": diag.get("node_ids"), "edges": diag.get("edges"), "path": path,
-            "seconds": round(time.perf_counter() - t0, 3), "error": error}
-
-
-def _not_run(k: int, seq, world, xy, error: str) -> dict[str, Any]:
-    """A subtask the sequence did not reach (an earlier one raised): a failure, its DTS from where the
-    agent stood (or the file's distance where it never stood anywhere)."""
-    goal = seq.goals[k]
-    d = goal.geodesic_distance
-    if world is not None and xy is not None:
-        rc = world.grids.spec.world_to_cell(np.asarray(xy, dtype=float))
-        d = float(world.distance_to_goal(goal.object_category)[rc[0], rc[1]])
-    return {"index": k, "id": f"{seq.episode_id}/{k}", "category": goal.object_category, "success": False,
-            "spl": 0.0, "dts": dts(d), "steps": 0, "path_length": 0.0, "geodesic_distance": d,
-            "file_geodesic_distance": goal.geodesic_distance, "final_distance": d, "called_stop": False,
-            "stop_reason": None, "goal_on_map": None, "replans": None, "replan_causes": None, "num_nodes": 0,
-            "nodes": None, "node_ids": None, "edges": None, "path": [], "seconds": 0.0, "error": error}
-
-
-def run_sequence(job: Job, seq, worker: Worker) -> dict[str, Any]:
-    """One lifelong sequence, always a record (see the module docstring). An exception in the agent
-    fails the subtask it happened in (with ``error``) and the ones after it, which are not run."""
-    t_seq = time.perf_counter()
-    subtasks: list[dict[str, Any]] = []
-    env = agent = world = None
-    error = None
-    k, start_distance, on_map, path, t0 = 0, math.nan, False, [], t_seq
-    try:
-        world = worker.world(seq.scene_path)
-        first = seq.subtask(0)
-        agent = episode_agent(job, first, worker)  # the global generators seeded by the sequence's first id
-        env = episode_env(job, world)
-        obs, info = env.reset(options={"episode": first})
-        agent.reset(first)
-        for k, goal in enumerate(seq.goals):
-            t0 = time.perf_counter()
-            if k:
-                obs, info = env.retarget(goal.object_category, f"{seq.episode_id}/{k}")
-                est = obs["pose"]  # where the agent believes it stands (the true pose without odometry noise)
-                sub = seq.subtask(k, (float(est[0]), float(est[1])), float(est[2]), info["geodesic_distance"])
-                if job.memory == "none":
-                    agent.reset(sub)
-                else:
-                    agent.retarget(sub, keep_memory=job.memory == "all")
-            start_distance, on_map, path = env.distance_to_success(), _goal_on_map(agent), [_point(env)]
-            while True:
-                obs, _, terminated, truncated, info = env.step(agent.act(obs))
-                if path[-1] != (p := _point(env)):
-                    path.append(p)
-                if terminated or truncated:
-                    break
-            subtasks.append(_subtask_record(k, seq, env, agent, start_distance, on_map, path, t0, None))
-    except Exception as e:  # noqa: BLE001 - a fault is a result: recorded, never dropped
-        error = describe_error(e)
-        started = env is not None and env.episode is not None and math.isfinite(start_distance)
-        if started and len(subtasks) == k:
-            subtasks.append(_subtask_record(k, seq, env, agent, start_distance, on_map, path, t0, error))
-        xy = env.pose[:2] if env is not None and env.episode is not None else None
-        subtasks += [_not_run(j, seq, world, xy, error) for j in range(len(subtasks), len(seq.goals))]
-    seq_figures = sequence_metrics(subtasks, seq.shortest_path_length)
-    return jsonable({
-        "id": seq.episode_id, "scene": Path(seq.scene_id).stem, "category": seq.goals[0].object_category,
-        "memory": job.memory, "success": seq_figures["subtasks_completed"] == len(subtasks),
-        "spl": float(np.mean([s["spl"] for s in subtasks])), "dts": float(np.mean([s["dts"] for s in subtasks])),
-        "node_recall": None, **seq_figures, "steps": int(sum(s["steps"] for s in subtasks)),
-        "num_nodes": subtasks[-1]["num_nodes"], "seconds": round(time.perf_counter() - t_seq, 3), "error": error,
-        "agent": job.agent, "settings": None, "subtasks": subtasks,  # settings: filled by the parent
-    })
-
-
-# ----------------------------------------------------------------------------------------- summary
 def _mean(values) -> float | None:
     x = [float(v) for v in values if v is not None and math.isfinite(float(v))]
     return float(np.mean(x)) if x else None
