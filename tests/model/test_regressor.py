@@ -250,3 +250,22 @@ def test_nav_source_blend_mixes_the_every_goal_field_with_the_rooms_rates():
         dataclasses.replace(LAYOUT, nav_source="blend")
     with pytest.raises(ValueError, match="goal_room_rates must be"):
         dataclasses.replace(LAYOUT, goal_room_rates=((0.5,) * 3,) * 6)
+
+
+def test_an_export_may_set_how_a_decision_reads_the_heads_but_not_the_network(tmp_path):
+    import json
+
+    from dipp.model.checkpoint import CONFIG_NAME, CheckpointError
+    from dipp.model.inference import check_weights
+
+    torch.manual_seed(0)
+    PotentialRegressor(LAYOUT).save_pretrained(tmp_path / "lay")
+    path = tmp_path / "lay" / CONFIG_NAME
+    raw = json.loads(path.read_text())
+    raw["model"].update(nav_source="blend", nav_rooms_weight=1.0, goal_room_rates=[[0.5] * 8] * 6)
+    path.write_text(json.dumps(raw))
+    check_weights(tmp_path / "lay")  # a decision setting: allowed
+    raw["model"]["norm_num_groups"] = 8
+    path.write_text(json.dumps(raw))
+    with pytest.raises(CheckpointError, match="norm_num_groups"):
+        check_weights(tmp_path / "lay")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 # ------------------------------------------------------------------------------ model and training
 # (imported here so the model's defaults follow the one category list)
@@ -115,6 +116,9 @@ class RegressorConfig:
     # features: room-class logits (dipp.categories.ROOM_CLASSES) and every goal's U_nav at once (PONI's
     # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
     layout_head: bool = False
+    # the fields below say how a decision reads the heads, not what the weights compute: an export may
+    # set them after training (benchmarks/bench_layout_fields.py --export)
+    DECISION_FIELDS: ClassVar[tuple[str, ...]] = ("nav_source", "nav_rooms_weight", "goal_room_rates")
     # where a decision's U_nav comes from with layout heads: "goal" the goal-conditioned field head (as
     # without them), "all" the goal's entry of the every-goal head, "blend" the goal head where the goal
     # is marked on the map and elsewhere that entry mixed with the room probabilities times

@@ -194,7 +194,9 @@ def check_weights_file(directory: Path, weights: str = "auto") -> tuple[dict[str
             raise CheckpointError(f"corrupt checkpoint file {path}: unreadable {WEIGHTS_CONFIG_KEY} metadata") from None
         found = to_dict(from_dict(model_cls, raw["model"]))
         trained = to_dict(from_dict(model_cls, trained)) if isinstance(trained, dict) else {}
-        diffs = [k for k in found if _plain(found[k]) != _plain(trained.get(k, found[k]))]
+        # how a decision reads the outputs (not what the weights compute) may be set after training
+        free = getattr(model_cls, "DECISION_FIELDS", ())
+        diffs = [k for k in found if k not in free and _plain(found[k]) != _plain(trained.get(k, found[k]))]
         if diffs:
             k = diffs[0]
             raise CheckpointError(source, f"model.{k}", f"{found[k]!r} here, but the weights in {name} were trained "
