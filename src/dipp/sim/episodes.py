@@ -239,6 +239,22 @@ def check_episodes(episodes: list[Episode], config=None, indices: list[int] | No
     return sorted(problems, key=lambda q: q.index)
 
 
+def start_pool(world: World, map_size_cells: int | None = None,
+               categories: Iterable[str] = GOAL_CATEGORIES) -> tuple[list[str], np.ndarray]:
+    """What episodes of a world are drawn from: the goal categories of ``categories`` present with a
+    success zone in the largest navigable component (GOAL_CATEGORIES order), and that component's cells
+    (row, col) a start may take (with ``map_size_cells``, only those whose centred agent map holds the
+    whole component)."""
+    reachable = largest_component(world.grids.navigable)
+    present = world.categories_present()
+    goals = [c for c in GOAL_CATEGORIES if c in categories and c in present
+             and (world.success_zone(c) & reachable).any()]
+    cells = np.argwhere(reachable)
+    if goals and map_size_cells is not None:
+        cells = cells[_fits_window(cells, reachable, map_size_cells)]
+    return goals, cells
+
+
 def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_distance: float = 1.0,
                       max_distance: float = 30.0, map_size_cells: int | None = None,
                       max_tries: int = 2000, categories: Iterable[str] | None = None,
@@ -254,26 +270,14 @@ def generate_episodes(world: World, scene_id: str, count: int, seed: int, min_di
     ``accept(xy, category)``, when given, must also hold for a start to be kept.
     """
     rng = np.random.default_rng(seed)
-    grids = world.grids
-    spec = grids.spec
-    reachable = largest_component(grids.navigable)
-    goals = []
+    spec = world.grids.spec
     wanted = GOAL_CATEGORIES if categories is None else tuple(categories)
     unknown = sorted(set(wanted) - set(GOAL_CATEGORIES))
     if unknown:
         raise EpisodeError(f"generate_episodes: {unknown} are not goal categories")
-    for cat in GOAL_CATEGORIES:
-        if cat in wanted and cat in world.categories_present():
-            zone = world.success_zone(cat) & reachable
-            if zone.any():
-                goals.append(cat)
-    if not goals or count <= 0:
+    goals, cells = start_pool(world, map_size_cells, wanted)
+    if not goals or count <= 0 or len(cells) == 0:
         return []
-    cells = np.argwhere(reachable)
-    if map_size_cells is not None:
-        cells = cells[_fits_window(cells, reachable, map_size_cells)]
-        if len(cells) == 0:
-            return []
     episodes: list[Episode] = []
     for _ in range(max_tries):
         if len(episodes) == count:

@@ -41,7 +41,6 @@ import numpy as np
 from dipp.categories import GOAL_CATEGORIES
 from dipp.fileio import atomic_write_bytes, atomic_write_text, file_sha256
 from dipp.geometry.geodesic import geodesic_distance
-from dipp.geometry.grid import largest_component
 from dipp.seeding import derive_seed
 from dipp.sim.episodes import (
     MAX_FILE_BYTES,
@@ -50,7 +49,7 @@ from dipp.sim.episodes import (
     EpisodeError,
     EpisodeProblem,
     _EpisodeFields,
-    _fits_window,
+    start_pool,
 )
 from dipp.sim.scene import MAX_COORD_M
 from dipp.validation import InputError, read_json, show
@@ -297,18 +296,10 @@ def generate_sequences(world, scene_id: str, count: int, seed: int, min_goals: i
     ``accept(xy, category)``, when given, must hold for the start and its first goal (val-v2: the
     goal out of sight). Ids are ``<scene>-L<k>``."""
     rng = np.random.default_rng(seed)
-    grids = world.grids
-    spec = grids.spec
-    reachable = largest_component(grids.navigable)
-    present = world.categories_present()
-    goals = [c for c in GOAL_CATEGORIES if c in present and (world.success_zone(c) & reachable).any()]
-    if len(goals) < 2 or count <= 0:
+    spec = world.grids.spec
+    goals, cells = start_pool(world, map_size_cells)
+    if len(goals) < 2 or count <= 0 or len(cells) == 0:
         return []  # consecutive goals differ: a house with one goal has no sequence
-    cells = np.argwhere(reachable)
-    if map_size_cells is not None:
-        cells = cells[_fits_window(cells, reachable, map_size_cells)]
-        if len(cells) == 0:
-            return []
     out: list[LifelongSequence] = []
     for _ in range(max_tries):
         if len(out) == count:
