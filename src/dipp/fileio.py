@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import os
 import tempfile
 from pathlib import Path
@@ -10,6 +11,13 @@ from pathlib import Path
 
 def atomic_write_text(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode())
+
+
+def atomic_write_png(path: Path, figure) -> None:
+    """A matplotlib figure saved as PNG with atomic_write_bytes (the caller closes the figure)."""
+    buf = io.BytesIO()
+    figure.savefig(buf, format="png")
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

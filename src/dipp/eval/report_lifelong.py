@@ -6,7 +6,6 @@ reading and the figures is a pure function of the loaded records."""
 
 from __future__ import annotations
 
-import io
 import json
 import os
 from collections.abc import Sequence
@@ -19,7 +18,7 @@ from dipp.eval.lifelong import MEMORY, MEMORY_TITLES, later_spl, summarize_lifel
 from dipp.eval.metrics import bootstrap_ci, paired_bootstrap_ci
 from dipp.eval.report_common import MET, NOT_MET, fmt, interval_verdict, load_json, markdown_table
 from dipp.eval.report_pairs import points
-from dipp.fileio import atomic_write_bytes
+from dipp.fileio import atomic_write_png
 from dipp.seeding import derive_seed
 
 #: GOAT-Bench (Khanna et al., CVPR 2024; HM3D, its own agents and goal kinds), quoted for scale only.
@@ -194,10 +193,8 @@ def index_figure(curves: dict[str, list[tuple[int, float, float, float, int]]], 
     ax.legend(fontsize=7)
     ax.set_title("Lifelong: SPL by the subtask's place in the sequence (95 % intervals)", fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    atomic_write_png(out, fig)
     plt.close(fig)
-    atomic_write_bytes(out, buf.getvalue())
     return out
 
 

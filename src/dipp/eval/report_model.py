@@ -5,7 +5,6 @@ the hand rule, with the targets the shipped checkpoint is held to)."""
 from __future__ import annotations
 
 import dataclasses
-import io
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -13,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from dipp.eval.report_common import NOT_CHECKED, Claim, fmt, load_json, markdown_table, number_field, pass_fail
-from dipp.fileio import atomic_write_bytes
+from dipp.fileio import atomic_write_png
 
 _SAMPLER_COLOURS = {"ddpm": "tab:blue", "ddim": "tab:orange", "dpm++": "tab:green"}
 
@@ -74,10 +73,8 @@ def sampling_figure(rows: Sequence[SamplingRow], out: Path, label: str = "") -> 
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
+    atomic_write_png(out, fig)
     plt.close(fig)
-    atomic_write_bytes(out, buf.getvalue())
     return out
 
 

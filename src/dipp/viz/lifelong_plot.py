@@ -7,13 +7,12 @@ an agent without a graph shows the paths only). Drawn from a sequence record of
 
 from __future__ import annotations
 
-import io
 import math
 from pathlib import Path
 
 import numpy as np
 
-from dipp.fileio import atomic_write_bytes
+from dipp.fileio import atomic_write_png
 
 _PATH_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#17becf", "#8c564b", "#e377c2",
                  "#7f7f7f", "#bcbd22")
@@ -75,9 +74,7 @@ def plot_sequence(scene, record: dict, out: str | Path, title: str | None = None
         ax.set_yticks([])
     fig.suptitle(title or f"sequence {record.get('id')}", fontsize=9)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
     out = Path(out)
-    atomic_write_bytes(out, buf.getvalue())
+    atomic_write_png(out, fig)
+    plt.close(fig)
     return out
