@@ -20,6 +20,7 @@ from dipp.data import build_dataset
 from dipp.data.shards import DatasetError, read_manifest
 from dipp.eval import runner
 from dipp.eval.runner import evaluate, load_records
+from dipp.validation import Interrupted
 from tests.data.conftest import TINY, scenes_dir  # noqa: F401 - a fixture used below
 from tests.data.test_build import SEED, shard_hashes
 from tests.eval.test_runner import MAX_STEPS, _stable, _summary, episodes_file, flat  # noqa: F401 - fixtures
@@ -189,7 +190,7 @@ def test_eval_resumes_after_the_driver_stops_half_way(episodes_file, tmp_path, m
         return real(rec)
 
     monkeypatch.setattr(runner, "_dump", stop_after_one)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(Interrupted, match="1 of 3 episodes done .* run the same command again to resume"):
         evaluate("fbe", episodes_file, out, ray=LOCAL, progress=False, max_steps=MAX_STEPS)
     monkeypatch.setattr(runner, "_dump", real)
     assert len(load_records(out / "episodes.jsonl")) == 1 and not _summary(out)["complete"]
