@@ -24,8 +24,8 @@ from dipp.sim.habitat import (
     to_habitat_position,
     yaw_from_habitat_rotation,
 )
-from dipp.sim.habitat_import import import_habitat
-from dipp.sim.hm3d import instance_colour, raw_to_dipp, read_semantic_txt
+from dipp.sim.habitat_import import import_habitat, import_scene
+from dipp.sim.hm3d import instance_colour, off_cell_centres, raw_to_dipp, read_semantic_txt, write_hm3d_scene
 from dipp.sim.mesh_import import load_ply, read_sidecar
 from dipp.sim.valsets import shipped
 from dipp.sim.world import load_world
@@ -62,6 +62,40 @@ def test_raw_names_map_to_dipp_categories():
         "couch", "chair", "potted_plant", "tv", "tv", "chair", "toilet"]
     assert raw_to_dipp("wall") is None and raw_to_dipp("lamp") is None
     assert raw_to_dipp("coffee table") == "coffee_table"
+
+
+def _aligned(a, b):
+    """Grid ``b`` (of an imported scene) cut to grid ``a``'s cells (the same lattice, another origin)."""
+    dr, dc = (round((a.spec.origin[k] - b.spec.origin[k]) / a.spec.resolution) for k in (1, 0))
+    return {k: getattr(b, k)[dr:dr + a.spec.shape[0], dc:dc + a.spec.shape[1]] for k in ("floor", "walls")}
+
+
+@pytest.mark.parametrize("scene", ["proc-s2000-00010", "proc-s2000-00034"])
+def test_a_wall_end_on_a_cell_centre_comes_back_on_its_side(scene, tmp_path):
+    """Door jambs whose end the scene's grid puts a hair short of a cell centre (00010: 2.2749999999999995
+    m) or, rounding, onto it (00034): the float32 export keeps the side, so the imported grid has the
+    same walls and floor cell for cell; written without the grid's lattice, 00010's jamb gains a cell."""
+    world = load_world(VAL_V2 / "scenes" / f"{scene}.json")
+
+    def imported(folder, spec):
+        stage = write_hm3d_scene(world.scene, world.mesh, tmp_path / folder, scene, spec)
+        return load_world(import_scene(stage, {}, tmp_path / folder / "back").ply).grids
+
+    for name, grid in _aligned(world.grids, imported("kept", world.grids.spec)).items():
+        assert grid.shape == world.grids.spec.shape and np.array_equal(grid, getattr(world.grids, name)), name
+    if scene == "proc-s2000-00010":
+        assert not np.array_equal(_aligned(world.grids, imported("naive", None))["walls"], world.grids.walls)
+
+
+def test_only_coordinates_next_to_a_cell_centre_move():
+    spec = load_world(VAL_V2 / "scenes" / "proc-s2000-00010.json").grids.spec  # origin -0.55, 5 cm cells
+    # a hair short of the centre at 2.275 m; past it (2.2750000000000004 m is, in cells, the centre
+    # itself, as rasterize_polygon computes it); just past it; on it; mid-way between centres; 2 mm off
+    xy = np.array([[2.2749999999999995, 2.2750000000000004], [2.2750000000000013, 2.275], [2.3, 2.277]])
+    out = off_cell_centres(xy, spec)
+    assert out[0, 0] == pytest.approx(2.275 - 5e-5, abs=1e-9) and out[0, 1] == xy[0, 1]
+    assert out[1, 0] == pytest.approx(2.275 + 5e-5, abs=1e-9) and out[1, 1] == 2.275
+    assert np.array_equal(out[2], xy[2]) and np.abs(out - xy).max() <= 5e-5 + 1e-9
 
 
 # ------------------------------------------------------------------------------ val-v2, small

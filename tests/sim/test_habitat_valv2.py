@@ -38,14 +38,12 @@ def test_val_v2_comes_back_the_same(exported):
     back, back_window = read_episode_file(root / "back" / "episodes.json.gz")
     assert counts["episodes"] == imported["episodes"] == len(ours) == 360 and not imported["skipped"]
     assert back_window == window and imported["demoted"] == 0
-    moved, rel, off = 0.0, 0.0, []
+    moved, rel = 0.0, 0.0
     plys: dict[str, object] = {}
     for a, b in zip(ours, back):
         assert (a.episode_id, a.object_category) == (b.episode_id, b.object_category)
         moved = max(moved, math.dist(a.start_position, b.start_position))
         rel = max(rel, abs(b.geodesic_distance / a.geodesic_distance - 1))
-        if abs(b.geodesic_distance / a.geodesic_distance - 1) > 0.02:
-            off.append(abs(b.geodesic_distance - a.geodesic_distance))
         assert abs(math.remainder(a.start_yaw - b.start_yaw, 2 * math.pi)) < 1e-6
         if b.scene_id not in plys:
             plys[b.scene_id] = (load_world(a.scene_path), load_ply(b.scene_path))
@@ -54,10 +52,8 @@ def test_val_v2_comes_back_the_same(exported):
         goals = {int(ply.instance_names[i]) - 1 for i, c in enumerate(cats) if c == a.object_category}
         assert goals == set(world.instance_ids(a.object_category)), a.episode_id
     print(f"val-v2 round trip: starts moved at most {moved * 100:.3g} cm, geodesic distances differ by at most "
-          f"{rel * 100:.3g} %; {len(off)} episode(s) beyond 2 %, by at most {max(off, default=0) * 100:.3g} cm")
-    # Beyond 2 % only where the mesh importer's grid and the scene's differ by a cell at a door jamb
-    # (its end on a cell centre): a short path then changes by one or two cells.
-    assert moved < 0.01 and len(off) <= 2 and max(off, default=0.0) <= 0.1
+          f"{rel * 100:.3g} %")
+    assert moved < 0.01 and rel <= 0.02
 
 
 def test_fbe_runs_the_same_on_the_imported_episodes(exported, tmp_path):

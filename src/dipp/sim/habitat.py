@@ -207,7 +207,7 @@ def export_habitat(episodes_path: str | os.PathLike, out: str | os.PathLike, spl
         if world.scene is None:
             raise EpisodeError(str(episodes_path), "scene_id", f"{path}: only dipp-scene/1 scenes are exported")
         stem = Path(path).stem
-        write_hm3d_scene(world.scene, world.mesh, out / "scenes" / stem, stem)
+        write_hm3d_scene(world.scene, world.mesh, out / "scenes" / stem, stem, world.grids.spec)
         scene_id = f"scenes/{stem}/{stem}.glb"
         sensor = Sensor(world.mesh, VIEW_SENSOR)
         goals = {}

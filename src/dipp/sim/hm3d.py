@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from dipp.categories import CATEGORIES, OBSTACLE_KINDS, is_known_kind
+from dipp.geometry.grid import GridSpec
 from dipp.sim.mesh import KIND_CEILING, KIND_FLOOR, KIND_WALL, SceneMesh
 from dipp.sim.mesh_import import MeshImportError, floor_level
 from dipp.sim.scene import Scene
@@ -276,9 +277,12 @@ def write_semantic_txt(path: str | os.PathLike, objects: list[SemanticObject]) -
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def write_hm3d_scene(scene: Scene, mesh: SceneMesh, folder: str | os.PathLike, name: str) -> Path:
+def write_hm3d_scene(scene: Scene, mesh: SceneMesh, folder: str | os.PathLike, name: str,
+                     spec: GridSpec | None = None) -> Path:
     """``folder/name.glb`` (the stage: each face in its category's or surface's colour),
-    ``name.semantic.glb`` and ``name.semantic.txt``, all y-up; returns the stage's path."""
+    ``name.semantic.glb`` and ``name.semantic.txt``, all y-up; returns the stage's path. With
+    ``spec`` (the scene's grid) a vertex within a hair of a cell centre's line is moved off it to the
+    side it lies on (:func:`off_cell_centres`), so that the float32 file keeps that side."""
     from dipp.sim.sensor import CATEGORY_COLOURS, KIND_COLOURS
 
     folder = Path(folder)
@@ -291,17 +295,42 @@ def write_hm3d_scene(scene: Scene, mesh: SceneMesh, folder: str | os.PathLike, n
     semantic = np.array([colour_of[i] for i in face_ids.tolist()], np.uint8)
     stage = folder / f"{name}.glb"
     glb, txt = semantic_paths(stage)
-    stage.write_bytes(_glb_bytes(mesh, base))
-    glb.write_bytes(_glb_bytes(mesh, semantic))
+    tri = mesh.triangles()
+    if spec is not None:
+        tri = np.concatenate([off_cell_centres(tri[..., :2], spec), tri[..., 2:]], axis=-1)
+    stage.write_bytes(_glb_bytes(tri, base))
+    glb.write_bytes(_glb_bytes(tri, semantic))
     write_semantic_txt(txt, objects)
     return stage
 
 
-def _glb_bytes(mesh: SceneMesh, face_rgb: np.ndarray) -> bytes:
-    """A y-up GLB of the mesh, each face with its own three vertices in its colour."""
+# A coordinate this close to a cell centre's line (in cells) is moved to this distance from it: above
+# float32's rounding of a house-sized coordinate (4e-5 cells at 25 m) and above the importer's tolerance
+# for "on the line" (dipp.sim.mesh_import.ON_LINE), yet 50 micrometres at 5 cm cells.
+_TIE_CELLS = 1e-3
+
+
+def off_cell_centres(xy: np.ndarray, spec: GridSpec) -> np.ndarray:
+    """Coordinates (..., 2) in metres with each one that lies within ``_TIE_CELLS`` of a cell centre's
+    line of ``spec`` moved to that distance on its own side, the side computed as
+    :func:`dipp.geometry.grid.rasterize_polygon` computes it. The scene's grid puts a wall end at
+    2.2749999999999995 m just short of the centre at 2.275 m; written as float32 it would read
+    2.2750001 m, past it, and the imported grid would gain a cell at that door jamb. A coordinate
+    exactly on a line (a centre on a border: inside, here and in the importer) stays there."""
+    xy = np.asarray(xy, np.float64)
+    origin = np.asarray(spec.origin, np.float64)
+    u = (xy - origin) / spec.resolution - 0.5
+    k = np.round(u)
+    frac = u - k
+    tie = (frac != 0) & (np.abs(frac) < _TIE_CELLS)
+    return np.where(tie, (k + np.sign(frac) * _TIE_CELLS + 0.5) * spec.resolution + origin, xy)
+
+
+def _glb_bytes(tri: np.ndarray, face_rgb: np.ndarray) -> bytes:
+    """A y-up GLB of triangles (F, 3, 3), z up, each face with its own three vertices in its colour."""
     import trimesh
 
-    tri = mesh.triangles().reshape(-1, 3)
+    tri = tri.reshape(-1, 3)
     tri = np.stack([tri[:, 0], tri[:, 2], -tri[:, 1]], axis=1)  # z-up dipp -> y-up file
     rgba = np.concatenate([np.repeat(face_rgb, 3, axis=0), np.full((len(tri), 1), 255, np.uint8)], axis=1)
     m = trimesh.Trimesh(tri, np.arange(len(tri)).reshape(-1, 3), vertex_colors=rgba, process=False)

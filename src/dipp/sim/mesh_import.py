@@ -58,9 +58,13 @@ STEP_HEIGHT = 0.1  # metres of geometry above the floor that the agent rolls ove
 AGENT_HEIGHT = 1.5  # metres: geometry up to here blocks the agent (as dipp.sim.grid.blocks_agent)
 UP_COS = math.cos(math.radians(25.0))  # a face is horizontal if its normal is within 25 deg of z
 MAX_HOLE_AREA = 0.25  # m²: smaller enclosed gaps inside structure are solid (pillars, wall interiors)
+# How near (in cells) a cell centre may lie to a triangle's border and count as on it, hence inside:
+# above float32's rounding of a house-sized coordinate (4e-5 cells at 25 m), so a border through a
+# centre keeps it whichever way the file rounded (dipp.sim.hm3d moves its exports' near-ties beyond this).
+ON_LINE = 1e-4
 # Just under half a cell: a face through a cell centre then keeps that cell, as the fill counts centres
 # on a triangle's border as inside.
-_HALF_IN = 0.5 - 1e-6
+_HALF_IN = 0.5 - ON_LINE
 _CHUNK = 1 << 21  # candidate cells per vectorised rasterisation batch (bounds memory to ~100 MB)
 
 
@@ -433,8 +437,8 @@ def _fill(spec: GridSpec, p: np.ndarray, area2: np.ndarray):
     if len(live) == 0:
         return empty
     q = p[live]
-    lo = np.ceil(q.min(axis=1) - 1e-9).astype(np.int64)
-    hi = np.floor(q.max(axis=1) + 1e-9).astype(np.int64)
+    lo = np.ceil(q.min(axis=1) - ON_LINE).astype(np.int64)
+    hi = np.floor(q.max(axis=1) + ON_LINE).astype(np.int64)
     lo = np.maximum(lo, 0)
     hi = np.minimum(hi, [cols_n - 1, rows_n - 1])
     w = hi[:, 0] - lo[:, 0] + 1
@@ -462,7 +466,8 @@ def _fill(spec: GridSpec, p: np.ndarray, area2: np.ndarray):
         for i in range(3):
             a, b = tq[:, i], tq[:, (i + 1) % 3]
             e = (b[:, 0] - a[:, 0]) * (rr - a[:, 1]) - (b[:, 1] - a[:, 1]) * (cc - a[:, 0])
-            inside &= e * sign[start_of] >= -1e-9
+            # e is the centre's distance from the edge times the edge's length
+            inside &= e * sign[start_of] >= -ON_LINE * np.linalg.norm(b - a, axis=1)
         parts.append((rr[inside], cc[inside], live[start_of[inside]]))
         start = stop
     if not parts:
