@@ -367,7 +367,7 @@ def manifest_cases(base: Base, root: Path) -> list[Case]:
             specs.append((f"{field_name(path)}={_short(v)}", path, v, field))
 
     shard = ("splits", "train", "shards", 0)
-    add(("format",), [None, 5, "dipp-pairs/99", "dipp-pairs/2", "", DELETE])
+    add(("format",), [None, 5, "dipp-pairs/99", "dipp-pairs/1", "dipp-pairs/3", "", DELETE])
     add(("pair",), [None, 5, [], "abc", DELETE])
     add(("pair", "size"), [0, -1, "abc", 1e308, NAN, 1.5, 100_000, None, DELETE])
     add(("pair", "cell_size"), [0, -1, NAN, INF, "abc", None, 1e308])
