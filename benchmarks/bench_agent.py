@@ -1,4 +1,4 @@
-"""Agent speed and a first sanity check of the agents (issue 6, items 8 and 9).
+"""Agent speed and a first sanity check of the agents.
 
 Timing (always): one episode of ``dipp-hier`` on the longest of the first 6 val episodes, one core,
 the agent's 480 x 480 map at 5 cm. For every replanning decision the agent times its stages:
@@ -11,7 +11,7 @@ the agent's 480 x 480 map at 5 cm. For every replanning decision the agent times
 and an ordinary step (no replanning) is mapping + local planner. It runs twice: with the model
 (``--checkpoint``, else a freshly initialised cpu-preset model, clearly an UNTRAINED one: its Û_topo
 is noise, so its graph is not a trained model's), and with ``oracle-potential`` (ground-truth
-potentials: the graph a good Û_topo gives). Target (issue 6): the part of a decision that is not the
+potentials: the graph a good Û_topo gives). Target: the part of a decision that is not the
 model at most 50 ms.
 
 ``--episodes N``: SR / SPL of dipp-hier, fbe and oracle-potential on the first N val episodes. The val

@@ -1,4 +1,4 @@
-"""Training-pair build speed and size at the default settings (issue 4). Target: >= 10 pairs/s per core.
+"""Training-pair build speed and size at the default settings. Target: >= 10 pairs/s per core.
 
 Generates a few houses (dipp.sim.procgen, seeded), builds ``--samples`` pairs from them with
 ``DataConfig()`` (160 x 120 sensor, 8 snapshots per trajectory between steps 10 and 400, one pair

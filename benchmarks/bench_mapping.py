@@ -1,4 +1,4 @@
-"""Semantic mapper: speed and map quality (issue 3).
+"""Semantic mapper: speed and map quality.
 
 Speed: map updates per second at 160x120 and 640x480 on one core (target >= 200/s at 160x120),
 single and batched (4 environments per call), each pass into a fresh map (every view is new to it);

@@ -1,4 +1,4 @@
-"""Graph and planning speed on one core, on the agent's 480 x 480 map at 5 cm (issue 6).
+"""Graph and planning speed on one core, on the agent's 480 x 480 map at 5 cm.
 
 Times, on a procedurally generated house (the complete semantic map, ground-truth potentials from
 dipp.potentials sampled on the model's 64 x 64 grid in place of the model's output):
@@ -12,7 +12,7 @@ dipp.potentials sampled on the model's 64 x 64 grid in place of the model's outp
 - one FMM local-planner step (median over a drive of the kinematic agent to the goal);
 - the reactive planner, for the ablation.
 
-Target (issue 6): the part of a decision that is not the model, mapping included, at most 50 ms on
+Target: the part of a decision that is not the model, mapping included, at most 50 ms on
 a 480 x 480 map. The mapper is timed in bench_mapping.py; this prints the rest.
 
     python benchmarks/bench_planning.py [--seed 4] [--repeat 20]

@@ -1,6 +1,6 @@
 """Ground-truth potentials speed: topo_nodes, topo_potential and nav_potential on the example scene's
 5 cm grid (its own 203 x 203 cover and the agent's 480 x 480 global map), on one core.
-Target (issue 4): nodes + both fields well under 0.2 s on a 480 x 480 grid.
+Target: nodes + both fields well under 0.2 s on a 480 x 480 grid.
 
     python benchmarks/bench_potentials.py [--full]
 """

@@ -1,7 +1,7 @@
 """Procedural houses: houses generated per second on one core, counting everything
 ``generate_house`` does (plan, furniture, the navigable-grid connectivity check and the final
 ``validate_scene``), then the statistics of the generated set, as ``dipp scenes stats`` prints them.
-Target (issue 2): >= 5 houses/s.
+Target: >= 5 houses/s.
 
     python benchmarks/bench_procgen.py [--count 200] [--seed 0] [--out DIR]
 

@@ -4,10 +4,13 @@ For each sampler and step count: seconds per decision (one map, CFG with both br
 forward) and a Node-Recall proxy: local maxima of the sampled U_topo matched to ground-truth nodes
 within 1.5 m, with the peaks' precision beside it (a noisy field has peaks everywhere and recalls
 everything). Ratios are against DDPM at the paper's 500 steps. On a shared machine the seconds
-include waiting for a core: compare rows of one run. Issue 5's target: a fast sampler at
-<= 20 steps keeps >= 97 % of the 500-step Node Recall and is >= 25x faster.
+include waiting for a core: compare rows of one run. The target: a fast sampler at <= 20 steps
+keeps >= 97 % of the 500-step Node Recall and is >= 25x faster.
 
     python benchmarks/bench_sampling.py [--checkpoint RUN_OR_CKPT] [--data DIR] [--pairs N] [--quick]
+
+--quick (what `dipp bench` runs) is speed only, on one pair: DDPM-500's time from 25 of its steps
+(each a forward of the same cost), the fast samplers at 20 and 10 steps; no verdict on the target.
 
 Without --checkpoint the shipped cpu checkpoint is measured; --untrained measures a freshly
 initialised cpu-preset model instead, labelled UNTRAINED (its timings are real, its recall is

@@ -1,6 +1,6 @@
 """Sensor speed: frames/s of Sensor.render at 160x120 and 640x480 on one thread, over the example
 scene, from random navigable poses; plus scene_mesh on a 12-room house and mesh_grids on a mesh of
-~100k faces. Target (issue 2): ~400 frames/s at 160x120.
+~100k faces. Target: ~400 frames/s at 160x120.
 
     python benchmarks/bench_sensor.py [--frames N]
 """

@@ -1,5 +1,5 @@
 """Simulator speed: ObjectNavEnv steps/s with the sensor at 160x120 and 640x480 on one core (a mixed
-stream of forward moves and turns, rendering every step). Target (issue 2): >= 300 steps/s at
+stream of forward moves and turns, rendering every step). Target: >= 300 steps/s at
 160x120. Houses/s are in bench_procgen.py, the sensor alone in bench_sensor.py.
 
     python benchmarks/bench_sim.py [--full]

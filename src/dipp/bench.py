@@ -20,7 +20,7 @@ QUICK_RUNS: list[tuple[str, list[str]]] = [
     ("bench_potentials.py", []),
     ("bench_planning.py", ["--repeat", "10"]),
     ("bench_agent.py", ["--timing-steps", "100"]),
-    ("bench_sampling.py", ["--quick"]),
+    ("bench_sampling.py", ["--quick", "--threads", "1"]),
 ]
 
 

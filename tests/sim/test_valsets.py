@@ -1,4 +1,4 @@
-"""The embedded benchmark (issue 7): fixed, versioned, balanced, held out from training."""
+"""The embedded benchmark: fixed, versioned, balanced, held out from training."""
 
 from __future__ import annotations
 
