@@ -16,6 +16,10 @@ pairs of a split. Choose on ``--split train`` and read the choice on ``val`` (ho
 ``--export`` writes CK's inference export (config and EMA weights, ``export_inference``) whose decisions
 read U_nav as the blend of weight W (``nav_source = "blend"``, ``nav_rooms_weight = W``), with the
 goal-in-room rates counted here over the training pairs stored in its config (``goal_room_rates``).
+``--weight auto`` (with ``--split train`` only) takes the blend with the most off-map hits among those
+whose off-map ROC is within ``ROC_SLACK`` of the best blend's (ties: the higher ROC): the ranking and
+the argmax hit are both asked of the model, and a plateau-topped rates field ranks well yet puts its
+argmax anywhere in the likeliest room.
 """
 
 from __future__ import annotations
@@ -37,6 +41,15 @@ from dipp.eval.model_quality import LAYOUT_FIT_PAIRS, pair_indices
 from dipp.model.inference import has_layout, load_model, predict_layout
 
 BLEND_WEIGHTS = (0.25, 0.5, 0.75, 1.0)
+ROC_SLACK = 0.01  # --weight auto: blends this close to the best off-map ROC count as ranking as well
+
+
+def choose_weight(res: dict[str, dict]) -> float:
+    """The blend weight ``--weight auto`` takes from a split's scores (module docstring)."""
+    blends = {w: res[f"blend {w:g}"] for w in BLEND_WEIGHTS}
+    best = max(b["goal_auc_off_map"] for b in blends.values())
+    ok = [w for w, b in blends.items() if b["goal_auc_off_map"] >= best - ROC_SLACK]
+    return max(ok, key=lambda w: (blends[w]["off_map_hits"], blends[w]["goal_auc_off_map"]))
 
 
 def candidates(out: dict, goal: int, rates: np.ndarray, seen: bool) -> dict[str, np.ndarray]:
@@ -93,11 +106,13 @@ def main() -> None:
     ap.add_argument("--split", default="val", choices=("val", "train"))
     ap.add_argument("--out", type=Path)
     ap.add_argument("--export", type=Path, help="write an inference export that reads U_nav as the blend")
-    ap.add_argument("--weight", type=float, help="the export's nav_rooms_weight")
+    ap.add_argument("--weight", help="the export's nav_rooms_weight, or auto (chosen on --split train)")
     ap.add_argument("--card", type=Path, help="a MODEL_CARD.md for the export")
     a = ap.parse_args()
     if a.export is not None and a.weight is None:
         raise SystemExit("--export needs --weight")
+    if a.weight == "auto" and a.split != "train":
+        raise SystemExit("--weight auto chooses on training pairs: give --split train")
     import torch
 
     torch.set_num_threads(1)
@@ -133,7 +148,10 @@ def main() -> None:
         a.out.write_text(json.dumps({"checkpoint": a.checkpoint, "data": a.data, "split": a.split,
                                      "pairs": a.pairs, "candidates": res}, indent=1) + "\n")
     if a.export is not None:
-        export_blend(Path(a.checkpoint), a.export, a.weight, rates, a.card)
+        weight = choose_weight(res) if a.weight == "auto" else float(a.weight)
+        if a.weight == "auto":
+            print(f"--weight auto: blend {weight:g} (the most off-map hits within {ROC_SLACK:g} of the best off-map ROC)")
+        export_blend(Path(a.checkpoint), a.export, weight, rates, a.card)
 
 
 def export_blend(checkpoint: Path, out: Path, weight: float, rates: np.ndarray, card: Path | None) -> None:
