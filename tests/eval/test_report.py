@@ -397,6 +397,18 @@ def test_a_stage2_only_model_is_the_main_one_when_the_hierarchical_runs_use_it(t
     assert "missing: hier" not in line_of(md, "SPL: every DIPP planner > FBE")
 
 
+def test_the_same_weights_from_another_checkout_are_the_model_of_table_one(tmp_path):
+    ck = "src/dipp/assets/checkpoints/topodiff-cpu"
+    dirs = [write_run(tmp_path, "hier", "dipp-hier", 0.95, 0.55, 0.2, nr=0.4, checkpoint=f"/work/wt-eval/{ck}"),
+            write_run(tmp_path, "fus", "dipp-fusion", 0.97, 0.56, 0.1, alpha=0.5, checkpoint=f"/work/main/{ck}"),
+            write_run(tmp_path, "fbe", "fbe", 0.95, 0.51, 0.15)]
+    assert "`fus`" in line_of(build_report(dirs, today="2025-01-02"), "DIPP (fusion, α 0.5)", "0.748")
+    other = json.loads((dirs[1] / "summary.json").read_text())
+    other["settings"]["model"]["step"] = 8000  # the same folder name, other weights
+    (dirs[1] / "summary.json").write_text(json.dumps(other))
+    assert "`fus`" not in build_report(dirs, today="2025-01-02").split("## Table I")[1].split("## Table II")[0]
+
+
 def test_the_stalls_table_counts_runs_out_of_steps_and_long_blocked_runs(tmp_path):
     d = write_run(tmp_path, "fbe", "fbe", 0.5, 0.3, 1.0, n=3)
     recs = [{"id": "a", "success": True, "called_stop": True, "steps": 80, "longest_blocked_run": 3,

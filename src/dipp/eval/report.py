@@ -112,9 +112,17 @@ def _main_model(hier: Sequence[RunRecord]):
 
     def same(r: RunRecord) -> bool:
         ck, main_ck = r.settings.get("checkpoint"), run.settings.get("checkpoint")
-        return r.curriculum == run.curriculum and (ck is None or main_ck is None or ck == main_ck)
+        return r.curriculum == run.curriculum and (ck is None or main_ck is None or ck == main_ck
+                                                   or _same_weights(r.settings, run.settings))
 
     return same
+
+
+def _same_weights(a: dict, b: dict) -> bool:
+    """Two runs' settings name the same weights from two checkouts: the checkpoint folder's name and the
+    model record (stage, step, curriculum, init) the run wrote agree (the path before it may differ)."""
+    ma, mb = a.get("model"), b.get("model")
+    return bool(ma) and ma == mb and Path(str(a["checkpoint"])).name == Path(str(b["checkpoint"])).name
 
 
 def classify(runs: Iterable[RunRecord]) -> Classified:
