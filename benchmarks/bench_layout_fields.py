@@ -150,7 +150,8 @@ def main() -> None:
     if a.export is not None:
         weight = choose_weight(res) if a.weight == "auto" else float(a.weight)
         if a.weight == "auto":
-            print(f"--weight auto: blend {weight:g} (the most off-map hits within {ROC_SLACK:g} of the best off-map ROC)")
+            print(f"--weight auto: blend {weight:g} (the most off-map hits within {ROC_SLACK:g} of the best "
+                  "off-map ROC)")
         export_blend(Path(a.checkpoint), a.export, weight, rates, a.card)
 
 

@@ -19,7 +19,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"
-V2 = {"FBE": "eval-v2-c2f/fbe", "DIPP-hier": "eval-v2-c2f/dipp-hier", "layout twin (hier)": "eval-v2-rooms/dipp-regress-layout",
+V2 = {"FBE": "eval-v2-c2f/fbe", "DIPP-hier": "eval-v2-c2f/dipp-hier",
+      "layout twin (hier)": "eval-v2-rooms/dipp-regress-layout",
       "oracle potential": "eval-v2-c2f/oracle-potential"}
 V1 = {"FBE": "eval-v1-c2f/fbe", "DIPP-hier": "eval-v1-c2f/dipp-hier", "DIPP-fusion": "eval-v1-c2f/dipp-fusion",
       "twin (hier)": "eval-v1-c2f/dipp-regress"}
