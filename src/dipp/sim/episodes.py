@@ -193,13 +193,22 @@ class EpisodeProblem:
     problem: str
 
 
+def world_or_problem(path: str, config=None) -> Any:
+    """The scene at ``path`` as a World, or why it cannot be run (missing, or does not load) as a string."""
+    from dipp.sim.world import load_world
+
+    try:
+        return load_world(path, config) if os.path.isfile(path) else f"scene file {path} not found"
+    except (InputError, ValueError, OSError) as e:
+        return f"scene {path} does not load ({e})"
+
+
 def check_episodes(episodes: list[Episode], config=None, indices: list[int] | None = None) -> list[EpisodeProblem]:
     """Episodes that cannot be run as their file says, each with the reason: the scene file is
     missing or does not load, the start is outside the house, not navigable (in a wall or an
     object) or cut off from every instance of the goal, or the scene holds no instance of the goal.
     ``indices`` are the episodes' positions in their file (for the field names); default 0, 1, ...
     Each scene is loaded once, one at a time. The problems come in file order."""
-    from dipp.sim.world import load_world
 
     problems = []
     order = sorted(range(len(episodes)), key=lambda k: (episodes[k].scene_path or "", k))
@@ -214,11 +223,8 @@ def check_episodes(episodes: list[Episode], config=None, indices: list[int] | No
 
         path = ep.scene_path or ""
         if current is None or current[0] != path:
-            current = None
-            try:
-                current = (path, load_world(path, config) if os.path.isfile(path) else f"scene file {path} not found")
-            except (InputError, ValueError, OSError) as e:
-                current = (path, f"scene {path} does not load ({e})")
+            current = None  # the last world goes before the next loads
+            current = (path, world_or_problem(path, config))
         world = current[1]
         if isinstance(world, str):
             bad(f"{where}.scene_id", world)

@@ -50,6 +50,7 @@ from dipp.sim.episodes import (
     EpisodeProblem,
     _EpisodeFields,
     start_pool,
+    world_or_problem,
 )
 from dipp.sim.scene import MAX_COORD_M
 from dipp.validation import InputError, read_json, show
@@ -206,7 +207,6 @@ def check_sequences(sequences: list[LifelongSequence], config=None,
     first): the scene file is missing or does not load, the start is outside the house or not
     navigable, or a goal is absent from the scene or cannot be reached from the start (every place
     the agent comes to is reached from the start). Each scene is loaded once."""
-    from dipp.sim.world import load_world
 
     problems = []
     order = sorted(range(len(sequences)), key=lambda k: (sequences[k].scene_path or "", k))
@@ -217,11 +217,8 @@ def check_sequences(sequences: list[LifelongSequence], config=None,
         where = f"episodes[{i}]"
         path = seq.scene_path or ""
         if current is None or current[0] != path:
-            current = None
-            try:
-                current = (path, load_world(path, config) if os.path.isfile(path) else f"scene file {path} not found")
-            except (InputError, ValueError, OSError) as e:
-                current = (path, f"scene {path} does not load ({e})")
+            current = None  # the last world goes before the next loads
+            current = (path, world_or_problem(path, config))
         world = current[1]
         problem = _sequence_problem(world, seq, where)
         if problem is not None:
