@@ -1,7 +1,9 @@
 """Which Û_nav to read from a model that imagines the layout: the candidates, scored the same way.
 
-A model with layout heads (``RegressorConfig.layout_head``) gives, in one pass, the goal head's U_nav,
-every goal's U_nav (``nav_all``) and the room-class probabilities of every cell. Off the map, the room
+A model that imagines the layout (the twin's ``RegressorConfig.layout_head``, Topo-Diff's
+``ModelConfig.layout``) gives, in one decision (a diffusion model at its checkpoint's decision
+setting), the goal head's U_nav (Topo-Diff: the denoised one), every goal's U_nav (``nav_all``) and the
+room-class probabilities of every cell. Off the map, the room
 probabilities times the goal-in-room rates (``dipp.eval.layout_quality``: how often a traversable
 cell of each class lies near the goal's zone in the training pairs) is a third field. This scores
 each candidate, and the blends (``RegressorConfig.nav_source = "blend"``: the goal head where the goal
@@ -38,7 +40,7 @@ from dipp.data.dataset import PairDataset
 from dipp.eval.field_scores import near_zone, ranking_auc, traversable
 from dipp.eval.layout_quality import fit_layout_stats, rates_field
 from dipp.eval.model_quality import LAYOUT_FIT_PAIRS, pair_indices
-from dipp.model.inference import has_layout, load_model, predict_layout
+from dipp.model.inference import decision_setting, has_layout, load_model, predict_layout
 
 BLEND_WEIGHTS = (0.25, 0.5, 0.75, 1.0)
 ROC_SLACK = 0.01  # --weight auto: blends this close to the best off-map ROC count as ranking as well
@@ -119,6 +121,7 @@ def main() -> None:
     model = load_model(a.checkpoint)
     if not has_layout(model):
         raise SystemExit(f"{a.checkpoint}: not a model with layout heads")
+    decision = decision_setting(model)  # a diffusion model's one-step decision; nothing for the twin
     train = PairDataset(a.data, split="train", augment=False)
     data = train if a.split == "train" else PairDataset(a.data, split=a.split, augment=False)
     cfg = data.manifests[0].get("config", {})
@@ -129,7 +132,8 @@ def main() -> None:
     per: dict[str, list[dict]] = {}
     for i in pair_indices(len(data), a.pairs):
         item = {k: np.asarray(v) for k, v in data[int(i)].items()}
-        out = predict_layout(model, item["map"], int(item["goal"]), out_size=item["map"].shape[-1])
+        out = predict_layout(model, item["map"], int(item["goal"]), out_size=item["map"].shape[-1], seed=int(i),
+                             **decision)
         seen = goal_on_map(item["map"], int(item["goal"]))
         for name, row in score(candidates(out, int(item["goal"]), rates, seen), item, cutoff).items():
             per.setdefault(name, []).append(row)
@@ -159,13 +163,15 @@ def export_blend(checkpoint: Path, out: Path, weight: float, rates: np.ndarray, 
     """The inference export of ``checkpoint`` whose decisions read U_nav as the blend of ``weight``."""
     import dataclasses
 
-    from dipp.config import RegressorConfig, from_dict, to_dict
+    from dipp.config import ModelConfig, RegressorConfig, from_dict, to_dict
     from dipp.model.checkpoint import CONFIG_NAME, export_inference
+    from dipp.model.regressor import KIND as REGRESSION
 
     export_inference(checkpoint, out, None if card is None else card.read_text())
     path = out / CONFIG_NAME
     raw = json.loads(path.read_text())
-    cfg = dataclasses.replace(from_dict(RegressorConfig, raw["model"]), nav_source="blend", nav_rooms_weight=weight,
+    kind = RegressorConfig if raw.get("kind") == REGRESSION else ModelConfig
+    cfg = dataclasses.replace(from_dict(kind, raw["model"]), nav_source="blend", nav_rooms_weight=weight,
                               goal_room_rates=tuple(tuple(round(float(v), 6) for v in row) for row in rates))
     raw["model"] = to_dict(cfg)
     path.write_text(json.dumps(raw, indent=2))

@@ -13,6 +13,8 @@ from dipp.categories import NUM_GOALS, NUM_MAP_CHANNELS, NUM_ROOM_CLASSES  # noq
 from dipp.config.sim import GridConfig, SimConfig
 from dipp.config.stack import MapperConfig, PotentialsConfig
 
+LAYOUTS = ("none", "head", "generated")  # ModelConfig.layout
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -47,8 +49,23 @@ class ModelConfig:
     # so that where the goal's marks are on the map meets which goal is asked for at every cell
     # (image-to-image conditioning, as Palette / SR3 condition on their source image)
     goal_planes: bool = False
+    # not in the paper: the model also imagines the window's layout, seen or not: room-class scores
+    # (dipp.categories.ROOM_CLASSES) and every goal's U_nav (PONI's dense potentials), trained beside
+    # the two fields (TrainConfig.lambda_rooms, lambda_nav_all). "head": extra UNet outputs trained
+    # directly (cross-entropy, MSE) from the same inputs as the denoised fields; "generated": extra
+    # channels of x_t, diffused and sampled with the fields; "none": neither (the paper).
+    # docs/model-recipe.md measures the two
+    layout: str = "none"
+    # how a decision reads the layout outputs, as RegressorConfig's fields of the same names
+    DECISION_FIELDS: ClassVar[tuple[str, ...]] = ("nav_source", "nav_rooms_weight", "goal_room_rates")
+    nav_source: str = "goal"
+    nav_rooms_weight: float = 0.5
+    goal_room_rates: tuple[tuple[float, ...], ...] = ()
 
     def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise ValueError(f"ModelConfig: layout must be one of {', '.join(LAYOUTS)}, got {self.layout!r}")
+        _check_decision_fields(self, "a layout")
         for name in ("input_size", "norm_num_groups", "attention_heads"):  # divisors below and in the UNet
             if not getattr(self, name) >= 1:
                 raise ValueError(f"ModelConfig: {name} must be a positive integer, got {getattr(self, name)!r}")
@@ -70,10 +87,30 @@ class ModelConfig:
         return self.map_extent_m / self.input_size
 
     @property
+    def layout_head(self) -> bool:
+        """Whether the model imagines the layout (either way), as RegressorConfig.layout_head."""
+        return self.layout != "none"
+
+    @property
+    def layout_channels(self) -> int:
+        """The layout's channels: room-class scores, then every goal's U_nav (0 without a layout)."""
+        return NUM_ROOM_CLASSES + self.num_goals if self.layout_head else 0
+
+    @property
+    def diffused_channels(self) -> int:
+        """x_t's channels: the fields, and the layout when it is generated with them."""
+        return self.field_channels + (self.layout_channels if self.layout == "generated" else 0)
+
+    @property
     def unet_in_channels(self) -> int:
         """x_t's channels plus whatever is stacked onto it (map_concat, goal_planes)."""
-        return (self.field_channels + (self.map_channels if self.map_concat else 0)
+        return (self.diffused_channels + (self.map_channels if self.map_concat else 0)
                 + (self.num_goals if self.goal_planes else 0))
+
+    @property
+    def unet_out_channels(self) -> int:
+        """The UNet's prediction: the fields' (and a generated layout's), or the fields' and the head's."""
+        return self.field_channels + self.layout_channels
 
     @classmethod
     def paper(cls) -> ModelConfig:
@@ -92,11 +129,34 @@ class ModelConfig:
                    goal_embed_dim=32, context_hidden_dim=256)
 
     @classmethod
+    def cpu_layout(cls, layout: str = "head") -> ModelConfig:
+        """The cpu recipe that also imagines the layout (docs/model-recipe.md, "Imagining the layout")."""
+        return dataclasses.replace(cls.cpu(), layout=layout)
+
+    @classmethod
     def cpu(cls) -> ModelConfig:
         """The recipe that learns on a CPU budget (docs/model-recipe.md has the ablation behind each
         choice): cpu_paper's UNet at 48 x 48 (0.5 m cells) with the map and the goal planes stacked
         onto its input; the ResNet vector and cross-attention stay, so the paper's path is still there."""
         return dataclasses.replace(cls.cpu_paper(), input_size=48, map_concat=True, goal_planes=True)
+
+
+def _check_decision_fields(cfg: ModelConfig | RegressorConfig, switch: str) -> None:
+    """The checks of the fields that say how a decision reads a model's layout outputs (nav_source,
+    nav_rooms_weight, goal_room_rates); ``switch`` names the config field that turns the outputs on."""
+    name = type(cfg).__name__
+    if cfg.nav_source not in ("goal", "all", "blend") or (cfg.nav_source != "goal" and not cfg.layout_head):
+        raise ValueError(f"{name}: nav_source must be 'goal' or, with {switch}, 'all' or 'blend'; "
+                         f"got {cfg.nav_source!r}")
+    if not (isinstance(cfg.nav_rooms_weight, (int, float)) and 0.0 <= cfg.nav_rooms_weight <= 1.0):
+        raise ValueError(f"{name}: nav_rooms_weight must be in [0, 1], got {cfg.nav_rooms_weight!r}")
+    rates = cfg.goal_room_rates
+    if rates and (len(rates) != cfg.num_goals or any(len(r) != NUM_ROOM_CLASSES for r in rates)
+                  or not all(isinstance(v, (int, float)) and 0.0 <= v <= 1.0 for r in rates for v in r)):
+        raise ValueError(f"{name}: goal_room_rates must be {cfg.num_goals} rows of {NUM_ROOM_CLASSES} "
+                         "shares in [0, 1]")
+    if cfg.nav_source == "blend" and not rates:
+        raise ValueError(f"{name}: nav_source 'blend' reads goal_room_rates; none are given")
 
 
 @dataclass(frozen=True)
@@ -134,18 +194,7 @@ class RegressorConfig:
         if not self.widths or any(w < 1 or w % self.norm_num_groups for w in self.widths):
             raise ValueError(f"RegressorConfig: widths {self.widths} must be positive multiples of "
                              f"norm_num_groups={self.norm_num_groups}")
-        if self.nav_source not in ("goal", "all", "blend") or (self.nav_source != "goal" and not self.layout_head):
-            raise ValueError(f"RegressorConfig: nav_source must be 'goal' or, with layout_head, 'all' or 'blend'; "
-                             f"got {self.nav_source!r}")
-        if not (isinstance(self.nav_rooms_weight, (int, float)) and 0.0 <= self.nav_rooms_weight <= 1.0):
-            raise ValueError(f"RegressorConfig: nav_rooms_weight must be in [0, 1], got {self.nav_rooms_weight!r}")
-        rates = self.goal_room_rates
-        if rates and (len(rates) != self.num_goals or any(len(r) != NUM_ROOM_CLASSES for r in rates)
-                      or not all(isinstance(v, (int, float)) and 0.0 <= v <= 1.0 for r in rates for v in r)):
-            raise ValueError(f"RegressorConfig: goal_room_rates must be {self.num_goals} rows of {NUM_ROOM_CLASSES} "
-                             "shares in [0, 1]")
-        if self.nav_source == "blend" and not rates:
-            raise ValueError("RegressorConfig: nav_source 'blend' reads goal_room_rates; none are given")
+        _check_decision_fields(self, "layout_head")
         if self.input_size < 1 or self.input_size % 2 ** (len(self.widths) - 1):
             raise ValueError(f"RegressorConfig: input_size {self.input_size} must be divisible by "
                              f"{2 ** (len(self.widths) - 1)} (one halving per level)")

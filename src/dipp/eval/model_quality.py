@@ -340,7 +340,7 @@ def model_quality(checkpoint: str | Path, data: str | Path, pairs: int = 200, sp
 
     def predict(m, g, k):  # the fields on the pair's own grid
         if has_layout(model):
-            out = predict_layout_of(model, m, g, out_size=m.shape[-1])
+            out = predict_layout_of(model, m, g, out_size=m.shape[-1], seed=seed + k, **decision)
             return out["topo"], out["nav"], out
         return predict_fields(model, m, g, seed=seed + k, out_size=m.shape[-1], **decision)
 

@@ -9,6 +9,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
+from dipp.categories import CH_FIRST_CATEGORY
 from dipp.config import from_dict, to_dict
 from dipp.model.checkpoint import CONFIG_NAME, CheckpointError, config_differences, load_into, write_checkpoint
 
@@ -32,6 +33,31 @@ def goal_planes(goal: torch.Tensor, num_goals: int, hw: tuple[int, int] | torch.
     """(B,) goal indices -> (B, num_goals, H, W) one-hot planes; the null token (index num_goals) is all zeros."""
     onehot = F.one_hot(goal.long().clamp(0, num_goals), num_goals + 1)[:, :num_goals].float()
     return onehot[:, :, None, None].expand(-1, -1, *hw)
+
+
+def decision_nav(config: Any, map: torch.Tensor, goal: torch.Tensor, goal_nav: torch.Tensor,
+                 nav_all: torch.Tensor, room_probs: torch.Tensor) -> torch.Tensor:
+    """A decision's U_nav (B, S, S) from a model's layout outputs, as ``config.nav_source`` says (the
+    null goal keeps ``goal_nav``): "goal" the goal-conditioned field ``goal_nav``; "all" the goal's entry
+    of ``nav_all`` (B, goals, S, S); "blend" ``goal_nav`` where the goal is marked on ``map`` (B, C, S,
+    S), elsewhere that entry mixed with ``room_probs`` (B, ROOM_CLASSES, S, S) times the config's
+    goal-in-room rates (scaled to 1 at the window's likeliest cell), weighted ``nav_rooms_weight``
+    (benchmarks/bench_layout_fields.py computes the same)."""
+    if config.nav_source not in ("all", "blend"):
+        return goal_nav
+    real = goal < config.num_goals
+    g = goal.clamp(max=config.num_goals - 1)
+    rows = torch.arange(len(g), device=goal.device)
+    pick = nav_all[rows, g]
+    if config.nav_source == "blend":
+        rates = torch.as_tensor(config.goal_room_rates, dtype=pick.dtype, device=pick.device)[g]
+        rooms = torch.einsum("bk,bkhw->bhw", rates, room_probs.to(pick.dtype))
+        rooms = rooms / rooms.amax(dim=(1, 2), keepdim=True).clamp(min=1e-6)
+        pick = (1 - config.nav_rooms_weight) * pick + config.nav_rooms_weight * rooms
+        # where the goal is marked on the map, its own field knows where it stands
+        seen = map[rows, CH_FIRST_CATEGORY + g].flatten(1).amax(dim=1) > 0
+        real = real & ~seen
+    return torch.where(real[:, None, None], pick, goal_nav)
 
 
 def stored_config(cls: type, raw: dict[str, Any], directory: Path, expected: Any = None) -> Any:

@@ -13,7 +13,7 @@ from dipp.config import DiffusionConfig, ModelConfig, RegressorConfig, from_dict
 from dipp.model.checkpoint import CONFIG_NAME, CheckpointError, check_weights_file, open_checkpoint, shape_problems
 from dipp.model.regressor import KIND as REGRESSION
 from dipp.model.regressor import PotentialRegressor
-from dipp.model.sampling import SAMPLERS, as_map_tensor, make_scheduler, sample, split_fields
+from dipp.model.sampling import SAMPLERS, as_map_tensor, make_scheduler, sample, sample_layout, split_fields
 from dipp.model.topodiff import TopoDiff, resize_field
 from dipp.validation import field_in_message
 
@@ -116,14 +116,20 @@ def has_layout(model: PotentialModel) -> bool:
 
 
 def predict_layout(model: PotentialModel, map: Any, goal: Any = None,
-                   out_size: int | tuple[int, int] | None = None) -> dict[str, Any]:
-    """One forward pass of a model with layout heads, for one map (C, H, W): ``topo``, ``nav`` as
+                   out_size: int | tuple[int, int] | None = None, sampler: str = "dpm++", steps: int | None = None,
+                   guidance: float | None = 7.5, seed: int = 0, samples: int | None = None) -> dict[str, Any]:
+    """One decision of a model that imagines the layout, for one map (C, H, W): ``topo``, ``nav`` as
     ``predict_fields``, ``rooms`` the room-class probabilities (ROOM_CLASSES, S, S) and ``nav_all``
-    every goal's U_nav (goals, S, S), numpy, resized to ``out_size`` (the probabilities bilinearly)."""
+    every goal's U_nav (goals, S, S), numpy, resized to ``out_size`` (the probabilities bilinearly).
+    The sampler settings apply to a diffusion model, as in ``predict_fields``."""
     if not has_layout(model):
         raise ValueError("this model has no layout heads")
     m, _, _ = as_map_tensor(map)
-    out = model.predict_layout(m, goal)
+    if isinstance(model, TopoDiff):
+        out = sample_layout(model, m, goal, sampler=sampler, steps=steps, guidance=guidance, seed=seed,
+                            samples=samples)
+    else:
+        out = model.predict_layout(m, goal)
     fields, rooms, nav_all = out["fields"].cpu(), out["rooms"].cpu(), out["nav_all"].cpu()
     if out_size is not None:
         fields = resize_field(fields, out_size).clamp(0, 1)

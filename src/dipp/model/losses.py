@@ -1,7 +1,7 @@
 """The training losses of both model kinds (paper Sec. IV-C, Eq. 2 and 5): per-channel MSE with the
 curriculum stage's masking and goal dropout, on the noise, x0 or v for Topo-Diff (optionally
-min-SNR weighted), on the fields for the regression twin; for a model with layout heads, the
-room-class cross-entropy and every goal's U_nav beside them (not in the paper)."""
+min-SNR weighted), on the fields for the regression twin; for a model that imagines the layout, the
+room classes' and every goal's U_nav's terms beside them (not in the paper)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from dipp.categories import CH_EXPLORED, ROOM_UNKNOWN
+from dipp.categories import CH_EXPLORED, NUM_ROOM_CLASSES, ROOM_UNKNOWN
 from dipp.config import StageConfig
 from dipp.model.regressor import PotentialRegressor
 
@@ -32,6 +32,8 @@ class LossOutput:
 
 
 Part = tuple[int, int]  # (this process's index, number of processes)
+NO_LAYOUT_TARGETS = ("a model that imagines the layout trains on pairs with layout targets (a dataset built by "
+                     "dipp dataset build); these have none")
 
 
 def _draw(draw, b: int, part: Part) -> torch.Tensor:
@@ -99,16 +101,26 @@ def min_snr_weights(noise_scheduler: Any, t: torch.Tensor, gamma: float, predict
 
 def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: StageConfig, noise_scheduler: Any,
                  generator: torch.Generator, null_goal: int, snr_gamma: float | None = None,
-                 part: Part = (0, 1), top_t_fraction: float = 0.0, unseen_cell_weight: float = 1.0) -> LossOutput:
+                 part: Part = (0, 1), top_t_fraction: float = 0.0, unseen_cell_weight: float = 1.0,
+                 layout_weights: tuple[float, float] | None = None, model_layout: str = "none") -> LossOutput:
     """Per-channel MSE (Eq. 2, 5) for one batch, with the stage's masking and goal dropout: on the noise
     (the paper), x0 or v as the scheduler's prediction_type says, optionally min-SNR weighted; t is
     uniform, or T-1 for a ``top_t_fraction`` of the samples (TrainConfig.top_t_fraction); the cells
     not yet explored weighted by ``unseen_cell_weight`` (TrainConfig.unseen_cell_weight). All
     random draws come from ``generator`` (CPU) so they do not depend on the device; ``part``: this
-    batch is slice (index, of count) of a global batch drawn alike on every process."""
+    batch is slice (index, of count) of a global batch drawn alike on every process. ``layout_weights``
+    (lambda_rooms, lambda_nav_all) for a model that imagines the layout (``model_layout``, as
+    ModelConfig.layout): its terms added so weighted (the every-goal fields only where the stage trains
+    U_nav)."""
     target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
     device = target.device
     x0 = target * 2 - 1  # the model works on fields in [-1, 1]
+    fields = x0.shape[1]
+    layout = layout_weights is not None and model_layout == "generated"
+    if layout_weights is not None and "rooms" not in batch:
+        raise ValueError(NO_LAYOUT_TARGETS)
+    if layout:  # the layout is diffused with the fields: room classes one-hot, every goal's U_nav
+        x0 = torch.cat([x0, layout_x0(batch, x0.dtype)], dim=1)
     b = x0.shape[0]
     noise = _draw(lambda n: torch.randn((n, *x0.shape[1:]), generator=generator), b, part)
     noise = noise.to(device=device, dtype=x0.dtype)
@@ -125,8 +137,41 @@ def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: 
     aim = goal_of[kind] if kind in goal_of else noise_scheduler.get_velocity(x0, noise, t)
     weights = min_snr_weights(noise_scheduler, t, snr_gamma, kind) if snr_gamma else None
     cells = unseen_cell_weights(batch["map"], unseen_cell_weight)
-    loss, l_topo, l_nav = _weighted_loss(pred, aim, stage, weights, cells)
-    return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
+    loss, l_topo, l_nav = _weighted_loss(pred[:, :fields], aim[:, :fields], stage, weights, cells)
+    if layout_weights is None:
+        return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
+    if layout:
+        l_rooms, l_nav_all = generated_layout_losses(pred[:, fields:], aim[:, fields:], batch)
+    else:  # a head: room-class logits, and every goal's U_nav in the fields' [-1, 1]
+        extra = pred[:, fields:]
+        l_rooms, l_nav_all = layout_losses(extra[:, :NUM_ROOM_CLASSES], (extra[:, NUM_ROOM_CLASSES:] + 1) / 2, batch)
+    w_rooms, w_nav_all = layout_weights
+    loss = loss + w_rooms * l_rooms + (0.0 if stage.mask_nav else w_nav_all) * l_nav_all
+    return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t, l_rooms=l_rooms, l_nav_all=l_nav_all)
+
+
+def layout_x0(batch: dict[str, torch.Tensor], dtype: torch.dtype) -> torch.Tensor:
+    """A generated layout's clean channels in [-1, 1] (B, ROOM_CLASSES + goals, S, S): each cell's room
+    class one-hot (all -1 where it is unknown), then every goal's U_nav (-1 where unknown, see
+    ``batch["nav_known"]``): what is unknown enters x_t as a constant, and the loss skips it."""
+    rooms = batch["rooms"]
+    onehot = F.one_hot(rooms.clamp(0, NUM_ROOM_CLASSES), NUM_ROOM_CLASSES + 1)[..., :NUM_ROOM_CLASSES]
+    onehot = onehot * (rooms != ROOM_UNKNOWN)[..., None]
+    nav_all = batch["nav_all"].to(dtype) * batch["nav_known"].to(dtype)[:, :, None, None]
+    return torch.cat([onehot.permute(0, 3, 1, 2).to(dtype), nav_all], dim=1) * 2 - 1
+
+
+def generated_layout_losses(pred: torch.Tensor, aim: torch.Tensor, batch: dict[str, torch.Tensor]
+                            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """A generated layout's terms, in the fields' [0, 1] units (squared errors / 4): the room classes'
+    squared error summed over the classes (a Brier score) at the cells whose room is known, every goal's
+    U_nav's mean squared error over the known (pair, goal) entries."""
+    err = (pred.float() - aim.float()) ** 2 / 4
+    known_rooms = (batch["rooms"] != ROOM_UNKNOWN).to(err.dtype)
+    l_rooms = (err[:, :NUM_ROOM_CLASSES].sum(dim=1) * known_rooms).sum() / known_rooms.sum().clamp(min=1)
+    known = batch["nav_known"].to(err.dtype)
+    l_nav_all = (err[:, NUM_ROOM_CLASSES:].mean(dim=(2, 3)) * known).sum() / known.sum().clamp(min=1)
+    return l_rooms, l_nav_all
 
 
 def layout_losses(room_logits: torch.Tensor, nav_all: torch.Tensor, batch: dict[str, torch.Tensor]
@@ -152,8 +197,7 @@ def regression_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stag
     (lambda_rooms, lambda_nav_all), for a model with layout heads: their losses added so weighted
     (the every-goal fields only where the stage trains U_nav)."""
     if layout_weights is not None and "rooms" not in batch:
-        raise ValueError("a model with layout heads trains on pairs with layout targets (a dataset built by "
-                         "dipp dataset build); these have none")
+        raise ValueError(NO_LAYOUT_TARGETS)
     target, goal = _stage_inputs(batch, stage, generator, null_goal, part)
     out = model(batch["map"], goal, layout=True) if layout_weights is not None else None
     pred = (out["fields"] if out is not None else model(batch["map"], goal)).float()
@@ -176,5 +220,6 @@ def model_loss(model: torch.nn.Module, net: torch.nn.Module, batch: dict[str, to
     if isinstance(net, PotentialRegressor):
         layout = layout_weights if net.config.layout_head else None
         return regression_loss(model, batch, stage, generator, net.null_goal, part, unseen_cell_weight, layout)
+    layout = net.config.layout
     return compute_loss(model, batch, stage, noise_scheduler, generator, net.null_goal, snr_gamma, part,
-                        top_t_fraction, unseen_cell_weight)
+                        top_t_fraction, unseen_cell_weight, layout_weights if layout != "none" else None, layout)

@@ -15,7 +15,7 @@ from dipp.model.regressor import PotentialRegressor
 from dipp.model.topodiff import TopoDiff
 from dipp.validation import Fields, InputError, check_field_type
 
-PRESETS = ("paper", "cpu", "cpu-paper", "cpu-concat", "regress-cpu", "regress-layout-cpu")
+PRESETS = ("paper", "cpu", "cpu-layout", "cpu-paper", "cpu-concat", "regress-cpu", "regress-layout-cpu")
 
 
 def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionConfig, TrainConfig]:
@@ -26,6 +26,8 @@ def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionC
       ResNet vector and cross-attention only; epsilon prediction);
     - ``cpu``: the CPU recipe (docs/model-recipe.md): map and goal planes stacked onto the UNet input,
       x0 prediction, 48 x 48, half of each batch at the last timestep;
+    - ``cpu-layout``: the cpu recipe that also imagines the layout (``ModelConfig.layout``: room
+      classes and every goal's U_nav; docs/model-recipe.md says which way and why);
     - ``cpu-concat``: cpu-paper with the map stacked onto the UNet input (the first side experiment);
     - ``regress-cpu``: the regression twin (dipp.model.regressor) on the Stage-2 objective;
     - ``regress-layout-cpu``: the twin that also imagines the layout (room classes and every goal's
@@ -36,6 +38,8 @@ def preset_configs(name: str) -> tuple[ModelConfig | RegressorConfig, DiffusionC
         return ModelConfig.paper(), DiffusionConfig(), TrainConfig.paper()
     if name == "cpu":
         return ModelConfig.cpu(), DiffusionConfig.cpu(), TrainConfig.cpu_recipe()
+    if name == "cpu-layout":
+        return ModelConfig.cpu_layout(), DiffusionConfig.cpu(), TrainConfig.cpu_recipe()
     if name == "cpu-paper":
         return ModelConfig.cpu_paper(), DiffusionConfig(), TrainConfig.cpu()
     if name == "cpu-concat":

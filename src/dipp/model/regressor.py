@@ -23,9 +23,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dipp.categories import CH_FIRST_CATEGORY, NUM_ROOM_CLASSES
+from dipp.categories import NUM_ROOM_CLASSES
 from dipp.config import RegressorConfig, to_dict
-from dipp.model.base import PotentialModelMixin, goal_planes, stored_config
+from dipp.model.base import PotentialModelMixin, decision_nav, goal_planes, stored_config
 from dipp.model.checkpoint import CheckpointError, load_into, loaded_info, open_checkpoint
 from dipp.model.topodiff import resize_map
 
@@ -79,22 +79,9 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         if not self.config.layout_head:
             return {"fields": self(map, goal)}
         out = self(map, goal, layout=True)
-        c = self.config
-        if c.nav_source in ("all", "blend"):
-            g = self.goal_tensor(goal, map.shape[0])
-            real = g < c.num_goals
-            g = g.clamp(max=c.num_goals - 1)
-            pick = out["nav_all"][torch.arange(len(g)), g]
-            if c.nav_source == "blend":  # the rooms' rates, 1 at the window's likeliest cell
-                rates = torch.as_tensor(c.goal_room_rates, dtype=pick.dtype, device=pick.device)[g]
-                rooms = torch.einsum("bk,bkhw->bhw", rates, torch.softmax(out["room_logits"].float(), dim=1))
-                rooms = rooms / rooms.amax(dim=(1, 2), keepdim=True).clamp(min=1e-6)
-                pick = (1 - c.nav_rooms_weight) * pick + c.nav_rooms_weight * rooms
-                # where the goal is marked on the map, its own head knows where it stands
-                seen = map[torch.arange(len(g)), CH_FIRST_CATEGORY + g].flatten(1).amax(dim=1) > 0
-                real = real & ~seen
-            nav = torch.where(real[:, None, None], pick, out["fields"][:, 1])
-            out["fields"] = torch.stack([out["fields"][:, 0], nav], dim=1)
+        nav = decision_nav(self.config, map, self.goal_tensor(goal, map.shape[0]), out["fields"][:, 1],
+                           out["nav_all"], torch.softmax(out["room_logits"].float(), dim=1))
+        out["fields"] = torch.stack([out["fields"][:, 0], nav], dim=1)
         return out
 
     def features(self, map: torch.Tensor, goal: Any) -> torch.Tensor:
@@ -131,11 +118,13 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         m = torch.as_tensor(map, dtype=torch.float32) if not isinstance(map, torch.Tensor) else map.float()
         m = resize_map(m, self.config.input_size).to(self.head.weight.device)
         was_training = self.training
-        self.eval()
+        if was_training:  # eval() walks every submodule, wasted when already in eval mode
+            self.eval()
         try:
             return self.decision_fields(m, goal)
         finally:
-            self.train(was_training)
+            if was_training:
+                self.train()
 
     # ----------------------------------------------------------------------------------- files
     def config_dict(self) -> dict[str, Any]:

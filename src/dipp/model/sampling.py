@@ -14,7 +14,9 @@ import torch
 from diffusers import DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler
 from tqdm.auto import tqdm
 
+from dipp.categories import NUM_ROOM_CLASSES
 from dipp.config import DiffusionConfig
+from dipp.model.base import decision_nav
 from dipp.model.topodiff import TopoDiff, resize_field, resize_map
 from dipp.seeding import derive_seed
 
@@ -79,52 +81,85 @@ def sample(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", 
     samples: fields averaged per map (default ``diffusion_config.samples_per_decision``), drawn in the
     same batched call; sample 0 of item i is the one a single-sample call draws.
     out_size: output grid (default the model's input_size).
+    A model that imagines the layout gives U_nav as its ``nav_source`` reads the layout (sample_layout).
     Returns arrays shaped (H', W') for one map, (B, H', W') for a batch; numpy for numpy input.
     """
-    cfg = model.diffusion_config
+    m, batched, is_numpy = as_map_tensor(map)
+    out = sample_layout(model, m, goal, sampler, steps, guidance, seed, progress, samples)
+    return split_fields(out["fields"], batched, is_numpy, out_size)
+
+
+@torch.inference_mode()
+def sample_layout(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "dpm++", steps: int | None = None,
+                  guidance: float | None = 7.5, seed: int = 0, progress: bool = False,
+                  samples: int | None = None) -> dict[str, torch.Tensor]:
+    """``sample``'s draw on the model grid, as tensors (B, ..., S, S) in [0, 1]: ``fields`` [U_topo, U_nav]
+    (U_nav as ``config.nav_source`` says), and for a model that imagines the layout ``rooms`` (room-class
+    probabilities) and ``nav_all`` (every goal's U_nav), each the mean over the samples. A head's layout
+    is its output at the last denoising step; a generated one is the sample's layout channels (the
+    room-class scores normalised to sum to 1 at each cell)."""
+    cfg, mcfg = model.diffusion_config, model.config
     steps = steps or (cfg.ddpm_steps if sampler == "ddpm" else cfg.fast_steps)
     if guidance is not None and float(guidance) == 1.0:  # null + 1 (cond - null) is the conditional branch
         guidance = None
-    m, batched, is_numpy = as_map_tensor(map)
+    m, _, _ = as_map_tensor(map)
     device, dtype = next(model.parameters()).device, next(model.parameters()).dtype
-    size = model.config.input_size
+    size = mcfg.input_size
     m = resize_map(m, size).to(device=device, dtype=dtype)
     k = cfg.samples_per_decision if samples is None else int(samples)
     if k < 1:
         raise ValueError(f"samples must be >= 1, got {k}")
     b0 = m.shape[0]
-    goal = model.goal_tensor(goal, b0)
-    if k > 1:  # item-major: item i's samples are rows i*k .. i*k + k-1
-        m, goal = m.repeat_interleave(k, 0), goal.repeat_interleave(k, 0)
-    b = m.shape[0]
+    goal0 = model.goal_tensor(goal, b0)
+    mk, goal = (m.repeat_interleave(k, 0), goal0.repeat_interleave(k, 0)) if k > 1 else (m, goal0)
+    b = mk.shape[0]
+    diffused = mcfg.diffused_channels
     was_training = model.training
-    model.eval()
+    if was_training:  # eval() walks every submodule: ~4 ms a decision, wasted when already in eval mode
+        model.eval()
     try:
-        feat = model.encode_map(m)
+        feat = model.encode_map(mk)
         g = model.goal_tensor(goal, b)
-        context, spatial = model.context(feat, g), model.spatial(m, g)
+        context, spatial = model.context(feat, g), model.spatial(mk, g)
         if guidance is not None:
             null = torch.full_like(g, model.null_goal)
             context = torch.cat([context, model.context(feat, null)])
-            spatial = None if spatial is None else torch.cat([spatial, model.spatial(m, null)])
+            spatial = None if spatial is None else torch.cat([spatial, model.spatial(mk, null)])
         scheduler = make_scheduler(sampler, cfg)
         scheduler.set_timesteps(steps, device=device)
         # one generator per item: a map's starting noise does not depend on its batch-mates
         gens = [torch.Generator("cpu").manual_seed(derive_seed(seed, i) if j == 0 else derive_seed(seed, i, j))
                 for i in range(b0) for j in range(k)]
-        # noise is drawn on the CPU so that a seed gives the same start on any device
-        x = torch.cat([torch.randn((1, model.config.field_channels, size, size), generator=gn) for gn in gens])
+        # noise is drawn on the CPU so that a seed gives the same start on any device; the fields'
+        # channels come first, so a model without a layout draws the same start as before one existed
+        x = torch.cat([torch.randn((1, diffused, size, size), generator=gn) for gn in gens])
         x = (x * scheduler.init_noise_sigma).to(device)  # the solver state stays float32 under a half model
+        head = None
         for t in tqdm(scheduler.timesteps, disable=not progress, desc=f"{sampler} {steps}", leave=False):
             x_in = scheduler.scale_model_input(x, t).to(dtype)
             eps = guided_eps(model, x_in, t.reshape(1).to(device), context, guidance, spatial).float()
+            eps, head = eps[:, :diffused], eps[:, diffused:]
             x = scheduler.step(eps, t, x, generator=gens if sampler == "ddpm" else None).prev_sample
     finally:
-        model.train(was_training)
-    u = ((x.float().clamp(-1, 1) + 1) / 2).cpu()
+        if was_training:
+            model.train()
+    x = x.float().cpu()
+    f = mcfg.field_channels
+    out = {"fields": (x[:, :f].clamp(-1, 1) + 1) / 2}
+    if mcfg.layout == "head":
+        head = head.float().cpu()
+        out["rooms"] = torch.softmax(head[:, :NUM_ROOM_CLASSES], dim=1)
+        out["nav_all"] = (head[:, NUM_ROOM_CLASSES:].clamp(-1, 1) + 1) / 2
+    elif mcfg.layout == "generated":
+        scores = (x[:, f:f + NUM_ROOM_CLASSES].clamp(-1, 1) + 1) / 2
+        out["rooms"] = scores / scores.sum(dim=1, keepdim=True).clamp(min=1e-6)
+        out["nav_all"] = (x[:, f + NUM_ROOM_CLASSES:].clamp(-1, 1) + 1) / 2
     if k > 1:
-        u = u.reshape(b0, k, *u.shape[1:]).mean(1)
-    return split_fields(u, batched, is_numpy, out_size)
+        out = {name: v.reshape(b0, k, *v.shape[1:]).mean(1) for name, v in out.items()}
+    if mcfg.layout_head:
+        nav = decision_nav(mcfg, m.float().cpu(), goal0.cpu(), out["fields"][:, 1], out["nav_all"], out["rooms"])
+        out["fields"] = torch.stack([out["fields"][:, 0], nav], dim=1)
+    return out
 
 
 def split_fields(u: torch.Tensor, batched: bool, is_numpy: bool,

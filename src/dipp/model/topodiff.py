@@ -5,6 +5,10 @@ condition is kept apart from the diffused data: a ResNet-18 encodes the partial 
 which is concatenated with a learned embedding of the goal (6 goals + a null token), and an MLP turns
 the pair into a few cross-attention tokens. The timestep goes through the UNet's own sinusoidal
 embedding. Fields live in [-1, 1] inside the model (x0 * 2 - 1) and in [0, 1] outside.
+
+With ``ModelConfig.layout`` it also imagines the window's layout (room-class scores and every goal's
+U_nav, seen or not): as extra UNet outputs trained directly ("head"), or as extra channels of x_t,
+generated with the fields ("generated"); dipp.model.sampling reads either.
 """
 
 from __future__ import annotations
@@ -87,7 +91,7 @@ class TopoDiff(PotentialModelMixin, nn.Module):
         up = tuple("CrossAttnUpBlock2D" if a else "UpBlock2D" for a in reversed(c.cross_attention_levels))
         self.unet = UNet2DConditionModel(
             sample_size=c.input_size, in_channels=c.unet_in_channels,
-            out_channels=c.field_channels,
+            out_channels=c.unet_out_channels,
             down_block_types=down, up_block_types=up, block_out_channels=tuple(c.block_out_channels),
             layers_per_block=c.layers_per_block, norm_num_groups=c.norm_num_groups,
             cross_attention_dim=c.cross_attention_dim,
@@ -117,7 +121,9 @@ class TopoDiff(PotentialModelMixin, nn.Module):
 
     def denoise(self, x_t: torch.Tensor, t: torch.Tensor, context: torch.Tensor,
                 spatial: torch.Tensor | None = None) -> torch.Tensor:
-        """The UNet's prediction (noise, x0 or v: ``diffusion_config.prediction_type``); ``spatial`` is
+        """The UNet's prediction (noise, x0 or v: ``diffusion_config.prediction_type``) of x_t's
+        ``config.diffused_channels``, then a layout head's channels (``config.unet_out_channels`` in
+        all); ``spatial`` is
         ``self.spatial(map, goal)`` for the same items, stacked onto x_t (ignored when the config stacks
         nothing)."""
         extra = self.config.unet_in_channels - x_t.shape[1]
@@ -129,7 +135,8 @@ class TopoDiff(PotentialModelMixin, nn.Module):
         return self.unet(x_t, t, encoder_hidden_states=context).sample
 
     def forward(self, x_t: torch.Tensor, t: torch.Tensor, map: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """The prediction for x_t (B, 2, S, S) at timesteps t (B,), given maps (B, C, S, S) and goals (B,)."""
+        """The prediction for x_t (B, diffused_channels, S, S) at timesteps t (B,), given maps (B, C, S, S)
+        and goals (B,), as ``denoise``."""
         g = self.goal_tensor(goal, x_t.shape[0])
         return self.denoise(x_t, t, self.context(self.encode_map(map), g), self.spatial(map, g))
 
