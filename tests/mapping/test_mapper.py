@@ -203,16 +203,6 @@ def test_reset_and_save_load_roundtrip(tmp_path):
     assert np.array_equal(back.data, smap.data) and back.spec == smap.spec and back.trail == smap.trail
     assert back.as_float().dtype == np.float32 and back.as_float().max() == 1.0
     assert MAP_CHANNELS[CH_CURRENT] == "current_location"
-    # the model's input pooled on the byte cells is what the model's own pooling of the floats gives
-    import torch
-
-    from dipp.model.topodiff import resize_map
-
-    for size in (48, 40):
-        want = resize_map(torch.from_numpy(smap.as_float())[None], size)[0].numpy()
-        got = smap.pooled(size)
-        assert got.dtype == np.float32 and np.array_equal(got, want) and got.max() == 1.0
-    assert smap.pooled(7) is not None and smap.pooled(7).shape == smap.data.shape  # no whole blocks: as it is
     mapper.reset(env=1)
     with pytest.raises(ValueError, match="no map yet"):
         _ = mapper.maps

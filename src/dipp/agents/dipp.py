@@ -210,9 +210,9 @@ class ModelPotentials:
         if self._spec is None:
             raise RuntimeError("ModelPotentials: call reset(episode, map_spec) first")
         self._check_extent(smap.spec)
-        seed, m = derive_seed(self._episode_seed, self.calls), smap.pooled(self.config.input_size)
+        seed = derive_seed(self._episode_seed, self.calls)
         self.calls += 1
-        u_topo, u_nav = predict_fields(self.model, m, int(goal), seed=seed, **self.decision)
+        u_topo, u_nav = predict_fields(self.model, smap.as_float(), int(goal), seed=seed, **self.decision)
         return Potentials(np.asarray(u_topo, np.float32), np.asarray(u_nav, np.float32),
                           field_spec(smap.spec, self.config.input_size), "model")
 

@@ -62,15 +62,6 @@ class SemanticMap:
         """The map as float32 in [0, 1], the model's input layout."""
         return self.data.astype(np.float32)
 
-    def pooled(self, size: int) -> np.ndarray:
-        """``as_float()`` max-pooled to ``size`` x ``size`` cells where the map's side is a whole multiple
-        of it (as the model's resize_map pools), else ``as_float()`` itself: the same numbers, pooled on
-        the one-byte cells (a quarter of the memory a float map moves)."""
-        c, h, w = self.data.shape
-        if size < 1 or h % size or w % size:
-            return self.as_float()
-        return self.data.reshape(c, size, h // size, size, w // size).max(axis=(2, 4)).astype(np.float32)
-
     def copy(self) -> SemanticMap:
         return SemanticMap(self.data.copy(), self.spec, list(self.trail), self.dropped_points)
 
