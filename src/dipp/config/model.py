@@ -130,7 +130,8 @@ class ModelConfig:
 
     @classmethod
     def cpu_layout(cls, layout: str = "head") -> ModelConfig:
-        """The cpu recipe that also imagines the layout (docs/model-recipe.md, "Imagining the layout")."""
+        """The cpu recipe that also imagines the layout (docs/model-recipe.md, "Imagining the layout with
+        Topo-Diff")."""
         return dataclasses.replace(cls.cpu(), layout=layout)
 
     @classmethod
