@@ -7,8 +7,10 @@ import dataclasses
 import pytest
 import torch
 
+from dipp.categories import NUM_MAP_CHANNELS
 from dipp.config import ModelConfig, StageConfig, TrainConfig
-from dipp.model import TopoDiff
+from dipp.model import SyntheticPairs, TopoDiff
+from dipp.train import PairCollator
 
 TINY = ModelConfig(input_size=16, block_out_channels=(16, 32), cross_attention_levels=(False, True),
                    layers_per_block=1, norm_num_groups=8, attention_heads=2, cross_attention_dim=16,
@@ -32,3 +34,13 @@ def _one_thread():
 def tiny_model() -> TopoDiff:
     torch.manual_seed(0)
     return TopoDiff(TINY).eval()
+
+
+def layout_batch(n: int = 8, seed: int = 0) -> dict[str, torch.Tensor]:
+    """Synthetic pairs whose room classes and every-goal fields follow from the map, at the model grid."""
+    d = SyntheticPairs(n, 16, seed)
+    batch = PairCollator(16, NUM_MAP_CHANNELS)([d[i] for i in range(n)])
+    batch["rooms"] = 1 + (batch["map"][:, 0] > 0.5).long() + 2 * (batch["map"][:, 1] > 0.5).long()
+    batch["nav_all"] = batch["target"][:, 1:2].repeat(1, 6, 1, 1) * torch.linspace(0.2, 1.0, 6)[None, :, None, None]
+    batch["nav_known"] = torch.ones(n, 6, dtype=torch.bool)
+    return batch

@@ -17,7 +17,7 @@ from dipp.model.losses import regression_loss
 from dipp.model.regressor import PotentialRegressor
 from dipp.train import PairCollator, train_command
 
-from .conftest import TINY
+from .conftest import TINY, layout_batch
 
 SMALL = RegressorConfig(input_size=16, widths=(8, 16, 16), norm_num_groups=4)
 
@@ -141,16 +141,6 @@ def test_an_edited_input_size_on_the_shipped_checkpoint_is_caught(tmp_path):
 
 
 LAYOUT = dataclasses.replace(SMALL, layout_head=True)
-
-
-def layout_batch(n: int = 8, seed: int = 0) -> dict[str, torch.Tensor]:
-    """Synthetic pairs whose room classes and every-goal fields follow from the map, at the model grid."""
-    d = SyntheticPairs(n, 16, seed)
-    batch = PairCollator(16, NUM_MAP_CHANNELS)([d[i] for i in range(n)])
-    batch["rooms"] = 1 + (batch["map"][:, 0] > 0.5).long() + 2 * (batch["map"][:, 1] > 0.5).long()
-    batch["nav_all"] = batch["target"][:, 1:2].repeat(1, 6, 1, 1) * torch.linspace(0.2, 1.0, 6)[None, :, None, None]
-    batch["nav_known"] = torch.ones(n, 6, dtype=torch.bool)
-    return batch
 
 
 def test_the_layout_heads_learn_room_classes_and_every_goal_s_field():

@@ -16,8 +16,7 @@ from dipp.model.inference import has_layout, predict_fields, predict_layout
 from dipp.model.losses import compute_loss, layout_x0
 from dipp.model.sampling import sample_layout
 
-from .conftest import TINY
-from .test_regressor import layout_batch
+from .conftest import TINY, layout_batch
 
 X0 = DiffusionConfig(prediction_type="sample")
 STAGE2 = StageConfig(1, 0.5, 0.5, 0.0, False)

@@ -3,6 +3,8 @@ checkpoint plumbing of a potential model (diffusers-style ``save_pretrained`` / 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +35,20 @@ def goal_planes(goal: torch.Tensor, num_goals: int, hw: tuple[int, int] | torch.
     """(B,) goal indices -> (B, num_goals, H, W) one-hot planes; the null token (index num_goals) is all zeros."""
     onehot = F.one_hot(goal.long().clamp(0, num_goals), num_goals + 1)[:, :num_goals].float()
     return onehot[:, :, None, None].expand(-1, -1, *hw)
+
+
+@contextmanager
+def eval_mode(module: torch.nn.Module) -> Iterator[None]:
+    """``module`` in eval mode for the block, back in training mode after if it was. A module already in
+    eval mode is left alone: ``eval()`` walks every submodule (4-8 ms on Topo-Diff), per decision."""
+    was_training = module.training
+    if was_training:
+        module.eval()
+    try:
+        yield
+    finally:
+        if was_training:
+            module.train()
 
 
 def decision_nav(config: Any, map: torch.Tensor, goal: torch.Tensor, goal_nav: torch.Tensor,

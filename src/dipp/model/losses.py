@@ -116,10 +116,10 @@ def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: 
     device = target.device
     x0 = target * 2 - 1  # the model works on fields in [-1, 1]
     fields = x0.shape[1]
-    layout = layout_weights is not None and model_layout == "generated"
+    generated = layout_weights is not None and model_layout == "generated"
     if layout_weights is not None and "rooms" not in batch:
         raise ValueError(NO_LAYOUT_TARGETS)
-    if layout:  # the layout is diffused with the fields: room classes one-hot, every goal's U_nav
+    if generated:  # the layout is diffused with the fields: room classes one-hot, every goal's U_nav
         x0 = torch.cat([x0, layout_x0(batch, x0.dtype)], dim=1)
     b = x0.shape[0]
     noise = _draw(lambda n: torch.randn((n, *x0.shape[1:]), generator=generator), b, part)
@@ -140,7 +140,7 @@ def compute_loss(model: torch.nn.Module, batch: dict[str, torch.Tensor], stage: 
     loss, l_topo, l_nav = _weighted_loss(pred[:, :fields], aim[:, :fields], stage, weights, cells)
     if layout_weights is None:
         return LossOutput(loss, l_topo, l_nav, x0, goal, pred, aim, noise, t)
-    if layout:
+    if generated:
         l_rooms, l_nav_all = generated_layout_losses(pred[:, fields:], aim[:, fields:], batch)
     else:  # a head: room-class logits, and every goal's U_nav in the fields' [-1, 1]
         extra = pred[:, fields:]

@@ -25,7 +25,7 @@ from torch import nn
 
 from dipp.categories import NUM_ROOM_CLASSES
 from dipp.config import RegressorConfig, to_dict
-from dipp.model.base import PotentialModelMixin, decision_nav, goal_planes, stored_config
+from dipp.model.base import PotentialModelMixin, decision_nav, eval_mode, goal_planes, stored_config
 from dipp.model.checkpoint import CheckpointError, load_into, loaded_info, open_checkpoint
 from dipp.model.topodiff import resize_map
 
@@ -117,14 +117,8 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
     def _predict(self, map: Any, goal: Any) -> dict[str, torch.Tensor]:
         m = torch.as_tensor(map, dtype=torch.float32) if not isinstance(map, torch.Tensor) else map.float()
         m = resize_map(m, self.config.input_size).to(self.head.weight.device)
-        was_training = self.training
-        if was_training:  # eval() walks every submodule, wasted when already in eval mode
-            self.eval()
-        try:
+        with eval_mode(self):
             return self.decision_fields(m, goal)
-        finally:
-            if was_training:
-                self.train()
 
     # ----------------------------------------------------------------------------------- files
     def config_dict(self) -> dict[str, Any]:

@@ -16,7 +16,7 @@ from tqdm.auto import tqdm
 
 from dipp.categories import NUM_ROOM_CLASSES
 from dipp.config import DiffusionConfig
-from dipp.model.base import decision_nav
+from dipp.model.base import decision_nav, eval_mode
 from dipp.model.topodiff import TopoDiff, resize_field, resize_map
 from dipp.seeding import derive_seed
 
@@ -114,10 +114,7 @@ def sample_layout(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "d
     mk, goal = (m.repeat_interleave(k, 0), goal0.repeat_interleave(k, 0)) if k > 1 else (m, goal0)
     b = mk.shape[0]
     diffused = mcfg.diffused_channels
-    was_training = model.training
-    if was_training:  # eval() walks every submodule: ~4 ms a decision, wasted when already in eval mode
-        model.eval()
-    try:
+    with eval_mode(model):
         feat = model.encode_map(mk)
         g = model.goal_tensor(goal, b)
         context, spatial = model.context(feat, g), model.spatial(mk, g)
@@ -140,9 +137,6 @@ def sample_layout(model: TopoDiff, map: Any, goal: Any = None, sampler: str = "d
             eps = guided_eps(model, x_in, t.reshape(1).to(device), context, guidance, spatial).float()
             eps, head = eps[:, :diffused], eps[:, diffused:]
             x = scheduler.step(eps, t, x, generator=gens if sampler == "ddpm" else None).prev_sample
-    finally:
-        if was_training:
-            model.train()
     x = x.float().cpu()
     f = mcfg.field_channels
     out = {"fields": (x[:, :f].clamp(-1, 1) + 1) / 2}

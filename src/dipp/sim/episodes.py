@@ -209,7 +209,6 @@ def check_episodes(episodes: list[Episode], config=None, indices: list[int] | No
     object) or cut off from every instance of the goal, or the scene holds no instance of the goal.
     ``indices`` are the episodes' positions in their file (for the field names); default 0, 1, ...
     Each scene is loaded once, one at a time. The problems come in file order."""
-
     problems = []
     order = sorted(range(len(episodes)), key=lambda k: (episodes[k].scene_path or "", k))
     current: tuple[str, Any] | None = None  # one world in memory at a time

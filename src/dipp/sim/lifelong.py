@@ -207,7 +207,6 @@ def check_sequences(sequences: list[LifelongSequence], config=None,
     first): the scene file is missing or does not load, the start is outside the house or not
     navigable, or a goal is absent from the scene or cannot be reached from the start (every place
     the agent comes to is reached from the start). Each scene is loaded once."""
-
     problems = []
     order = sorted(range(len(sequences)), key=lambda k: (sequences[k].scene_path or "", k))
     current: tuple[str, Any] | None = None
