@@ -346,8 +346,9 @@ def train(
     data: Annotated[str, typer.Option(help="dataset folder (dipp dataset build), or synthetic:N")],
     out: Annotated[Path, typer.Option(help="run folder: checkpoints, TensorBoard logs")],
     preset: Annotated[str, typer.Option(help="cpu (the CPU recipe), cpu-paper (the paper's layout at CPU size), "
-                                             "paper (GPUs), regress-cpu (the regression twin), regress-layout-cpu "
-                                             "(the twin that also imagines the layout) or cpu-concat")] = "cpu",
+                                             "paper (GPUs), cpu-layout (the CPU recipe that also imagines the layout), "
+                                             "regress-cpu (the regression twin), regress-layout-cpu (the twin that "
+                                             "also imagines the layout) or cpu-concat")] = "cpu",
     stage: Annotated[str, typer.Option(help="1, 2 or both (the two-stage curriculum)")] = "both",
     resume: Annotated[bool, typer.Option("--resume", help="continue from the run's last checkpoint")] = False,
     init: Annotated[str, typer.Option(help="Stage-2-only start: auto (Stage-1 weights of this run), none "
