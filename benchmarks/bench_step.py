@@ -39,7 +39,6 @@ import gymnasium
 import numpy as np
 
 from dipp.bench import one_core
-from dipp.config import PlannerConfig
 from dipp.eval.runner import _prepare
 from dipp.eval.workers import Job, Worker, episode_agent, episode_env
 from dipp.sim.episodes import load_episodes
@@ -52,7 +51,7 @@ ENV_STAGES = ("render", "detector", "env other")
 AGENT_STAGES = ("mapping", "window", "frontiers", "graph", "sampling", "planning", "local", "agent other")
 
 
-KEPT_FIELD_STEPS = PlannerConfig().keep_field_steps  # the kept field as "new" runs it: the default
+KEPT_FIELD_STEPS = 8  # the kept field measured as "new" (PlannerConfig.keep_field_steps; off by default)
 
 
 def with_kept_field(job: Job, steps: int) -> Job:

@@ -460,7 +460,7 @@ def eval_command(
                                            "with the same settings resumes")],
     checkpoint: Annotated[Path | None, typer.Option(
         help="checkpoint or run folder, diffusion or regression (DIPP and oracle agents; default: the shipped "
-             "cpu one, or the shipped regression twin for dipp-regress)")] = None,
+             "cpu-layout one, or the shipped layout twin for dipp-regress)")] = None,
     sampler: Annotated[str | None, typer.Option(help="DIPP: ddpm, ddim or dpm++")] = None,
     steps: Annotated[int | None, typer.Option(min=1, help="DIPP: sampler steps per decision")] = None,
     guidance: Annotated[float | None, typer.Option(help="DIPP: classifier-free guidance scale")] = None,
@@ -566,7 +566,7 @@ def _eval_lifelong(agent, episodes, out, checkpoint, options, memory, workers, l
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="folder for the report, the picture and the video")] = Path("out/demo"),
-    checkpoint: Annotated[Path | None, typer.Option(help="Topo-Diff checkpoint (default: the shipped cpu one)")] = None,
+    checkpoint: Annotated[Path | None, typer.Option(help="Topo-Diff checkpoint (default: the shipped cpu-layout one)")] = None,
     episodes: Annotated[Path | None, typer.Option(help="episode file (default: the bundled demo set)")] = None,
     workers: Annotated[int, typer.Option(min=1, help="worker processes")] = 2,
     video: Annotated[bool, typer.Option(help="also write the episode's video")] = True,

@@ -173,9 +173,10 @@ class PlannerConfig:
     # A kept field (ours, a speed-up; dipp.planning.fmm_local says when it is kept): the distance
     # field to an unchanged target is used for up to keep_field_steps steps while no newly mapped
     # obstacle lies within keep_field_reach_m of the path it plans. 0: marched afresh every step (the
-    # planner before it, the reference its paths are compared with). Paired against it on 120 val-v2
-    # episodes, SR and SPL differences hold zero for FBE and DIPP-hier (README, "A step of an evaluation")
-    keep_field_steps: int = 8
+    # planner before it, the reference its paths are compared with). Off: paired against it on all 360
+    # val-v2 episodes at 8 steps, FBE's and the oracle's SR hold zero but the twin's agent loses SR, its
+    # interval below zero (README, "A step of an evaluation")
+    keep_field_steps: int = 0
     keep_field_reach_m: float = 0.5
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
     agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)

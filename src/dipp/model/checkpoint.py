@@ -377,8 +377,10 @@ def resolve_checkpoint(path: Path) -> Path:
     raise CheckpointError(f"{path} holds no checkpoint (no {CONFIG_NAME}, stage*-final/ or checkpoints/)")
 
 
-SHIPPED_CHECKPOINT = Path(__file__).resolve().parent.parent / "assets" / "checkpoints" / "topodiff-cpu"
-SHIPPED_REGRESSION = SHIPPED_CHECKPOINT.parent / "regress-cpu"  # the regression twin, trained alike
+# The defaults are the models that also imagine the layout (room classes, every goal's U_nav): on
+# val-v2 their agents lead the ones on topodiff-cpu / regress-cpu (RESULTS.md), which stay shipped
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parent.parent / "assets" / "checkpoints" / "topodiff-layout-cpu"
+SHIPPED_REGRESSION = SHIPPED_CHECKPOINT.parent / "regress-layout-cpu"  # the regression twin, trained alike
 
 
 def export_inference(source: Path, out: Path, card: str | None = None) -> Path:
