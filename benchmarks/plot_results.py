@@ -26,7 +26,8 @@ V2 = {"FBE": "eval-v2-c2f/fbe", "DIPP-hier": "eval-v2-layout/dipp-hier-layout",
 V1 = {"FBE": "eval-v1-c2f/fbe", "DIPP-hier": "eval-v1-c2f/dipp-hier", "DIPP-fusion": "eval-v1-c2f/dipp-fusion",
       "twin (hier)": "eval-v1-c2f/dipp-regress"}
 PAPER = {"FBE": (0.643, 0.283), "DIPP-hier": (0.807, 0.476), "DIPP-fusion": (0.748, 0.454)}  # Gibson, Table I
-QUALITY = {"layout Topo-Diff": "quality-1224/topodiff-layout.json", "Topo-Diff": "quality-1222-beyond/shipped-topodiff.json",
+QUALITY = {"layout Topo-Diff": "quality-1224/topodiff-layout.json",
+           "Topo-Diff": "quality-1222-beyond/shipped-topodiff.json",
            "twin": "quality-1222-beyond/shipped-regress.json"}
 ROOMS = "room-prior-1222/ds50k-val.json"
 

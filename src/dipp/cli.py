@@ -566,7 +566,8 @@ def _eval_lifelong(agent, episodes, out, checkpoint, options, memory, workers, l
 @app.command()
 def demo(
     out: Annotated[Path, typer.Option(help="folder for the report, the picture and the video")] = Path("out/demo"),
-    checkpoint: Annotated[Path | None, typer.Option(help="Topo-Diff checkpoint (default: the shipped cpu-layout one)")] = None,
+    checkpoint: Annotated[Path | None, typer.Option(
+        help="Topo-Diff checkpoint (default: the shipped cpu-layout one)")] = None,
     episodes: Annotated[Path | None, typer.Option(help="episode file (default: the bundled demo set)")] = None,
     workers: Annotated[int, typer.Option(min=1, help="worker processes")] = 2,
     video: Annotated[bool, typer.Option(help="also write the episode's video")] = True,

@@ -174,8 +174,8 @@ class PlannerConfig:
     # field to an unchanged target is used for up to keep_field_steps steps while no newly mapped
     # obstacle lies within keep_field_reach_m of the path it plans. 0: marched afresh every step (the
     # planner before it, the reference its paths are compared with). Off: paired against it on all 360
-    # val-v2 episodes at 8 steps, FBE's and the oracle's SR hold zero but the twin's agent loses SR, its
-    # interval below zero (README, "A step of an evaluation")
+    # val-v2 episodes at 8 steps, FBE's, the oracle's and the DIPP agents' SR hold zero but the twin's
+    # agent loses SR, its interval below zero (docs/results/eval-v2-kept-field/README.md)
     keep_field_steps: int = 0
     keep_field_reach_m: float = 0.5
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
