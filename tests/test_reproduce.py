@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import typer
 
@@ -74,3 +76,22 @@ def test_dry_run_prints_and_finished_steps_are_skipped(tmp_path, monkeypatch):
     ran.clear()
     reproduce(tmp_path, echo=lines.append)  # everything done now: nothing runs
     assert not ran
+
+
+def test_the_cpu_recipe_trains_the_layout_models_and_evaluates_their_exports(tmp_path):
+    steps = dict(plan(tmp_path, "cpu"))
+    assert "cpu-layout" in steps["train-stage1+2"] and "regress-layout-cpu" in steps["train-regress"]
+    for name, run in (("stage1+2", "run-stage1+2"), ("stage2-only", "run-stage2-only"), ("regress", "run-regress")):
+        export = steps[f"export-{name}"]
+        assert export[:3] == ["dipp", "model", "layout-fields"] and str(tmp_path / run) in export
+        assert export[export.index("--split") + 1] == "train" and export[export.index("--weight") + 1] == "auto"
+    # every evaluation and the figures read the exports, never a raw run
+    for name, argv in steps.items():
+        if name.startswith(("eval-", "quality-")) and "--checkpoint" in argv:
+            assert Path(argv[argv.index("--checkpoint") + 1]).name.startswith("model-"), name
+    names = list(steps)
+    assert names.index("export-stage1+2") > names.index("train-regress") > names.index("train-stage1+2")
+    # the paper's recipe has no layout heads: nothing to export, its runs are evaluated as they are
+    paper = dict(plan(tmp_path, "paper"))
+    assert not any(n.startswith("export-") for n in paper)
+    assert str(tmp_path / "run-stage1+2") in paper["eval-dipp-hier"]

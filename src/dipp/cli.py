@@ -423,6 +423,64 @@ def model_quality_command(
         typer.echo(f"wrote {out}")
 
 
+@model_app.command("layout-fields")
+def model_layout_fields_command(
+    checkpoint: Annotated[Path, typer.Option(help="checkpoint or run folder of a model with layout heads")],
+    data: Annotated[Path, typer.Option(help="dataset folder (dipp dataset build)")],
+    pairs: Annotated[int, typer.Option(min=1, help="pairs, spread evenly over the split")] = 400,
+    split: Annotated[str, typer.Option(help="train (to choose on) or val (houses the model never saw)")] = "val",
+    out: Annotated[Path | None, typer.Option(help="JSON file for the figures")] = None,
+    export: Annotated[Path | None, typer.Option(help="write an inference export whose decisions read U_nav as "
+                                                     "the blend of --weight")] = None,
+    weight: Annotated[str | None, typer.Option(help="the export's blend weight in [0, 1], or auto (chosen on "
+                                                    "--split train)")] = None,
+    card: Annotated[Path | None, typer.Option(help="a MODEL_CARD.md for the export")] = None,
+    overwrite: Annotated[bool, typer.Option(help="replace an export folder that exists")] = False,
+) -> None:
+    """Which U_nav a model that imagines the layout reads best (its goal head, every-goal head, room
+    probabilities times the goal-in-room rates, their blends), and its export that reads the chosen one."""
+    import json
+
+    from tqdm.auto import tqdm
+
+    from dipp.eval.layout_fields import ROC_SLACK, choose_weight, export_blend, field_lines, layout_fields
+    from dipp.fileio import atomic_write_text
+
+    if (export is None) != (weight is None):
+        raise ValueError("--export and --weight go together")
+    if weight == "auto" and split != "train":
+        raise ValueError("--weight auto chooses on training pairs: give --split train")
+    if weight not in (None, "auto"):
+        try:
+            value = float(weight)
+        except ValueError:
+            raise ValueError(f"--weight must be a number in [0, 1] or auto, not {weight!r}") from None
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"--weight must be in [0, 1], got {weight}")
+    if export is not None:
+        refuse_existing(export, overwrite)
+    if out is not None:
+        check_output_file(out)
+    text = None if card is None else card.read_text()
+    bar = tqdm(total=pairs, desc="pairs", dynamic_ncols=True)
+    try:
+        res = layout_fields(checkpoint, data, pairs=pairs, split=split, progress=lambda k, n: bar.update(1))
+    finally:
+        bar.close()
+    for line in field_lines(res):
+        typer.echo(line)
+    if out is not None:
+        atomic_write_text(out, json.dumps(res, indent=1) + "\n")
+        typer.echo(f"wrote {out}")
+    if export is not None:
+        chosen = choose_weight(res["candidates"]) if weight == "auto" else float(weight)
+        if weight == "auto":
+            typer.echo(f"--weight auto: blend {chosen:g} (the most off-map hits within {ROC_SLACK:g} of the best "
+                       "off-map ROC)")
+        export_blend(checkpoint, export, chosen, res["rates"], text)
+        typer.echo(f"wrote {export}: U_nav read as the blend {chosen:g}")
+
+
 # ------------------------------------------------------------------------------------------ report
 @app.command()
 def report(

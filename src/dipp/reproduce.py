@@ -4,7 +4,9 @@ commands run one after the other.
     dipp reproduce --preset cpu --out runs/repro [--per-category K] [--workers W] [--dry-run]
 
 Steps: training houses -> training set -> Topo-Diff with the two-stage curriculum, the
-"Only Stage 2" ablation and the regression twin (with their ``dipp model quality`` figures) ->
+"Only Stage 2" ablation and the regression twin -> with the ``cpu`` preset, each one's export whose
+decisions read U_nav as the blend chosen on training pairs (``dipp model layout-fields``: the models
+imagine the layout, as the shipped ones do) -> their ``dipp model quality`` figures ->
 the sampler benchmark (Fig. 4) -> every agent on the shipped val-v2
 benchmark (Gibson-sized houses, the detector model; Tables I-III and the Node Recall baselines) ->
 ``REPORT.md``. Every command resumes where
@@ -12,8 +14,9 @@ it stopped (scenes and shards that exist are kept, training continues from its l
 evaluation skips finished episodes), and a step whose marker ``.done/<step>`` exists is skipped, so
 rerunning the same command after a kill continues the run. ``--dry-run`` prints the commands.
 
-The ``paper`` preset is the same recipe sized for GPUs: the paper's full epochs, the ``paper`` model
-and a larger training set; training goes through ``accelerate launch`` with bf16.
+The ``paper`` preset is the paper's recipe sized for GPUs: the paper's full epochs, the ``paper`` model
+(no layout heads: the paper's losses alone, so no export step) and a larger training set; training goes
+through ``accelerate launch`` with bf16.
 """
 
 from __future__ import annotations
@@ -39,14 +42,20 @@ class ReproducePreset:
     epochs_scale: float  # both stages' epochs x this (1.0 = the paper's 200 + 150, Sec. V-C)
     sampling_pairs: int  # val pairs of the sampler benchmark
     distributed: bool  # train through accelerate launch with bf16
+    model_preset: str  # dipp train --preset of Topo-Diff (both curricula)
+    twin_preset: str  # dipp train --preset of the regression twin
+    export_pairs: int = 0  # training pairs the layout export's blend is chosen on; 0: no layout, no export
 
     @classmethod
     def named(cls, name: str) -> ReproducePreset:
         if name == "cpu":
-            # ~40 min of training per model on one core of a 2-core machine (10 + 8 epochs)
-            return cls(train_houses=150, samples=8000, epochs_scale=0.05, sampling_pairs=10, distributed=False)
+            # ~40 min of training per model on one core of a 2-core machine (10 + 8 epochs); the shipped
+            # defaults' recipes, which imagine the layout
+            return cls(train_houses=150, samples=8000, epochs_scale=0.05, sampling_pairs=10, distributed=False,
+                       model_preset="cpu-layout", twin_preset="regress-layout-cpu", export_pairs=400)
         if name == "paper":
-            return cls(train_houses=800, samples=100_000, epochs_scale=1.0, sampling_pairs=100, distributed=True)
+            return cls(train_houses=800, samples=100_000, epochs_scale=1.0, sampling_pairs=100, distributed=True,
+                       model_preset="paper", twin_preset="regress-cpu")
         raise ValueError(f"unknown preset {name!r}; expected cpu or paper")
 
 
@@ -64,7 +73,7 @@ def plan(out: Path, preset: str = "cpu", per_category: int | None = None, worker
     subset = [] if per_category is None else ["--per-category", str(per_category)]
     common = ["--episodes", str(episodes), "--workers", str(workers), *subset]
 
-    def train(run: Path, *extra: str, model_preset: str = preset) -> list[str]:
+    def train(run: Path, *extra: str, model_preset: str = p.model_preset) -> list[str]:
         # a run is resumed once its folder exists (--resume refuses a run that is not there)
         resume = ["--resume"] if run.is_dir() else []
         args = ["--data", str(data), "--out", str(run), "--preset", model_preset, "--epochs-scale",
@@ -80,11 +89,20 @@ def plan(out: Path, preset: str = "cpu", per_category: int | None = None, worker
         ("train-stage1+2", train(main_run, "--stage", "both")),
         ("train-stage2-only", train(s2_run, "--stage", "2", "--init", "none")),
         # the regression twin on the same data and curriculum: the reference for the diffusion model
-        ("train-regress", train(twin_run, "--stage", "both", model_preset="regress-cpu")),
-        *[(f"quality-{name}", ["dipp", "model", "quality", "--checkpoint", str(run), "--data", str(data),
-                               "--out", str(out / f"quality-{name}.json")])
-          for name, run in (("stage1+2", main_run), ("regress", twin_run))],
+        ("train-regress", train(twin_run, "--stage", "both", model_preset=p.twin_preset)),
     ]
+    if p.export_pairs:  # each run's export reads U_nav as the blend chosen on training pairs
+        runs = {"stage1+2": main_run, "stage2-only": s2_run, "regress": twin_run}
+        exports = {name: out / f"model-{name}" for name in runs}
+        steps += [(f"export-{name}", ["dipp", "model", "layout-fields", "--checkpoint", str(run), "--data", str(data),
+                                      "--split", "train", "--pairs", str(p.export_pairs), "--out",
+                                      str(out / f"layout-fields-{name}.json"), "--export", str(exports[name]),
+                                      "--weight", "auto", "--overwrite"])
+                  for name, run in runs.items()]
+        main_run, s2_run, twin_run = exports["stage1+2"], exports["stage2-only"], exports["regress"]
+    steps += [(f"quality-{name}", ["dipp", "model", "quality", "--checkpoint", str(run), "--data", str(data),
+                                   "--out", str(out / f"quality-{name}.json")])
+              for name, run in (("stage1+2", main_run), ("regress", twin_run))]
     bench = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_sampling.py"
     if bench.is_file():  # a source checkout; a wheel install has no benchmarks/
         steps.append(("sampling", [sys.executable, str(bench), "--checkpoint", str(main_run), "--data", str(data),

@@ -178,7 +178,7 @@ class RegressorConfig:
     # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
     layout_head: bool = False
     # the fields below say how a decision reads the heads, not what the weights compute: an export may
-    # set them after training (benchmarks/bench_layout_fields.py --export)
+    # set them after training (dipp model layout-fields --export)
     DECISION_FIELDS: ClassVar[tuple[str, ...]] = ("nav_source", "nav_rooms_weight", "goal_room_rates")
     # where a decision's U_nav comes from with layout heads: "goal" the goal-conditioned field head (as
     # without them), "all" the goal's entry of the every-goal head, "blend" the goal head where the goal

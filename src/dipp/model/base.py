@@ -58,7 +58,7 @@ def decision_nav(config: Any, map: torch.Tensor, goal: torch.Tensor, goal_nav: t
     of ``nav_all`` (B, goals, S, S); "blend" ``goal_nav`` where the goal is marked on ``map`` (B, C, S,
     S), elsewhere that entry mixed with ``room_probs`` (B, ROOM_CLASSES, S, S) times the config's
     goal-in-room rates (scaled to 1 at the window's likeliest cell), weighted ``nav_rooms_weight``
-    (benchmarks/bench_layout_fields.py computes the same)."""
+    (``dipp.eval.layout_fields`` computes the same)."""
     if config.nav_source not in ("all", "blend"):
         return goal_nav
     real = goal < config.num_goals

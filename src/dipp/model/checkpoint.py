@@ -20,7 +20,7 @@ import os
 import re
 import shutil
 import uuid
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -383,10 +383,13 @@ SHIPPED_CHECKPOINT = Path(__file__).resolve().parent.parent / "assets" / "checkp
 SHIPPED_REGRESSION = SHIPPED_CHECKPOINT.parent / "regress-layout-cpu"  # the regression twin, trained alike
 
 
-def export_inference(source: Path, out: Path, card: str | None = None) -> Path:
+def export_inference(source: Path, out: Path, card: str | None = None,
+                     model: Callable[[dict[str, Any]], dict[str, Any]] | None = None) -> Path:
     """An inference-only copy of a checkpoint (or a run's best one): config.json and the EMA weights,
-    no live weights or optimizer (a third of the size). ``card`` is written as MODEL_CARD.md.
-    ``source``'s provenance (its path, stage, step) is kept in the config under ``exported_from``."""
+    no live weights or optimizer (a third of the size). ``card`` is written as MODEL_CARD.md; ``model``,
+    given the config's ``model`` section, returns the one the export is to have (the same network: e.g.
+    how a decision reads its outputs). ``source``'s provenance (its path, stage, step) is kept in the
+    config under ``exported_from``."""
     src = resolve_checkpoint(Path(source))
     raw = read_config(src)
     weights = verify_file(src, EMA_WEIGHTS, raw)
@@ -396,6 +399,8 @@ def export_inference(source: Path, out: Path, card: str | None = None) -> Path:
         if card is not None:
             (tmp / "MODEL_CARD.md").write_text(card)
         config = {k: v for k, v in raw.items() if k != "files"}
+        if model is not None:
+            config["model"] = model(config["model"])
         config["exported_from"] = {"path": str(src), "files": raw.get("files", {})}
         config["files"] = {EMA_WEIGHTS: file_sha256(tmp / EMA_WEIGHTS)}
         (tmp / CONFIG_NAME).write_text(json.dumps(config, indent=2))

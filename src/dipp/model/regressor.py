@@ -73,8 +73,8 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
 
     def decision_fields(self, map: torch.Tensor, goal: Any) -> dict[str, torch.Tensor]:
         """What a decision reads, in one pass: ``fields`` [U_topo, U_nav] with U_nav from
-        ``RegressorConfig.nav_source`` (the null goal keeps the goal head's; "blend" as the benchmark
-        benchmarks/bench_layout_fields.py computes it), and with layout heads
+        ``RegressorConfig.nav_source`` (the null goal keeps the goal head's; "blend" as
+        ``dipp model layout-fields`` computes it), and with layout heads
         ``room_logits`` and ``nav_all`` too."""
         if not self.config.layout_head:
             return {"fields": self(map, goal)}
