@@ -18,14 +18,16 @@ env is ``gymnasium.make("dipp/ObjectNav-v0")`` over the same episodes with rando
 (RGB too) and task, nothing else; ``--gym-steps`` of its steps are timed after each episode, so it
 sees the same machine as the agents.
 
-``--variants new,old``: ``old`` runs the code path of before the step's speed-ups (the switches of
-``OLD`` below, each a config field that restores the old behaviour), ``new`` the defaults. The
-variants run interleaved episode by episode (alternating which goes first), so a drift of the shared
-machine's speed hits both alike, and each variant's actions are compared: where they match step for
-step the speed-ups changed nothing the agent does.
+``--variants new,kept,old``: ``new`` runs the defaults (the banded march, ``PlannerConfig.march_band_m``);
+``kept`` the defaults with the local planner's field kept for up to 8 steps (``keep_field_steps``; off
+by default); ``old`` the code path of before the step's speed-ups (each a config field that restores
+the old behaviour: the window marched whole every step, the env rendering RGB). The variants run
+interleaved episode by episode (rotating which goes first), so a drift of the shared machine's speed
+hits them alike, and each variant's actions are compared with the last one's: where they match step
+for step, the speed-ups changed nothing the agent does.
 
     python benchmarks/bench_step.py [--agents fbe,dipp-hier] [--episodes 6] [--max-steps 500]
-                                    [--variants new,old] [--gym-steps 40]
+                                    [--variants new,kept,old] [--gym-steps 40]
 """
 
 from __future__ import annotations
@@ -51,19 +53,25 @@ ENV_STAGES = ("render", "detector", "env other")
 AGENT_STAGES = ("mapping", "window", "frontiers", "graph", "sampling", "planning", "local", "agent other")
 
 
-KEPT_FIELD_STEPS = 8  # the kept field measured as "new" (PlannerConfig.keep_field_steps; off by default)
+KEPT_FIELD_STEPS = 8  # the kept field measured as "kept" (PlannerConfig.keep_field_steps; off by default)
+
+
+def with_planner(job: Job, **fields) -> Job:
+    """The job with these PlannerConfig fields changed."""
+    agent = job.config.agent
+    planner = replace(agent.planner, **fields)
+    return replace(job, config=replace(job.config, agent=replace(agent, planner=planner)))
 
 
 def with_kept_field(job: Job, steps: int) -> Job:
     """The job with the local planner's field kept for up to ``steps`` steps (0: marched afresh every step)."""
-    agent = job.config.agent
-    planner = replace(agent.planner, keep_field_steps=steps)
-    return replace(job, config=replace(job.config, agent=replace(agent, planner=planner)))
+    return with_planner(job, keep_field_steps=steps)
 
 
 # variant: (the job, whether the env renders RGB too, as every evaluation did before)
-VARIANTS = {"new": (lambda job: with_kept_field(job, KEPT_FIELD_STEPS), False),
-            "old": (lambda job: with_kept_field(job, 0), True)}
+VARIANTS = {"new": (lambda job: job, False),
+            "kept": (lambda job: with_kept_field(job, KEPT_FIELD_STEPS), False),
+            "old": (lambda job: with_planner(job, keep_field_steps=0, march_band_m=None), True)}
 
 
 def episode_set(n: int) -> list:
@@ -165,9 +173,9 @@ def table(agent: str, results: dict[str, dict[str, float]], steps: dict[str, int
         named = sum(results[v].get(k, 0.0) for k in ENV_STAGES + AGENT_STAGES if not k.endswith("other"))
         lines.append(f"  {v}: {1000 * results[v]['step'] / steps[v] / env_ms:.2f} x the bare env's step; "
                      f"the named stages (all but the two 'other') take {100 * named / results[v]['step']:.1f} %")
-    if len(names) == 2:
-        a, b = names
-        lines.append(f"  {a} / {b}: {results[a]['step'] / steps[a] / (results[b]['step'] / steps[b]):.2f}")
+    last = names[-1]
+    for v in names[:-1]:
+        lines.append(f"  {v} / {last}: {results[v]['step'] / steps[v] / (results[last]['step'] / steps[last]):.2f}")
     return lines
 
 
@@ -176,7 +184,7 @@ def main() -> None:
     ap.add_argument("--agents", default="fbe,dipp-hier")
     ap.add_argument("--episodes", type=int, default=6, help="episodes of each of the two houses")
     ap.add_argument("--max-steps", type=int, default=500, help="steps per episode at most")
-    ap.add_argument("--variants", default="new,old", help=f"code paths to time, of {', '.join(VARIANTS)}")
+    ap.add_argument("--variants", default="new,kept,old", help=f"code paths to time, of {', '.join(VARIANTS)}")
     ap.add_argument("--gym-steps", type=int, default=40, help="steps of the bare env after each episode")
     args = ap.parse_args()
     one_core()
@@ -191,9 +199,10 @@ def main() -> None:
         workers = {v: Worker(jobs[v], model=worker._model) for v in variants}
         results = {v: {} for v in variants}
         steps = dict.fromkeys(variants, 0)
-        same = 0
+        same = dict.fromkeys(variants[:-1], 0)
         for i, ep in enumerate(eps):
-            order = variants if i % 2 == 0 else variants[::-1]
+            k = i % len(variants)
+            order = variants[k:] + variants[:k]
             acts = {}
             for v in order:
                 acts[v], t, n = run_episode(jobs[v], workers[v], ep, args.max_steps, VARIANTS[v][1])
@@ -201,11 +210,12 @@ def main() -> None:
                 steps[v] += n
                 for k, s in t.items():
                     results[v][k] = results[v].get(k, 0.0) + s
-            same += all(acts[v] == acts[variants[0]] for v in variants)
+            for v in same:
+                same[v] += acts[v] == acts[variants[-1]]
         print("\n".join(table(name, {v: results[v] for v in variants}, steps, bare.ms)))
         print(f"  bare env step (registered gym env, random actions): {bare.ms:.2f} ms")
-        if len(variants) > 1:
-            print(f"  same actions in {same} of {len(eps)} episodes")
+        for v, n in same.items():
+            print(f"  {v}: the same actions as {variants[-1]} in {n} of {len(eps)} episodes")
 
 
 if __name__ == "__main__":

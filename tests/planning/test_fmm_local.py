@@ -346,3 +346,71 @@ def test_descent_path_falls_to_the_source():
     assert np.all(np.diff(d[path[:, 0], path[:, 1]]) < 0)
     assert free[path[:, 0], path[:, 1]].all()
 
+
+
+def _revealing_drive(cfg: PlannerConfig, monkeypatch, goal_xy, start, steps: int = 120):
+    """Drive through the example flat with its walls and furniture coming on the map as the agent
+    nears them (within 2.5 m of a pose it has stood at): (actions, banded marches, whole marches)."""
+    import dipp.planning.fmm_local as fmm
+
+    m, spec, grids, _ = agent_map(load_example())
+    nav = on_map(grids.navigable, grids, spec)
+    truth = m[CH_OBSTACLE] > 0
+    seen = np.zeros_like(truth)
+    rr, cc = np.indices(truth.shape)
+    marches = {"banded": 0, "whole": 0}
+
+    def counted(*args, max_distance=None, **kwargs):
+        marches["whole" if max_distance is None else "banded"] += 1
+        return geodesic_distance(*args, max_distance=max_distance, **kwargs)
+
+    monkeypatch.setattr(fmm, "geodesic_distance", counted)
+    obstacle = np.zeros_like(truth)
+
+    def reveal(pose, *_):
+        r, c = spec.world_to_cell(np.asarray(pose[:2]))
+        seen[(rr - r) ** 2 + (cc - c) ** 2 <= (2.5 / spec.resolution) ** 2] = True
+        obstacle[:] = truth & seen  # in place: the planner reads this array every step
+
+    reveal(start)
+    planner = FMMLocalPlanner(cfg, spec)
+    _, actions, _ = drive(planner, obstacle, nav, start, np.asarray(goal_xy), stop_allowed=False,
+                          max_steps=steps, on_step=reveal)
+    return actions, marches
+
+
+@pytest.mark.parametrize("keep", [0, 8])
+def test_a_banded_march_gives_every_action_of_the_whole_one_as_walls_come_on_the_map(monkeypatch, keep):
+    # the example flat from one bedroom to the far side of the living room, its walls mapped as the
+    # agent comes near them: a longer way round them puts the agent beyond a band now and then
+    start, goal = (2.5, 1.0, 0.0), (8.0, 8.0)
+    runs = {}
+    for band in (None, 1.0):
+        cfg = PlannerConfig(march_band_m=band, keep_field_steps=keep, coarse_beyond_m=None)
+        runs[band] = _revealing_drive(cfg, monkeypatch, goal, start)
+    (whole_actions, whole_marches), (banded_actions, banded_marches) = runs[None], runs[1.0]
+    assert banded_actions == whole_actions and len(whole_actions) > 40
+    assert whole_marches["banded"] == 0 and banded_marches["banded"] > 10
+
+
+def test_an_agent_put_beyond_the_band_is_marched_whole():
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    obstacle = m[CH_OBSTACLE] > 0
+    cfg = PlannerConfig(march_band_m=0.2, coarse_beyond_m=None)
+    planner = FMMLocalPlanner(cfg, spec)
+    goal, pose = np.array([3.5, 1.0]), (1.0, 1.0, 0.0)
+    _, first = planner.plan(obstacle, pose, goal)
+    assert planner._banded is None  # the first march to a target is whole
+    _, again = planner.plan(obstacle, pose, goal)
+    assert planner._banded is not None and again.distance_to_goal == pytest.approx(first.distance_to_goal)
+    # a wall across the way makes it far longer than the band: marched whole, as a fresh planner does
+    wall = obstacle.copy()
+    c = spec.world_to_cell((2.5, 0.0))[1]
+    r0, r1 = spec.world_to_cell((0.0, 0.0))[0], spec.world_to_cell((0.0, 3.5))[0]
+    wall[r0:r1, c] = True
+    action, after = planner.plan(wall, pose, goal)
+    fresh_action, fresh = FMMLocalPlanner(cfg, spec).plan(wall, pose, goal)
+    assert planner._banded is None and after.distance_to_goal > first.distance_to_goal + 1.0
+    assert (action, after.distance_to_goal) == (fresh_action, fresh.distance_to_goal)
+    with pytest.raises(ValueError, match="march_band_m"):
+        PlannerConfig(march_band_m=-1.0)

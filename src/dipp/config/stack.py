@@ -178,6 +178,12 @@ class PlannerConfig:
     # agent loses SR, its interval below zero (docs/results/eval-v2-kept-field/README.md)
     keep_field_steps: int = 0
     keep_field_reach_m: float = 0.5
+    # A banded march (ours, a speed-up that changes no action): a step towards the target of the step
+    # before marches only as far as the agent's distance then plus what a step reads beyond it plus
+    # this slack; the march accepts cells in order of distance, so every value it reaches is the whole
+    # march's, and the field is marched whole when the agent lies beyond (dipp.planning.fmm_local).
+    # None: the whole window every step.
+    march_band_m: float | None = 1.0
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
     agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)
     collision_depth_m: float = 0.1  # a failed forward move closes to the agent's centre a strip this deep ...
@@ -233,6 +239,8 @@ class PlannerConfig:
                 raise ValueError(f"PlannerConfig.{name} must be >= 0, got {getattr(self, name)!r}")
         if self.fmm_window_margin_m is not None and self.fmm_window_margin_m < 0:
             raise ValueError(f"PlannerConfig.fmm_window_margin_m must be >= 0 or None, got {self.fmm_window_margin_m}")
+        if self.march_band_m is not None and not self.march_band_m >= 0:
+            raise ValueError(f"PlannerConfig.march_band_m must be >= 0 or None, got {self.march_band_m!r}")
         if self.keep_field_steps < 0 or self.keep_field_reach_m < 0:
             raise ValueError(f"PlannerConfig.keep_field_steps and keep_field_reach_m must be >= 0, got "
                              f"{self.keep_field_steps!r} and {self.keep_field_reach_m!r}")

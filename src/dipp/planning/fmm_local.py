@@ -62,6 +62,15 @@ heading whose next move is newly blocked is never chosen; a kept field that woul
 (unreachable, no progress) is marched afresh instead. Marching costs most of a step on large houses,
 and between two marches the agent mostly sees what lies off its path: newly seen free space (a
 shorter way) waits for the next march. 0 marches afresh every step.
+
+A march towards the target of the step before is banded (``march_band_m``): it stops at the agent's
+distance then plus what a step reads beyond its own distance plus that slack. Fast marching accepts
+cells in order of distance, so every cell it reaches holds the whole march's value. A step reads
+nothing farther than its own distance plus the largest turn penalty: a heading whose best progress
+lies at a value beyond that scores below every heading that makes progress, and with none making
+progress the step takes the nearest cell nearer the target. So it chooses the very action the whole
+field gives. When new obstacles have put the agent beyond the band, the window is marched whole. Near
+a target most of the window lies farther from it than the agent.
 """
 
 from __future__ import annotations
@@ -111,6 +120,8 @@ class FMMLocalPlanner:
         self.collisions_cleared = 0  # times the collision map was dropped because it alone cut the agent off
         self._collision_version = 0  # changes with every change of the collision map (a kept field then goes)
         self._kept: _KeptField | None = None
+        self._last: tuple[tuple, float] | None = None  # the last march's target and the agent's distance then
+        self._banded: float | None = None  # how far the last march reached (m); None: everywhere
 
     def reset(self) -> None:
         """Forget the collisions (a new episode)."""
@@ -119,6 +130,7 @@ class FMMLocalPlanner:
         self.collisions_cleared = 0
         self._collision_version += 1
         self._kept = None
+        self._last = None
 
     @property
     def confirmed_collisions(self) -> np.ndarray:
@@ -177,8 +189,12 @@ class FMMLocalPlanner:
         if kept is not None:
             return kept
 
+        band = None
+        if cfg.march_band_m is not None and self._last is not None and self._last[0] == key:
+            band = self._last[1] + self._read_margin + cfg.march_band_m
+        self._last = None
         window = self._window(agent, goal_cells, cfg.fmm_window_margin_m)
-        dist, trav, reason, valid = self._distance(view, goal_cells, agent, window, zone)
+        dist, trav, reason, valid = self._distance(view, goal_cells, agent, window, zone, band=band)
         whole = self._whole(view, agent, goal_cells) if reason != "goal" else None
         if reason != "goal" and window != whole:
             # Not reachable inside the window: the way round may leave it (e.g. through a door
@@ -205,10 +221,13 @@ class FMMLocalPlanner:
         r0, _, c0, _ = window
         a = (agent[0] - r0, agent[1] - c0)
         self._kept = None
+        if reason == "goal" and np.isfinite(dist[a]):
+            self._last = (key, float(dist[a]))
         if reason == "goal" and cfg.keep_field_steps > 0 and np.isfinite(dist[a]):
             self._kept = _KeptField(key, window, dist, view.obstacle(window), self._collision_version,
                                     _path_reach(dist, a, math.ceil(cfg.keep_field_reach_m / spec.resolution)),
-                                    (valid[0] + r0, valid[1] + r0, valid[2] + c0, valid[3] + c0))
+                                    (valid[0] + r0, valid[1] + r0, valid[2] + c0, valid[3] + c0),
+                                    self._banded)
         return self._act(dist, trav, a, (x, y, yaw), (exact[0] - r0, exact[1] - c0), stop_d, reason, window)
 
     def _act(self, dist: np.ndarray, trav: np.ndarray, a, pose, exact, stop_d, reason: str,
@@ -258,6 +277,9 @@ class FMMLocalPlanner:
         trav = self._traversable(view, box, agent, k.window)
         dist = k.dist[box[0] - r0:box[1] - r0, box[2] - c0:box[3] - c0]
         a = (n, n)
+        if k.band is not None and not float(dist[a]) + self._read_margin <= k.band:
+            return None  # beyond where the banded march reached
+        self._last = (key, float(dist[a]))
         action, plan = self._act(dist, trav, a, pose, (exact[0] - box[0], exact[1] - box[2]), stop_d, "goal", box)
         if plan.reason not in ("forward", "turn"):
             return None  # march afresh rather than give the target up on an old field
@@ -334,14 +356,21 @@ class FMMLocalPlanner:
     def _radius(self) -> float:
         return self.task.agent_radius + self.cfg.obstacle_inflation_m
 
-    def _distance(self, view: _MapView, goal_cells, agent, window, zone=None, reach_only=False):
+    @property
+    def _read_margin(self) -> float:
+        """How far beyond the agent's distance a banded field must reach for a step to read it as it
+        reads the whole field (the module docstring): the largest turn penalty, and a few cells more."""
+        n_head = max(1, int(round(360.0 / self.task.turn_angle_deg)))
+        return (n_head // 2) * self.cfg.turn_penalty_m + 4 * self.spec.resolution
+
+    def _distance(self, view: _MapView, goal_cells, agent, window, zone=None, reach_only=False, band=None):
         """Fast-marching distance (window-sized) over the traversable window from the goal, or from
         the stop zone's cells (K, 2) where the agent can stand in any. When the goal cannot be reached,
         from the agent's component's cell nearest to it (straight line); with the map's explored
         channel, of the part of that component joined to the agent through explored cells. With
         ``reach_only`` an unreachable goal returns (None, trav, "fallback_nearest", None) without
-        marching. Returns (distance, traversable, reason, the box of the window (its own cells) where
-        the distance holds)."""
+        marching. ``band`` (m) as ``_march``'s. Returns (distance, traversable, reason, the box of the
+        window (its own cells) where the distance holds)."""
         r0, r1, c0, c1 = window
         res = self.spec.resolution
         radius = self._radius
@@ -400,14 +429,18 @@ class FMMLocalPlanner:
             sources = np.zeros_like(trav)
             sources[np.unravel_index(k, trav.shape)] = True
             reason = "fallback_nearest"
-        dist, valid = self._march(trav, sources, a)
+        dist, valid = self._march(trav, sources, a, band if reason == "goal" else None)
         return dist, trav, reason, valid
 
-    def _march(self, trav: np.ndarray, sources: np.ndarray, a) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    def _march(self, trav: np.ndarray, sources: np.ndarray, a,
+               band: float | None = None) -> tuple[np.ndarray, tuple[int, int, int, int]]:
         """Fast-marching distance (m) from ``sources`` over ``trav``, where the agent (cell ``a``)
         needs it: everywhere at full resolution, or, for a target farther than ``coarse_beyond_m``,
         coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond.
-        Returns it and the box (r0, r1, c0, c1) of ``trav`` where it holds."""
+        At full resolution with a ``band`` (m), only as far as that, unless the agent's distance plus
+        what a step reads beyond it (``_read_margin``) lies farther: then everywhere. Returns it and the
+        box (r0, r1, c0, c1) of ``trav`` where it holds; ``self._banded`` says how far it reached."""
+        self._banded = None
         beyond = self.cfg.coarse_beyond_m
         if beyond is not None:
             src = np.argwhere(sources)
@@ -415,7 +448,13 @@ class FMMLocalPlanner:
                 out = self._coarse_to_fine(trav, sources, a)
                 if out is not None:
                     return out
-        return geodesic_distance(trav, sources, self.spec.resolution), (0, trav.shape[0], 0, trav.shape[1])
+        whole = (0, trav.shape[0], 0, trav.shape[1])
+        if band is not None:
+            dist = geodesic_distance(trav, sources, self.spec.resolution, max_distance=band)
+            if float(dist[a]) + self._read_margin <= band:
+                self._banded = band
+                return dist, whole
+        return geodesic_distance(trav, sources, self.spec.resolution), whole
 
     def _coarse_to_fine(self, trav: np.ndarray, sources: np.ndarray, a) -> tuple[np.ndarray, tuple] | None:
         """The coarse-to-fine field of ``_march`` and its fine square; None when no coarse grid joins
@@ -593,6 +632,7 @@ class _KeptField:
     collisions: int  # the collision map's version it was marched on
     reach: tuple[np.ndarray, tuple[int, int, int, int]]  # cells near its path (a mask of the box), the box
     valid: tuple[int, int, int, int]  # map cells where it holds (the fine square of a coarse-to-fine march)
+    band: float | None = None  # how far (m) a banded march reached; None: everywhere
     age: int = 0  # steps it has been used for since
 
     @property
