@@ -245,7 +245,7 @@ def test_ctrl_c_on_workers_ends_in_one_line_saying_what_was_kept(tmp_path):
 
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "dipp.cli", "eval", "--agent", "fbe", "--episodes",
-           str(shipped("v1") / "episodes.json.gz"), "--out", str(out), "--workers", "2", "--limit", "4"]
+           str(shipped("v1") / "episodes.json.gz"), "--out", str(out), "--workers", "2", "--limit", "12"]
     run = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True,
                            env={**os.environ, "OMP_NUM_THREADS": "1"})
     try:
@@ -263,7 +263,8 @@ def test_ctrl_c_on_workers_ends_in_one_line_saying_what_was_kept(tmp_path):
     assert run.returncode == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err
     assert last == (f"interrupted: {kept} of 216 episodes done and kept in {out / 'episodes.jsonl'}; run the same "
                     "command again to resume")
-    assert 1 <= kept < 4 and _summary(out)["n"] == kept
+    # twelve episodes: the interrupt lands mid-run even when a loaded machine polls late
+    assert 1 <= kept < 12 and _summary(out)["n"] == kept
 
 
 def test_scene_nodes_are_the_ground_truth_skeleton_nodes(flat):
