@@ -117,9 +117,6 @@ def layout_fields(checkpoint: str | Path, data: str | Path, pairs: int = 400, sp
     if len(ds) == 0 or len(train) == 0:
         raise DatasetError(f"{data}: no {split if len(ds) == 0 else 'train'} pairs; build them with "
                            f"'dipp dataset build --scenes S --out {data}'")
-    if not train.manifests[0].get("pair", {}).get("room_classes"):
-        raise DatasetError(f"{data}: its pairs have no room rasters (an older build); rebuild it with "
-                           f"'dipp dataset build --scenes S --out NEW'")
     cfg = ds.manifests[0].get("config", {})
     mpc = float(cfg.get("cell_size", 0.25))
     cutoff = float(cfg.get("potentials", {}).get("cutoff_nav", PotentialsConfig().cutoff_nav))
