@@ -245,9 +245,13 @@ def test_ctrl_c_on_workers_ends_in_one_line_saying_what_was_kept(tmp_path):
 
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "dipp.cli", "eval", "--agent", "fbe", "--episodes",
-           str(shipped("v1") / "episodes.json.gz"), "--out", str(out), "--workers", "2", "--limit", "12"]
+           str(shipped("v1") / "episodes.json.gz"), "--out", str(out), "--workers", "2", "--limit", "4"]
+
+    def as_a_terminal() -> None:  # a suite run as a background job inherits SIGINT ignored; a terminal's is not
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     run = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                           env={**os.environ, "OMP_NUM_THREADS": "1"})
+                           env={**os.environ, "OMP_NUM_THREADS": "1"}, preexec_fn=as_a_terminal)
     try:
         deadline = time.monotonic() + 120
         while not ((out / "episodes.jsonl").is_file() and (out / "episodes.jsonl").read_text().strip()):
@@ -263,8 +267,7 @@ def test_ctrl_c_on_workers_ends_in_one_line_saying_what_was_kept(tmp_path):
     assert run.returncode == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err
     assert last == (f"interrupted: {kept} of 216 episodes done and kept in {out / 'episodes.jsonl'}; run the same "
                     "command again to resume")
-    # twelve episodes: the interrupt lands mid-run even when a loaded machine polls late
-    assert 1 <= kept < 12 and _summary(out)["n"] == kept
+    assert 1 <= kept < 4 and _summary(out)["n"] == kept
 
 
 def test_scene_nodes_are_the_ground_truth_skeleton_nodes(flat):
