@@ -15,7 +15,7 @@ from dipp.model.inference import check_weights, decision_setting, has_layout, lo
 CHECKPOINTS = Path(__file__).resolve().parents[2] / "src" / "dipp" / "assets" / "checkpoints"
 
 
-@pytest.mark.parametrize("name", ["topodiff-layout-cpu", "regress-layout-cpu"])
+@pytest.mark.parametrize("name", ["topodiff-layout-cpu", "topodiff-layout-s12-cpu", "regress-layout-cpu"])
 def test_a_shipped_layout_model_decides_off_the_map_by_its_blend(name):
     path = CHECKPOINTS / name
     raw = check_weights(path)
