@@ -435,7 +435,7 @@ def model_layout_fields_command(
     weight: Annotated[str | None, typer.Option(help="the export's blend weight in [0, 1], or auto (chosen on "
                                                     "--split train)")] = None,
     card: Annotated[Path | None, typer.Option(help="a MODEL_CARD.md for the export")] = None,
-    overwrite: Annotated[bool, typer.Option(help="replace an export folder that exists")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="replace an export folder that exists")] = False,
 ) -> None:
     """Which U_nav a model that imagines the layout reads best (its goal head, every-goal head, room
     probabilities times the goal-in-room rates, their blends), and its export that reads the chosen one."""
