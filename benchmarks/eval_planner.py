@@ -5,7 +5,7 @@ episodes. ``dipp eval`` has no option per planner field; this is how a change is
 becomes a default.
 
     python benchmarks/eval_planner.py AGENT OUT --planner FIELD=VALUE [--planner ...]
-        [--checkpoint CK] [--per-category 20] [--workers 1]
+        [--checkpoint CK] [--per-category 20] [--workers 1] [--seed 0]
 
 The folder's config.json records the planner as run, so it resumes and is refused as ``dipp eval``'s are.
 """
@@ -41,6 +41,7 @@ def main() -> None:
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--per-category", type=int, default=20)
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=0, help="seed of every episode, as dipp eval's --seed")
     a = ap.parse_args()
     changes = planner_changes(a.planner)
     base = runner._eval_config
@@ -52,7 +53,7 @@ def main() -> None:
 
     runner._eval_config = changed  # the one place an evaluation's EvalConfig is built
     runner.evaluate(a.agent, shipped("v2") / "episodes.json.gz", a.out, checkpoint=a.checkpoint,
-                    per_category=a.per_category, workers=a.workers)
+                    per_category=a.per_category, workers=a.workers, seed=a.seed)
 
 
 if __name__ == "__main__":
