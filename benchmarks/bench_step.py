@@ -18,16 +18,17 @@ env is ``gymnasium.make("dipp/ObjectNav-v0")`` over the same episodes with rando
 (RGB too) and task, nothing else; ``--gym-steps`` of its steps are timed after each episode, so it
 sees the same machine as the agents.
 
-``--variants new,kept,old``: ``new`` runs the defaults (the banded march, ``PlannerConfig.march_band_m``);
-``kept`` the defaults with the local planner's field kept for up to 8 steps (``keep_field_steps``; off
-by default); ``old`` the code path of before the step's speed-ups (each a config field that restores
+``--variants new,banded,kept,old``: ``new`` runs the defaults (the banded march, ``PlannerConfig.march_band_m``,
+and the field read again where it is exact, ``reuse_exact_field``); ``banded`` the defaults without that
+reuse; ``kept`` the defaults with the local planner's field kept for up to 8 steps (``keep_field_steps``;
+off by default); ``old`` the code path of before the step's speed-ups (each a config field that restores
 the old behaviour: the window marched whole every step, the env rendering RGB). The variants run
 interleaved episode by episode (rotating which goes first), so a drift of the shared machine's speed
 hits them alike, and each variant's actions are compared with the last one's: where they match step
 for step, the speed-ups changed nothing the agent does.
 
     python benchmarks/bench_step.py [--agents fbe,dipp-hier] [--episodes 6] [--max-steps 500]
-                                    [--variants new,kept,old] [--gym-steps 40]
+                                    [--variants new,banded,kept,old] [--gym-steps 40]
 """
 
 from __future__ import annotations
@@ -70,8 +71,10 @@ def with_kept_field(job: Job, steps: int) -> Job:
 
 # variant: (the job, whether the env renders RGB too, as every evaluation did before)
 VARIANTS = {"new": (lambda job: job, False),
+            "banded": (lambda job: with_planner(job, reuse_exact_field=False), False),
             "kept": (lambda job: with_kept_field(job, KEPT_FIELD_STEPS), False),
-            "old": (lambda job: with_planner(job, keep_field_steps=0, march_band_m=None), True)}
+            "old": (lambda job: with_planner(job, keep_field_steps=0, march_band_m=None,
+                                             reuse_exact_field=False), True)}
 
 
 def episode_set(n: int) -> list:
@@ -184,7 +187,7 @@ def main() -> None:
     ap.add_argument("--agents", default="fbe,dipp-hier")
     ap.add_argument("--episodes", type=int, default=6, help="episodes of each of the two houses")
     ap.add_argument("--max-steps", type=int, default=500, help="steps per episode at most")
-    ap.add_argument("--variants", default="new,kept,old", help=f"code paths to time, of {', '.join(VARIANTS)}")
+    ap.add_argument("--variants", default="new,banded,kept,old", help=f"code paths to time, of {', '.join(VARIANTS)}")
     ap.add_argument("--gym-steps", type=int, default=40, help="steps of the bare env after each episode")
     args = ap.parse_args()
     one_core()

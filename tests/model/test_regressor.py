@@ -193,6 +193,34 @@ def test_the_layout_losses_skip_what_is_not_known():
         PotentialRegressor(SMALL)(batch["map"], batch["goal"], layout=True)
 
 
+def test_layout_heads_on_levels_of_their_own_leave_the_field_head_alone():
+    torch.manual_seed(0)
+    own = dataclasses.replace(LAYOUT, layout_own_levels=1)
+    model = PotentialRegressor(own).eval()
+    batch = layout_batch()
+    shared = PotentialRegressor(LAYOUT)
+    # the field head's path has the shared model's weights and names; the copy is all that is added
+    assert set(model.state_dict()) - set(shared.state_dict()) == {k for k in model.state_dict()
+                                                                  if k.startswith("layout_up.")}
+    before = model(batch["map"], batch["goal"], layout=True)
+    with torch.no_grad():
+        for p in model.layout_up.parameters():
+            p.add_(torch.randn_like(p))
+    after = model(batch["map"], batch["goal"], layout=True)
+    assert torch.equal(before["fields"], after["fields"])
+    assert not torch.allclose(before["room_logits"], after["room_logits"])
+    assert not torch.allclose(before["nav_all"], after["nav_all"])
+    # the layout losses' gradient reaches the copy and the shared levels, never the field head
+    out = regression_loss(model.train(), batch, StageConfig(1, 0.5, 0.5, 0.0, False), torch.Generator().manual_seed(0),
+                          model.null_goal, layout_weights=(1.0, 1.0))
+    (out.l_rooms + out.l_nav_all).backward()
+    assert model.head.weight.grad is None and model.up[-1][0].weight.grad is None
+    assert model.layout_up[0][0].weight.grad is not None and model.down[0][0].weight.grad is not None
+    for bad in (dict(layout_own_levels=3), dict(layout_own_levels=-1), dict(layout_own_levels=1, layout_head=False)):
+        with pytest.raises(ValueError, match="layout_own_levels"):
+            dataclasses.replace(LAYOUT, **bad)
+
+
 def test_resize_classes_keeps_each_block_s_main_class():
     from dipp.model.topodiff import resize_classes
 

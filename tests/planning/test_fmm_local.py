@@ -35,6 +35,21 @@ def test_fmm_distance_measures_from_source_centres():
     assert np.isinf(d[10, 18])  # walled off
 
 
+def test_fmm_distance_takes_the_callers_components():
+    from scipy import ndimage
+
+    rng = np.random.default_rng(3)
+    free = rng.random((40, 50)) > 0.3
+    src = np.zeros_like(free)
+    src[[5, 30], [7, 40]] = True
+    labels, _ = ndimage.label(free | src)
+    for band in (None, 0.6):
+        np.testing.assert_array_equal(geodesic_distance(free, src, 0.05, band, labels=labels),
+                                      geodesic_distance(free, src, 0.05, band))
+    with pytest.raises(ValueError, match="labels"):
+        geodesic_distance(free, src, 0.05, labels=labels[:-1])
+
+
 def test_empty_room_reaches_visible_goal_in_optimal_steps_within_two():
     m, spec, nav, chair = _box_room_with_chair()
     lo, hi = chair.corners().min(axis=0), chair.corners().max(axis=0)  # axis-aligned chair
@@ -334,7 +349,7 @@ def test_the_traversable_cells_of_a_box_are_those_of_its_window():
 
 
 def test_descent_path_falls_to_the_source():
-    from dipp.planning.fmm_local import descent_path
+    from dipp.planning.fields import descent_path
 
     free = np.ones((30, 30), dtype=bool)
     free[5:25, 15] = False
@@ -396,7 +411,7 @@ def test_a_banded_march_gives_every_action_of_the_whole_one_as_walls_come_on_the
 def test_an_agent_put_beyond_the_band_is_marched_whole():
     m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
     obstacle = m[CH_OBSTACLE] > 0
-    cfg = PlannerConfig(march_band_m=0.2, coarse_beyond_m=None)
+    cfg = PlannerConfig(march_band_m=0.2, coarse_beyond_m=None, reuse_exact_field=False)
     planner = FMMLocalPlanner(cfg, spec)
     goal, pose = np.array([3.5, 1.0]), (1.0, 1.0, 0.0)
     _, first = planner.plan(obstacle, pose, goal)
@@ -414,3 +429,51 @@ def test_an_agent_put_beyond_the_band_is_marched_whole():
     assert (action, after.distance_to_goal) == (fresh_action, fresh.distance_to_goal)
     with pytest.raises(ValueError, match="march_band_m"):
         PlannerConfig(march_band_m=-1.0)
+
+
+def test_a_field_is_reused_only_where_it_is_exact(monkeypatch):
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    obstacle = m[CH_OBSTACLE] > 0
+    cfg = PlannerConfig(coarse_beyond_m=None)
+    planner = FMMLocalPlanner(cfg, spec)
+    marches = []
+    march = FMMLocalPlanner._march
+    monkeypatch.setattr(FMMLocalPlanner, "_march", lambda self, *a, **k: marches.append(1) or march(self, *a, **k))
+    goal, pose = np.array([4.5, 1.0]), (2.5, 1.0, 0.0)
+    planner.plan(obstacle, pose, goal)
+    planner.plan(obstacle, pose, goal)
+    assert len(marches) == 1  # nothing changed: the field is read again
+    # a wall behind the agent, farther from the goal than anything the step reads: still exact
+    behind = obstacle.copy()
+    r0, r1 = spec.world_to_cell((0.0, 1.5))[0], spec.world_to_cell((0.0, 4.5))[0]
+    behind[r0:r1, spec.world_to_cell((0.5, 0.0))[1]] = True
+    fresh = FMMLocalPlanner(PlannerConfig(coarse_beyond_m=None, reuse_exact_field=False), spec).plan(behind, pose, goal)
+    action, plan = planner.plan(behind, pose, goal)
+    assert len(marches) == 2 and (action, plan.distance_to_goal) == (fresh[0], fresh[1].distance_to_goal)
+    # a wall across the way: marched again
+    wall = behind.copy()
+    r0, r1 = spec.world_to_cell((0.0, 0.0))[0], spec.world_to_cell((0.0, 3.5))[0]
+    wall[r0:r1, spec.world_to_cell((3.5, 0.0))[1]] = True
+    planner.plan(wall, pose, goal)
+    assert len(marches) == 3
+
+
+def test_reusing_exact_fields_takes_every_action_a_fresh_march_takes():
+    """Obstacles appear round a driven agent, near and far: with reuse and without, step for step the
+    same actions and distances, and some steps reuse."""
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    rng = np.random.default_rng(0)
+    obstacle = m[CH_OBSTACLE] > 0
+    goal = np.array([4.2, 3.6])
+    planners = [FMMLocalPlanner(PlannerConfig(coarse_beyond_m=None, reuse_exact_field=r), spec) for r in (True, False)]
+    pose, reused = (0.8, 0.8, 0.0), 0
+    for _ in range(60):
+        if rng.random() < 0.5:  # a few obstacle cells, anywhere in the room
+            cells = rng.integers(0, spec.shape, size=(3, 2))
+            obstacle[cells[:, 0], cells[:, 1]] = True
+        marched = planners[0]._marched
+        (a1, p1), (a2, p2) = (p.plan(obstacle, pose, goal) for p in planners)
+        assert (a1, p1.distance_to_goal, p1.reason) == (a2, p2.distance_to_goal, p2.reason)
+        reused += marched is not None and planners[0]._marched is marched
+        pose, _ = step(pose, a1, nav & ~obstacle, spec)
+    assert reused >= 5

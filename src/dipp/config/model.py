@@ -177,6 +177,10 @@ class RegressorConfig:
     # features: room-class logits (dipp.categories.ROOM_CLASSES) and every goal's U_nav at once (PONI's
     # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
     layout_head: bool = False
+    # not in the paper: how many of the decoder's last levels the layout heads get a copy of their own
+    # (0: they read the field head's last features). Sharing those features costs the goal head its
+    # place on the map (docs/model-recipe.md, "Imagining the layout")
+    layout_own_levels: int = 0
     # the fields below say how a decision reads the heads, not what the weights compute: an export may
     # set them after training (dipp model layout-fields --export)
     DECISION_FIELDS: ClassVar[tuple[str, ...]] = ("nav_source", "nav_rooms_weight", "goal_room_rates")
@@ -196,6 +200,9 @@ class RegressorConfig:
             raise ValueError(f"RegressorConfig: widths {self.widths} must be positive multiples of "
                              f"norm_num_groups={self.norm_num_groups}")
         _check_decision_fields(self, "layout_head")
+        if not 0 <= self.layout_own_levels < len(self.widths) or (self.layout_own_levels and not self.layout_head):
+            raise ValueError(f"RegressorConfig: layout_own_levels must be in 0..{len(self.widths) - 1} (the "
+                             f"decoder's levels), and above 0 only with layout_head; got {self.layout_own_levels!r}")
         if self.input_size < 1 or self.input_size % 2 ** (len(self.widths) - 1):
             raise ValueError(f"RegressorConfig: input_size {self.input_size} must be divisible by "
                              f"{2 ** (len(self.widths) - 1)} (one halving per level)")

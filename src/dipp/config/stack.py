@@ -184,6 +184,13 @@ class PlannerConfig:
     # march's, and the field is marched whole when the agent lies beyond (dipp.planning.fmm_local).
     # None: the whole window every step.
     march_band_m: float | None = 1.0
+    # A field reused while it is exact (ours, a speed-up that changes no action): a step towards the
+    # target of the marched field reads it again when every cell whose traversability changed since
+    # (newly mapped obstacles, the window's edge, the cells cleared round the agent) lies, with its
+    # neighbours, farther from the target than the step reads, and the sources are the same; the
+    # march accepts cells in order of distance, so no value the step reads can have changed
+    # (dipp.planning.fmm_local). False: marched every step.
+    reuse_exact_field: bool = True
     obstacle_inflation_m: float = 0.0  # added to the agent radius when obstacles are dilated
     agent_clear_radius_m: float = 0.1  # the cells this close to the agent are always traversable (SemExp)
     collision_depth_m: float = 0.1  # a failed forward move closes to the agent's centre a strip this deep ...

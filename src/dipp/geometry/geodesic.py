@@ -11,7 +11,7 @@ from scipy import ndimage
 
 
 def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: float,
-                      max_distance: float | None = None) -> np.ndarray:
+                      max_distance: float | None = None, labels: np.ndarray | None = None) -> np.ndarray:
     """Distance (metres) from every traversable cell to the nearest source cell, moving only through
     traversable cells; 0 on sources, ``inf`` where no path exists or off the traversable space.
 
@@ -19,6 +19,7 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
     8-connected grid metric); the zero level set lies on the source cell centres. With
     ``max_distance`` the march stops there: cells farther read ``inf``, the others the very values of
     the whole march (it accepts cells in order of distance), at the cost of the nearer cells only.
+    ``labels``: ``ndimage.label(traversable | sources)``'s labels when the caller has them already.
     """
     traversable = np.asarray(traversable, dtype=bool)
     sources = np.asarray(sources, dtype=bool)
@@ -31,7 +32,12 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
     # Only the components that touch a source can be reached; marching the others wastes time and
     # skfmm needs every masked-in region to touch the zero level set. 4-connected: fast marching
     # does not cross a diagonal touch between two cells.
-    labels, n = ndimage.label(domain)
+    if labels is None:
+        labels, n = ndimage.label(domain)
+    elif labels.shape != domain.shape:
+        raise ValueError(f"shapes differ: traversable {domain.shape}, labels {labels.shape}")
+    else:
+        n = int(labels.max())
     touches = np.zeros(n + 1, dtype=bool)
     touches[labels[sources]] = True  # sources lie in the domain: never label 0
     reach = touches[labels]

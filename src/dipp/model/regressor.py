@@ -6,9 +6,10 @@ the same grid), one forward pass, trained with MSE. A plain convolutional UNet: 
 convolutions with GroupNorm and SiLU, halving by max-pooling on the way down, doubling by nearest
 upsampling and a skip concatenation on the way up, a sigmoid at the end.
 
-With ``RegressorConfig.layout_head`` it also imagines the window's layout from the same last features:
-room-class logits for every cell (dipp.categories.ROOM_CLASSES) and every goal's U_nav at once, seen
-or not (``forward(..., layout=True)``, ``predict_layout``).
+With ``RegressorConfig.layout_head`` it also imagines the window's layout from the same last features
+(or from copies of the decoder's last levels, ``layout_own_levels``): room-class logits for every cell
+(dipp.categories.ROOM_CLASSES) and every goal's U_nav at once, seen or not (``forward(..., layout=True)``,
+``predict_layout``).
 
 Its checkpoints are ordinary ``dipp-checkpoint/1`` directories whose config says ``"kind":
 "regression"``; ``dipp.model.load_model`` opens either kind.
@@ -38,6 +39,11 @@ def _block(c_in: int, c_out: int, groups: int) -> nn.Sequential:
         nn.Conv2d(c_out, c_out, 3, padding=1), nn.GroupNorm(groups, c_out), nn.SiLU())
 
 
+def _up(block: nn.Module, h: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+    """One decoder level: upsample to the skip's grid, concatenate it, convolve."""
+    return block(torch.cat([F.interpolate(h, size=skip.shape[-2:], mode="nearest"), skip], dim=1))
+
+
 class PotentialRegressor(PotentialModelMixin, nn.Module):
     """f_theta(m, g) -> [U_topo, U_nav]. ``goal`` as in TopoDiff: indices 0..5, -1 or 6 for null."""
 
@@ -55,6 +61,9 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         self.up = nn.ModuleList(_block(widths[i + 1] + widths[i], widths[i], g)
                                 for i in reversed(range(len(widths) - 1)))
         self.head = nn.Conv2d(widths[0], c.field_channels, 1)
+        if c.layout_own_levels:  # the last levels of the decoder again, for the layout heads alone
+            self.layout_up = nn.ModuleList(_block(widths[i + 1] + widths[i], widths[i], g)
+                                           for i in reversed(range(c.layout_own_levels)))
         if c.layout_head:
             self.room_head = nn.Conv2d(widths[0], NUM_ROOM_CLASSES, 1)
             self.nav_all_head = nn.Conv2d(widths[0], c.num_goals, 1)
@@ -63,13 +72,12 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         """Fields (B, 2, S, S) in [0, 1] for maps (B, C, S, S) on the model grid and goals (B,). With
         ``layout`` (a model with layout heads), a dict: ``fields``, ``room_logits`` (B, ROOM_CLASSES, S, S)
         and ``nav_all`` (B, goals, S, S) in [0, 1]."""
-        h = self.features(map, goal)
+        h, h_layout = self._decode(map, goal, layout)
         fields = torch.sigmoid(self.head(h))
         if not layout:
             return fields
-        if not self.config.layout_head:
-            raise ValueError("this model has no layout heads (RegressorConfig.layout_head is off)")
-        return {"fields": fields, "room_logits": self.room_head(h), "nav_all": torch.sigmoid(self.nav_all_head(h))}
+        return {"fields": fields, "room_logits": self.room_head(h_layout),
+                "nav_all": torch.sigmoid(self.nav_all_head(h_layout))}
 
     def decision_fields(self, map: torch.Tensor, goal: Any) -> dict[str, torch.Tensor]:
         """What a decision reads, in one pass: ``fields`` [U_topo, U_nav] with U_nav from
@@ -85,18 +93,36 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         return out
 
     def features(self, map: torch.Tensor, goal: Any) -> torch.Tensor:
-        """The last level's features (B, widths[0], S, S), which every head reads."""
+        """The last level's features (B, widths[0], S, S), which the field head reads (and the layout
+        heads, unless ``RegressorConfig.layout_own_levels`` gives them a copy of their own)."""
+        return self._decode(map, goal, False)[0]
+
+    def _decode(self, map: torch.Tensor, goal: Any, layout: bool) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(the field head's features, the layout heads' features or None without ``layout``)."""
         if map.ndim != 4 or map.shape[1] != self.config.map_channels:
             raise ValueError(f"map must be (B, {self.config.map_channels}, H, W), got {tuple(map.shape)}")
+        if layout and not self.config.layout_head:
+            raise ValueError("this model has no layout heads (RegressorConfig.layout_head is off)")
         g = self.goal_tensor(goal, map.shape[0])
         h = torch.cat([map, goal_planes(g, self.config.num_goals, map.shape[-2:]).to(map.dtype)], dim=1)
         skips = []
         for i, block in enumerate(self.down):
             h = block(h if i == 0 else F.max_pool2d(h, 2))
             skips.append(h)
-        for block, skip in zip(self.up, reversed(skips[:-1])):
-            h = block(torch.cat([F.interpolate(h, size=skip.shape[-2:], mode="nearest"), skip], dim=1))
-        return h
+        ups = list(zip(self.up, reversed(skips[:-1])))
+        split = len(ups) - self.config.layout_own_levels
+        for block, skip in ups[:split]:
+            h = _up(block, h, skip)
+        h_layout = h
+        for block, skip in ups[split:]:
+            h = _up(block, h, skip)
+        if not layout:
+            return h, None
+        if not self.config.layout_own_levels:
+            return h, h
+        for block, (_, skip) in zip(self.layout_up, ups[split:]):
+            h_layout = _up(block, h_layout, skip)
+        return h, h_layout
 
     @torch.inference_mode()
     def predict(self, map: Any, goal: Any = None) -> torch.Tensor:

@@ -71,6 +71,15 @@ lies at a value beyond that scores below every heading that makes progress, and 
 progress the step takes the nearest cell nearer the target. So it chooses the very action the whole
 field gives. When new obstacles have put the agent beyond the band, the window is marched whole. Near
 a target most of the window lies farther from it than the agent.
+
+By the same order, a field marched at full resolution is exact where nothing nearer the target has
+changed (``reuse_exact_field``): a step towards the same target, from the same sources, reads it again
+when every cell whose traversability changed since the march (newly mapped obstacles, the window's edge
+as the agent moves, the cells cleared round the agent), and each neighbour of one, lay farther from the
+target in that field than the agent's distance now plus what the step reads beyond it. A cell's value
+comes from cells accepted before it, all nearer the target, so no value the step reads can differ from
+a new march's; the action is the one a new march gives. The step's traversable cells and sources are
+computed as always; the component labelling and the march are what it saves.
 """
 
 from __future__ import annotations
@@ -89,6 +98,7 @@ from dipp.geometry.grid import GridSpec
 from dipp.graph.astar import block_fraction
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
 from dipp.mapping.window import WINDOW_CELLS  # maps up to the model's 24 m are planned on whole
+from dipp.planning.fields import KeptField, Marched, path_reach, reused_field
 
 WHOLE_MARGIN_M = 3.0  # on a larger map, "whole" is the mapped box grown by this much
 
@@ -119,9 +129,10 @@ class FMMLocalPlanner:
         self.collision_hits = np.zeros(spec.shape, dtype=np.uint16)  # failed moves per cell, never forgotten
         self.collisions_cleared = 0  # times the collision map was dropped because it alone cut the agent off
         self._collision_version = 0  # changes with every change of the collision map (a kept field then goes)
-        self._kept: _KeptField | None = None
+        self._kept: KeptField | None = None
         self._last: tuple[tuple, float] | None = None  # the last march's target and the agent's distance then
         self._banded: float | None = None  # how far the last march reached (m); None: everywhere
+        self._marched: Marched | None = None  # the last full-resolution march, for reuse_exact_field
 
     def reset(self) -> None:
         """Forget the collisions (a new episode)."""
@@ -131,6 +142,7 @@ class FMMLocalPlanner:
         self._collision_version += 1
         self._kept = None
         self._last = None
+        self._marched = None
 
     @property
     def confirmed_collisions(self) -> np.ndarray:
@@ -194,7 +206,7 @@ class FMMLocalPlanner:
             band = self._last[1] + self._read_margin + cfg.march_band_m
         self._last = None
         window = self._window(agent, goal_cells, cfg.fmm_window_margin_m)
-        dist, trav, reason, valid = self._distance(view, goal_cells, agent, window, zone, band=band)
+        dist, trav, reason, valid = self._distance(view, goal_cells, agent, window, zone, band=band, key=key)
         whole = self._whole(view, agent, goal_cells) if reason != "goal" else None
         if reason != "goal" and window != whole:
             # Not reachable inside the window: the way round may leave it (e.g. through a door
@@ -224,8 +236,8 @@ class FMMLocalPlanner:
         if reason == "goal" and np.isfinite(dist[a]):
             self._last = (key, float(dist[a]))
         if reason == "goal" and cfg.keep_field_steps > 0 and np.isfinite(dist[a]):
-            self._kept = _KeptField(key, window, dist, view.obstacle(window), self._collision_version,
-                                    _path_reach(dist, a, math.ceil(cfg.keep_field_reach_m / spec.resolution)),
+            self._kept = KeptField(key, window, dist, view.obstacle(window), self._collision_version,
+                                   path_reach(dist, a, math.ceil(cfg.keep_field_reach_m / spec.resolution)),
                                     (valid[0] + r0, valid[1] + r0, valid[2] + c0, valid[3] + c0),
                                     self._banded)
         return self._act(dist, trav, a, (x, y, yaw), (exact[0] - r0, exact[1] - c0), stop_d, reason, window)
@@ -363,14 +375,17 @@ class FMMLocalPlanner:
         n_head = max(1, int(round(360.0 / self.task.turn_angle_deg)))
         return (n_head // 2) * self.cfg.turn_penalty_m + 4 * self.spec.resolution
 
-    def _distance(self, view: _MapView, goal_cells, agent, window, zone=None, reach_only=False, band=None):
+    def _distance(self, view: _MapView, goal_cells, agent, window, zone=None, reach_only=False, band=None,
+                  key=None):
         """Fast-marching distance (window-sized) over the traversable window from the goal, or from
         the stop zone's cells (K, 2) where the agent can stand in any. When the goal cannot be reached,
         from the agent's component's cell nearest to it (straight line); with the map's explored
         channel, of the part of that component joined to the agent through explored cells. With
         ``reach_only`` an unreachable goal returns (None, trav, "fallback_nearest", None) without
-        marching. ``band`` (m) as ``_march``'s. Returns (distance, traversable, reason, the box of the
-        window (its own cells) where the distance holds)."""
+        marching. ``band`` (m) as ``_march``'s. With the target's ``key``, the last march's field is read
+        again where it is exact (``reuse_exact_field``, the module docstring), and a march at full
+        resolution is kept for that. Returns (distance, traversable, reason, the box of the window (its
+        own cells) where the distance holds)."""
         r0, r1, c0, c1 = window
         res = self.spec.resolution
         radius = self._radius
@@ -402,6 +417,12 @@ class FMMLocalPlanner:
                 passable &= explored | goal
             sources |= ndimage.binary_dilation(goal & ~trav, structure=np.ones((3, 3), dtype=bool),
                                                iterations=grow, mask=passable)
+        reuse = key is not None and self.cfg.reuse_exact_field
+        if reuse:
+            dist = self._reused(key, window, trav, sources, a)
+            if dist is not None:
+                return dist, trav, "goal", (0, trav.shape[0], 0, trav.shape[1])
+            self._marched = None
         reason = "goal"
         # 4-connected, as fast marching propagates: a diagonal touch does not carry a distance.
         labels, _ = ndimage.label(trav | sources)
@@ -429,32 +450,52 @@ class FMMLocalPlanner:
             sources = np.zeros_like(trav)
             sources[np.unravel_index(k, trav.shape)] = True
             reason = "fallback_nearest"
-        dist, valid = self._march(trav, sources, a, band if reason == "goal" else None)
+        dist, valid = self._march(trav, sources, a, band if reason == "goal" else None,
+                                  labels if reason == "goal" else None)
+        if reuse and reason == "goal" and valid == (0, trav.shape[0], 0, trav.shape[1]):
+            self._marched = Marched(key, window, trav, sources, dist, self._banded)
         return dist, trav, reason, valid
 
-    def _march(self, trav: np.ndarray, sources: np.ndarray, a,
-               band: float | None = None) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    def _reused(self, key, window, trav: np.ndarray, sources: np.ndarray, a) -> np.ndarray | None:
+        """The last march's field on ``window`` where a new march would give the same values a step
+        from ``a`` reads (``dipp.planning.fields.reused_field``), else None."""
+        m = self._marched
+        if m is None or m.key != key or self._far(sources, a):
+            return None  # another target, or one a new march would take coarse-to-fine
+        dist = reused_field(m, window, trav, sources, a, self._read_margin)
+        if dist is not None:
+            self._banded = m.band
+        return dist
+
+    def _march(self, trav: np.ndarray, sources: np.ndarray, a, band: float | None = None,
+               labels: np.ndarray | None = None) -> tuple[np.ndarray, tuple[int, int, int, int]]:
         """Fast-marching distance (m) from ``sources`` over ``trav``, where the agent (cell ``a``)
         needs it: everywhere at full resolution, or, for a target farther than ``coarse_beyond_m``,
         coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond.
         At full resolution with a ``band`` (m), only as far as that, unless the agent's distance plus
         what a step reads beyond it (``_read_margin``) lies farther: then everywhere. Returns it and the
-        box (r0, r1, c0, c1) of ``trav`` where it holds; ``self._banded`` says how far it reached."""
+        box (r0, r1, c0, c1) of ``trav`` where it holds; ``self._banded`` says how far it reached.
+        ``labels``: the components of ``trav | sources``, when they are known already."""
         self._banded = None
-        beyond = self.cfg.coarse_beyond_m
-        if beyond is not None:
-            src = np.argwhere(sources)
-            if len(src) and np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min() * self.spec.resolution > beyond:
-                out = self._coarse_to_fine(trav, sources, a)
-                if out is not None:
-                    return out
+        if self._far(sources, a):
+            out = self._coarse_to_fine(trav, sources, a)
+            if out is not None:
+                return out
         whole = (0, trav.shape[0], 0, trav.shape[1])
         if band is not None:
-            dist = geodesic_distance(trav, sources, self.spec.resolution, max_distance=band)
+            dist = geodesic_distance(trav, sources, self.spec.resolution, max_distance=band, labels=labels)
             if float(dist[a]) + self._read_margin <= band:
                 self._banded = band
                 return dist, whole
-        return geodesic_distance(trav, sources, self.spec.resolution), whole
+        return geodesic_distance(trav, sources, self.spec.resolution, labels=labels), whole
+
+    def _far(self, sources: np.ndarray, a) -> bool:
+        """Whether the target lies farther than ``coarse_beyond_m`` (straight line): marched coarse-to-fine."""
+        beyond = self.cfg.coarse_beyond_m
+        if beyond is None:
+            return False
+        src = np.argwhere(sources)
+        return bool(len(src)) and np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min() * self.spec.resolution > beyond
 
     def _coarse_to_fine(self, trav: np.ndarray, sources: np.ndarray, a) -> tuple[np.ndarray, tuple] | None:
         """The coarse-to-fine field of ``_march`` and its fine square; None when no coarse grid joins
@@ -619,56 +660,3 @@ class _MapView:
         if self.m.ndim == 2:
             return self.m > 0
         return (self.m[CH_OBSTACLE] > MAP_THRESHOLD) | (self.m[CH_EXPLORED] > MAP_THRESHOLD)
-
-
-@dataclass
-class _KeptField:
-    """A distance field kept for the steps after it was marched (the module docstring)."""
-
-    key: tuple  # the target it was marched to: stop_allowed, the goal cells, the stop zone
-    window: tuple[int, int, int, int]  # map cells it covers
-    dist: np.ndarray  # window-sized
-    obstacle: np.ndarray  # the window's obstacle cells it was marched on
-    collisions: int  # the collision map's version it was marched on
-    reach: tuple[np.ndarray, tuple[int, int, int, int]]  # cells near its path (a mask of the box), the box
-    valid: tuple[int, int, int, int]  # map cells where it holds (the fine square of a coarse-to-fine march)
-    band: float | None = None  # how far (m) a banded march reached; None: everywhere
-    age: int = 0  # steps it has been used for since
-
-    @property
-    def near(self) -> np.ndarray:
-        return self.reach[0]
-
-    @property
-    def near_box(self) -> tuple[int, int, int, int]:
-        return self.reach[1]
-
-
-def descent_path(dist: np.ndarray, start) -> np.ndarray:
-    """(K, 2) cells from ``start`` down the field ``dist`` to where it stops falling (a source, or the
-    exit of a coarse-to-fine field's fine square), each step to the 8-neighbour of least distance."""
-    h, w = dist.shape
-    r, c = int(start[0]), int(start[1])
-    path = [(r, c)]
-    for _ in range(h * w):
-        r0, c0 = max(r - 1, 0), max(c - 1, 0)
-        nb = dist[r0:r + 2, c0:c + 2]
-        k = int(np.argmin(nb))
-        nr, nc = r0 + k // nb.shape[1], c0 + k % nb.shape[1]
-        if not dist[nr, nc] < dist[r, c]:
-            break
-        r, c = nr, nc
-        path.append((r, c))
-    return np.array(path, dtype=int)
-
-
-def _path_reach(dist: np.ndarray, a, reach_cells: int) -> tuple[np.ndarray, tuple[int, int, int, int]]:
-    """The cells within ``reach_cells`` of the path down ``dist`` from ``a``, as a mask of the path's
-    box grown by that much (clipped to the field), and the box."""
-    path = descent_path(dist, a)
-    h, w = dist.shape
-    r0, r1 = max(0, path[:, 0].min() - reach_cells), min(h, path[:, 0].max() + reach_cells + 1)
-    c0, c1 = max(0, path[:, 1].min() - reach_cells), min(w, path[:, 1].max() + reach_cells + 1)
-    on = np.ones((r1 - r0, c1 - c0), dtype=bool)
-    on[path[:, 0] - r0, path[:, 1] - c0] = False
-    return ndimage.distance_transform_edt(on) <= reach_cells, (r0, r1, c0, c1)

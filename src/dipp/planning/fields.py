@@ -1,0 +1,112 @@
+"""The distance fields the FMM local planner reads again instead of marching (dipp.planning.fmm_local's
+docstring says when): a march kept where it is exact (``Marched``, ``reused_field``), and a field kept
+for a few steps while nothing mapped since lies near its path (``KeptField``). Pure functions over
+the planner's window-sized arrays."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+
+@dataclass(frozen=True)
+class Marched:
+    """A full-resolution march, kept so a later step may read it where it is exact."""
+
+    key: tuple  # the target: stop_allowed, the goal cells, the stop zone
+    window: tuple[int, int, int, int]  # map cells it covers
+    trav: np.ndarray  # the traversable cells it was marched over
+    sources: np.ndarray  # its sources
+    dist: np.ndarray  # the field
+    band: float | None  # how far (m) a banded march reached; None: everywhere
+
+
+def embed(a: np.ndarray, window, box, fill) -> np.ndarray:
+    """``a`` (of ``window``, map cells) placed in the larger ``box``, ``fill`` elsewhere."""
+    if tuple(window) == tuple(box):
+        return a
+    out = np.full((box[1] - box[0], box[3] - box[2]), fill, dtype=a.dtype)
+    out[window[0] - box[0]:window[1] - box[0], window[2] - box[2]:window[3] - box[2]] = a
+    return out
+
+
+def reused_field(m: Marched, window, trav: np.ndarray, sources: np.ndarray, a,
+                 read_margin: float) -> np.ndarray | None:
+    """``m``'s field on ``window`` (map cells) when a new march over ``trav`` from ``sources`` would give
+    the same values wherever a step from ``a`` (window cells) reads, that is up to the agent's
+    distance plus ``read_margin``; else None. It would when the sources are the same and every cell
+    whose traversability changed (the window's edge included), and each neighbour of one, lay farther
+    than that in ``m``: fast marching accepts cells in order of distance, and a cell's value comes from
+    cells accepted before it. Cells ``m``'s window did not cover read inf: they lie beyond."""
+    box = (min(m.window[0], window[0]), max(m.window[1], window[1]),
+           min(m.window[2], window[2]), max(m.window[3], window[3]))
+    if not np.array_equal(embed(m.sources, m.window, box, False), embed(sources, window, box, False)):
+        return None
+    old = embed(m.dist, m.window, box, np.inf)
+    reads = float(old[a[0] + window[0] - box[0], a[1] + window[2] - box[2]]) + read_margin
+    if not np.isfinite(reads) or (m.band is not None and reads > m.band):
+        return None
+    changed = np.argwhere(embed(m.trav, m.window, box, False) ^ embed(trav, window, box, False))
+    if len(changed):
+        h, w = old.shape
+        for dr in (-1, 0, 1):  # each changed cell and its 8 neighbours
+            for dc in (-1, 0, 1):
+                rr, cc = np.clip(changed[:, 0] + dr, 0, h - 1), np.clip(changed[:, 1] + dc, 0, w - 1)
+                if float(old[rr, cc].min()) <= reads:
+                    return None
+    return old[window[0] - box[0]:window[1] - box[0], window[2] - box[2]:window[3] - box[2]]
+
+
+@dataclass
+class KeptField:
+    """A distance field kept for the steps after it was marched (dipp.planning.fmm_local's docstring)."""
+
+    key: tuple  # the target it was marched to: stop_allowed, the goal cells, the stop zone
+    window: tuple[int, int, int, int]  # map cells it covers
+    dist: np.ndarray  # window-sized
+    obstacle: np.ndarray  # the window's obstacle cells it was marched on
+    collisions: int  # the collision map's version it was marched on
+    reach: tuple[np.ndarray, tuple[int, int, int, int]]  # cells near its path (a mask of the box), the box
+    valid: tuple[int, int, int, int]  # map cells where it holds (the fine square of a coarse-to-fine march)
+    band: float | None = None  # how far (m) a banded march reached; None: everywhere
+    age: int = 0  # steps it has been used for since
+
+    @property
+    def near(self) -> np.ndarray:
+        return self.reach[0]
+
+    @property
+    def near_box(self) -> tuple[int, int, int, int]:
+        return self.reach[1]
+
+
+def descent_path(dist: np.ndarray, start) -> np.ndarray:
+    """(K, 2) cells from ``start`` down the field ``dist`` to where it stops falling (a source, or the
+    exit of a coarse-to-fine field's fine square), each step to the 8-neighbour of least distance."""
+    h, w = dist.shape
+    r, c = int(start[0]), int(start[1])
+    path = [(r, c)]
+    for _ in range(h * w):
+        r0, c0 = max(r - 1, 0), max(c - 1, 0)
+        nb = dist[r0:r + 2, c0:c + 2]
+        k = int(np.argmin(nb))
+        nr, nc = r0 + k // nb.shape[1], c0 + k % nb.shape[1]
+        if not dist[nr, nc] < dist[r, c]:
+            break
+        r, c = nr, nc
+        path.append((r, c))
+    return np.array(path, dtype=int)
+
+
+def path_reach(dist: np.ndarray, a, reach_cells: int) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+    """The cells within ``reach_cells`` of the path down ``dist`` from ``a``, as a mask of the path's
+    box grown by that much (clipped to the field), and the box."""
+    path = descent_path(dist, a)
+    h, w = dist.shape
+    r0, r1 = max(0, path[:, 0].min() - reach_cells), min(h, path[:, 0].max() + reach_cells + 1)
+    c0, c1 = max(0, path[:, 1].min() - reach_cells), min(w, path[:, 1].max() + reach_cells + 1)
+    on = np.ones((r1 - r0, c1 - c0), dtype=bool)
+    on[path[:, 0] - r0, path[:, 1] - c0] = False
+    return ndimage.distance_transform_edt(on) <= reach_cells, (r0, r1, c0, c1)
