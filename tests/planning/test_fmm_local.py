@@ -477,3 +477,20 @@ def test_reusing_exact_fields_takes_every_action_a_fresh_march_takes():
         reused += marched is not None and planners[0]._marched is marched
         pose, _ = step(pose, a1, nav & ~obstacle, spec)
     assert reused >= 5
+
+
+def test_the_kept_dilation_matches_dilating_the_whole_window():
+    from dipp.planning.fmm_local import _MapView
+
+    spec = GridSpec(shape=(120, 140), resolution=0.05, origin=(0.0, 0.0))
+    rng = np.random.default_rng(1)
+    obstacle = rng.random(spec.shape) > 0.97
+    kept = FMMLocalPlanner(PlannerConfig(), spec)
+    window, agent = (10, 110, 5, 130), (60, 60)
+    for i in range(12):
+        if i % 3:  # obstacles appear and vanish in a patch, or nowhere
+            r, c = rng.integers(10, 100), rng.integers(5, 120)
+            obstacle[r:r + 6, c:c + 9] = rng.random((6, 9)) > 0.5
+        got = kept._traversable(_MapView(obstacle, spec.shape), window, agent)
+        fresh = FMMLocalPlanner(PlannerConfig(), spec)._traversable(_MapView(obstacle, spec.shape), window, agent)
+        np.testing.assert_array_equal(got, fresh)

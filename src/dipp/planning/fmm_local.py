@@ -79,7 +79,10 @@ as the agent moves, the cells cleared round the agent), and each neighbour of on
 target in that field than the agent's distance now plus what the step reads beyond it. A cell's value
 comes from cells accepted before it, all nearer the target, so no value the step reads can differ from
 a new march's; the action is the one a new march gives. The step's traversable cells and sources are
-computed as always; the component labelling and the march are what it saves.
+computed as always; the component labelling and the march are what it saves. Those traversable cells
+come from the window's obstacles dilated by the agent's radius, which are kept from the step before on
+the same window and dilated again only round the cells that changed (the same cells as dilating the
+whole window).
 """
 
 from __future__ import annotations
@@ -133,6 +136,7 @@ class FMMLocalPlanner:
         self._last: tuple[tuple, float] | None = None  # the last march's target and the agent's distance then
         self._banded: float | None = None  # how far the last march reached (m); None: everywhere
         self._marched: Marched | None = None  # the last full-resolution march, for reuse_exact_field
+        self._dilated: tuple | None = None  # (window, its obstacles, them dilated): see _grown
 
     def reset(self) -> None:
         """Forget the collisions (a new episode)."""
@@ -143,6 +147,7 @@ class FMMLocalPlanner:
         self._kept = None
         self._last = None
         self._marched = None
+        self._dilated = None
 
     @property
     def confirmed_collisions(self) -> np.ndarray:
@@ -357,12 +362,36 @@ class FMMLocalPlanner:
         g = int(math.ceil(self._radius / res + 0.5)) + 1  # how far dilation reaches
         i0, i1, j0, j1 = max(r0, wr0), min(r1, wr1), max(c0, wc0), min(c1, wc1)  # the box inside the window
         b0, b1, d0, d1 = max(wr0, i0 - g), min(wr1, i1 + g), max(wc0, j0 - g), min(wc1, j1 + g)
-        grown = dilate(view.obstacle((b0, b1, d0, d1)), self._radius, res)
+        if (b0, b1, d0, d1) == tuple(box) == (wr0, wr1, wc0, wc1):
+            grown = self._grown(view, box, g)
+        else:
+            grown = dilate(view.obstacle((b0, b1, d0, d1)), self._radius, res)
         trav = np.zeros((r1 - r0, c1 - c0), dtype=bool)
         trav[i0 - r0:i1 - r0, j0 - c0:j1 - c0] = (~grown[i0 - b0:i1 - b0, j0 - d0:j1 - d0]
                                                   & ~self.collision_map[i0:i1, j0:j1])
         _clear_around(trav, (agent[0] - r0, agent[1] - c0), self.cfg.agent_clear_radius_m / res)
         return trav
+
+    def _grown(self, view: _MapView, window, reach: int) -> np.ndarray:
+        """The window's obstacles dilated by the agent's radius. Kept from the last call on the same
+        window and redone only round the cells that changed since (dilation reaches ``reach`` cells):
+        the same cells as dilating the whole window, at the cost of what changed."""
+        obstacle = view.obstacle(window)
+        last = self._dilated
+        if last is None or last[0] != tuple(window):
+            grown = dilate(obstacle, self._radius, self.spec.resolution)
+        else:
+            grown = last[2]  # patched in place: nothing else holds it
+            changed = np.argwhere(obstacle ^ last[1])
+            if len(changed):
+                (i0, j0), (i1, j1) = changed.min(axis=0), changed.max(axis=0) + 1
+                h, w = obstacle.shape
+                p0, p1, q0, q1 = max(0, i0 - reach), min(h, i1 + reach), max(0, j0 - reach), min(w, j1 + reach)
+                e0, e1, f0, f1 = max(0, p0 - reach), min(h, p1 + reach), max(0, q0 - reach), min(w, q1 + reach)
+                part = dilate(obstacle[e0:e1, f0:f1], self._radius, self.spec.resolution)
+                grown[p0:p1, q0:q1] = part[p0 - e0:p1 - e0, q0 - f0:q1 - f0]
+        self._dilated = (tuple(window), obstacle, grown)
+        return grown
 
     @property
     def _radius(self) -> float:
