@@ -243,8 +243,8 @@ class FMMLocalPlanner:
         if reason == "goal" and cfg.keep_field_steps > 0 and np.isfinite(dist[a]):
             self._kept = KeptField(key, window, dist, view.obstacle(window), self._collision_version,
                                    path_reach(dist, a, math.ceil(cfg.keep_field_reach_m / spec.resolution)),
-                                    (valid[0] + r0, valid[1] + r0, valid[2] + c0, valid[3] + c0),
-                                    self._banded)
+                                   (valid[0] + r0, valid[1] + r0, valid[2] + c0, valid[3] + c0),
+                                   self._banded)
         return self._act(dist, trav, a, (x, y, yaw), (exact[0] - r0, exact[1] - c0), stop_d, reason, window)
 
     def _act(self, dist: np.ndarray, trav: np.ndarray, a, pose, exact, stop_d, reason: str,
