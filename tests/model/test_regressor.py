@@ -216,9 +216,21 @@ def test_layout_heads_on_levels_of_their_own_leave_the_field_head_alone():
     (out.l_rooms + out.l_nav_all).backward()
     assert model.head.weight.grad is None and model.up[-1][0].weight.grad is None
     assert model.layout_up[0][0].weight.grad is not None and model.down[0][0].weight.grad is not None
-    for bad in (dict(layout_own_levels=3), dict(layout_own_levels=-1), dict(layout_own_levels=1, layout_head=False)):
+    for bad in (dict(layout_own_levels=3), dict(layout_own_levels=-1), dict(layout_own_levels=1, layout_head=False),
+                dict(rooms_train_shared=False)):
         with pytest.raises(ValueError, match="layout_own_levels"):
             dataclasses.replace(LAYOUT, **bad)
+    # with the shared levels kept out of it, the room classes' loss trains the layout's own levels only
+    apart = PotentialRegressor(dataclasses.replace(own, rooms_train_shared=False)).train()
+    out = regression_loss(apart, batch, StageConfig(1, 0.5, 0.5, 0.0, False), torch.Generator().manual_seed(0),
+                          apart.null_goal, layout_weights=(1.0, 1.0))
+    out.l_rooms.backward(retain_graph=True)
+    assert apart.layout_up[0][0].weight.grad is not None and apart.room_head.weight.grad is not None
+    assert all(p.grad is None for p in (*apart.down.parameters(), *apart.up.parameters()))
+    rooms_own = apart.layout_up[0][0].weight.grad.clone()
+    out.l_nav_all.backward()  # the every-goal fields still train the shared levels, and not the rooms' own
+    assert apart.down[0][0].weight.grad is not None and apart.nav_all_head.weight.grad is not None
+    assert torch.equal(apart.layout_up[0][0].weight.grad, rooms_own)
 
 
 def test_resize_classes_keeps_each_block_s_main_class():

@@ -181,6 +181,11 @@ class RegressorConfig:
     # (0: they read the field head's last features). Sharing those features costs the goal head its
     # place on the map (docs/model-recipe.md, "Imagining the layout")
     layout_own_levels: int = 0
+    # not in the paper: whether the room classes' loss trains the shared levels too. False: the room head
+    # sits on the layout's own levels, which read the shared ones without passing a gradient back, and
+    # the every-goal head reads the field head's features (that loss costs the goal head its place on
+    # the map, docs/model-recipe.md)
+    rooms_train_shared: bool = True
     # the fields below say how a decision reads the heads, not what the weights compute: an export may
     # set them after training (dipp model layout-fields --export)
     DECISION_FIELDS: ClassVar[tuple[str, ...]] = ("nav_source", "nav_rooms_weight", "goal_room_rates")
@@ -203,6 +208,9 @@ class RegressorConfig:
         if not 0 <= self.layout_own_levels < len(self.widths) or (self.layout_own_levels and not self.layout_head):
             raise ValueError(f"RegressorConfig: layout_own_levels must be in 0..{len(self.widths) - 1} (the "
                              f"decoder's levels), and above 0 only with layout_head; got {self.layout_own_levels!r}")
+        if not self.rooms_train_shared and not self.layout_own_levels:
+            raise ValueError("RegressorConfig: rooms_train_shared=False needs layout_own_levels >= 1 (the levels "
+                             "the room classes' loss trains)")
         if self.input_size < 1 or self.input_size % 2 ** (len(self.widths) - 1):
             raise ValueError(f"RegressorConfig: input_size {self.input_size} must be divisible by "
                              f"{2 ** (len(self.widths) - 1)} (one halving per level)")

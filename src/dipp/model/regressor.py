@@ -76,8 +76,9 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         fields = torch.sigmoid(self.head(h))
         if not layout:
             return fields
+        h_all = h_layout if self.config.rooms_train_shared else h  # kept apart, the rooms alone read their own
         return {"fields": fields, "room_logits": self.room_head(h_layout),
-                "nav_all": torch.sigmoid(self.nav_all_head(h_layout))}
+                "nav_all": torch.sigmoid(self.nav_all_head(h_all))}
 
     def decision_fields(self, map: torch.Tensor, goal: Any) -> dict[str, torch.Tensor]:
         """What a decision reads, in one pass: ``fields`` [U_topo, U_nav] with U_nav from
@@ -120,8 +121,10 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
             return h, None
         if not self.config.layout_own_levels:
             return h, h
+        shared = self.config.rooms_train_shared
+        h_layout = h_layout if shared else h_layout.detach()
         for block, (_, skip) in zip(self.layout_up, ups[split:]):
-            h_layout = _up(block, h_layout, skip)
+            h_layout = _up(block, h_layout, skip if shared else skip.detach())
         return h, h_layout
 
     @torch.inference_mode()
