@@ -178,7 +178,7 @@ class RegressorConfig:
     # dense potentials), trained beside the two fields (TrainConfig.lambda_rooms, lambda_nav_all)
     layout_head: bool = False
     # not in the paper: how many of the decoder's last levels the layout heads get a copy of their own
-    # (0: they read the field head's last features). Sharing those features costs the goal head its
+    # (0: they read the field head's last features). Alone, it does not give the goal head back its
     # place on the map (docs/model-recipe.md, "Imagining the layout")
     layout_own_levels: int = 0
     # not in the paper: whether the room classes' loss trains the shared levels too. False: the room head
