@@ -415,9 +415,11 @@ def test_an_agent_put_beyond_the_band_is_marched_whole():
     planner = FMMLocalPlanner(cfg, spec)
     goal, pose = np.array([3.5, 1.0]), (1.0, 1.0, 0.0)
     _, first = planner.plan(obstacle, pose, goal)
-    assert planner._banded is None  # the first march to a target is whole
+    # the first march to a target is banded by the straight line to it, the next by the agent's distance
+    assert planner._banded == pytest.approx(1.5 * 2.5 + planner._read_margin + 0.2, abs=0.06)
     _, again = planner.plan(obstacle, pose, goal)
-    assert planner._banded is not None and again.distance_to_goal == pytest.approx(first.distance_to_goal)
+    assert planner._banded == pytest.approx(first.distance_to_goal + planner._read_margin + 0.2)
+    assert again.distance_to_goal == pytest.approx(first.distance_to_goal)
     # a wall across the way makes it far longer than the band: marched whole, as a fresh planner does
     wall = obstacle.copy()
     c = spec.world_to_cell((2.5, 0.0))[1]
@@ -429,6 +431,31 @@ def test_an_agent_put_beyond_the_band_is_marched_whole():
     assert (action, after.distance_to_goal) == (fresh_action, fresh.distance_to_goal)
     with pytest.raises(ValueError, match="march_band_m"):
         PlannerConfig(march_band_m=-1.0)
+
+
+@pytest.mark.parametrize("tries", [3, 1])
+def test_a_first_march_round_a_long_wall_is_marched_again_farther_with_the_same_plan(monkeypatch, tries):
+    import dipp.planning.fmm_local as fmm
+
+    m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
+    obstacle = m[CH_OBSTACLE] > 0
+    c = spec.world_to_cell((2.5, 0.0))[1]
+    r0, r1 = spec.world_to_cell((0.0, 0.0))[0], spec.world_to_cell((0.0, 3.5))[0]
+    obstacle[r0:r1, c] = True  # the way from (1, 1) to (3.5, 1) leads round it, beyond 1.5 x 2.5 m
+    goal, pose = np.array([3.5, 1.0]), (1.0, 1.0, 0.0)
+    monkeypatch.setattr(fmm, "FIRST_BAND_TRIES", tries)
+    plans = {}
+    for band in (None, 0.2):
+        planner = FMMLocalPlanner(PlannerConfig(march_band_m=band, coarse_beyond_m=None), spec)
+        plans[band] = planner.plan(obstacle, pose, goal)
+        first = 1.5 * 2.5 + planner._read_margin + 0.2
+        # the first band is too short; the second, twice as far, reaches the agent; with one try: whole
+        if band is None or tries == 1:
+            assert planner._banded is None
+        else:
+            assert planner._banded == pytest.approx(2 * first, abs=0.1)
+    assert plans[0.2][1].distance_to_goal > 1.5 * 2.5 + 0.2
+    assert (plans[0.2][0], plans[0.2][1].distance_to_goal) == (plans[None][0], plans[None][1].distance_to_goal)
 
 
 def test_a_field_is_reused_only_where_it_is_exact(monkeypatch):

@@ -182,7 +182,8 @@ class PlannerConfig:
     # before marches only as far as the agent's distance then plus what a step reads beyond it plus
     # this slack; the march accepts cells in order of distance, so every value it reaches is the whole
     # march's, and the field is marched whole when the agent lies beyond (dipp.planning.fmm_local).
-    # None: the whole window every step.
+    # A first march is banded by a guess from the straight line, doubled when short. None: the whole
+    # window every step.
     march_band_m: float | None = 1.0
     # A field reused while it is exact (ours, a speed-up that changes no action): a step towards the
     # target of the marched field reads it again when every cell whose traversability changed since

@@ -1,7 +1,12 @@
 """The distance fields the FMM local planner reads again instead of marching (dipp.planning.fmm_local's
 docstring says when): a march kept where it is exact (``Marched``, ``reused_field``), and a field kept
 for a few steps while nothing mapped since lies near its path (``KeptField``). Pure functions over
-the planner's window-sized arrays."""
+the planner's window-sized arrays; and the band a first march towards a target stops at.
+
+A first march's band reaches FIRST_BAND_DETOUR times the straight line to the target (plus what a step
+reads beyond the agent's distance, and the slack): most ways to a target near enough to be marched at
+full resolution are that straight. A longer one is marched again with a band twice as far, and so
+on (FIRST_BAND_TRIES bands, then whole): the failed bands cost a third of the last at most."""
 
 from __future__ import annotations
 
@@ -9,6 +14,17 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+
+FIRST_BAND_DETOUR = 1.5
+FIRST_BAND_TRIES = 3  # bands of 1, 2 and 4 times the first; then the march is whole
+
+
+def first_march_band(sources: np.ndarray, a, resolution: float, extra: float) -> float:
+    """The band (m) of a first march from ``sources`` (bool grid) for an agent at cell ``a``: the
+    straight line to the nearest source times FIRST_BAND_DETOUR, plus ``extra``."""
+    src = np.argwhere(sources)
+    line = float(np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min()) * resolution if len(src) else 0.0
+    return FIRST_BAND_DETOUR * line + extra
 
 
 @dataclass(frozen=True)

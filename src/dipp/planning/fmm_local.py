@@ -70,7 +70,9 @@ nothing farther than its own distance plus the largest turn penalty: a heading w
 lies at a value beyond that scores below every heading that makes progress, and with none making
 progress the step takes the nearest cell nearer the target. So it chooses the very action the whole
 field gives. When new obstacles have put the agent beyond the band, the window is marched whole. Near
-a target most of the window lies farther from it than the agent.
+a target most of the window lies farther from it than the agent. A first march (a new target, the
+fallback's nearest cell, the whole map) is banded by a guess from the straight line, doubled when it
+falls short (``dipp.planning.fields.first_march_band``).
 
 By the same order, a field marched at full resolution is exact where nothing nearer the target has
 changed (``reuse_exact_field``): a step towards the same target, from the same sources, reads it again
@@ -101,7 +103,7 @@ from dipp.geometry.grid import GridSpec
 from dipp.graph.astar import block_fraction
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
 from dipp.mapping.window import WINDOW_CELLS  # maps up to the model's 24 m are planned on whole
-from dipp.planning.fields import KeptField, Marched, path_reach, reused_field
+from dipp.planning.fields import FIRST_BAND_TRIES, KeptField, Marched, first_march_band, path_reach, reused_field
 
 WHOLE_MARGIN_M = 3.0  # on a larger map, "whole" is the mapped box grown by this much
 
@@ -218,7 +220,7 @@ class FMMLocalPlanner:
             # behind the agent), so plan on the whole map. If the goal cannot be reached there
             # either, keep the window's nearest cell: on the whole map the cell nearest the goal in
             # straight line can lie behind a wall, far away.
-            full = self._distance(view, goal_cells, agent, whole, zone, reach_only=reason != "unreachable")
+            full = self._distance(view, goal_cells, agent, whole, zone, reach_only=reason != "unreachable", band=band)
             if full[2] == "goal" or reason == "unreachable":
                 window = whole
                 dist, trav, reason, valid = full
@@ -480,7 +482,7 @@ class FMMLocalPlanner:
             sources[np.unravel_index(k, trav.shape)] = True
             reason = "fallback_nearest"
         dist, valid = self._march(trav, sources, a, band if reason == "goal" else None,
-                                  labels if reason == "goal" else None)
+                                  labels if reason == "goal" else None, first_band=True)
         if reuse and reason == "goal" and valid == (0, trav.shape[0], 0, trav.shape[1]):
             self._marched = Marched(key, window, trav, sources, dist, self._banded)
         return dist, trav, reason, valid
@@ -497,24 +499,29 @@ class FMMLocalPlanner:
         return dist
 
     def _march(self, trav: np.ndarray, sources: np.ndarray, a, band: float | None = None,
-               labels: np.ndarray | None = None) -> tuple[np.ndarray, tuple[int, int, int, int]]:
+               labels: np.ndarray | None = None, first_band: bool = False) -> tuple[np.ndarray, tuple]:
         """Fast-marching distance (m) from ``sources`` over ``trav``, where the agent (cell ``a``)
         needs it: everywhere at full resolution, or, for a target farther than ``coarse_beyond_m``,
         coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond.
         At full resolution with a ``band`` (m), only as far as that, unless the agent's distance plus
         what a step reads beyond it (``_read_margin``) lies farther: then everywhere. Returns it and the
         box (r0, r1, c0, c1) of ``trav`` where it holds; ``self._banded`` says how far it reached.
-        ``labels``: the components of ``trav | sources``, when they are known already."""
+        ``labels``: the components of ``trav | sources``, when they are known already. ``first_band``:
+        without a ``band``, guess one (``first_march_band``)."""
         self._banded = None
         if self._far(sources, a):
             out = self._coarse_to_fine(trav, sources, a)
             if out is not None:
                 return out
         whole = (0, trav.shape[0], 0, trav.shape[1])
-        if band is not None:
-            dist = geodesic_distance(trav, sources, self.spec.resolution, max_distance=band, labels=labels)
-            if float(dist[a]) + self._read_margin <= band:
-                self._banded = band
+        bands = [band] if band is not None else []
+        if band is None and self.cfg.march_band_m is not None and first_band:
+            b = first_march_band(sources, a, self.spec.resolution, self._read_margin + self.cfg.march_band_m)
+            bands = [b * 2 ** k for k in range(FIRST_BAND_TRIES)]  # a way far round: twice as far, and so on
+        for b in bands:
+            dist = geodesic_distance(trav, sources, self.spec.resolution, max_distance=b, labels=labels)
+            if float(dist[a]) + self._read_margin <= b:
+                self._banded = b
                 return dist, whole
         return geodesic_distance(trav, sources, self.spec.resolution, labels=labels), whole
 
