@@ -435,7 +435,7 @@ def test_an_agent_put_beyond_the_band_is_marched_whole():
 
 @pytest.mark.parametrize("tries", [3, 1])
 def test_a_first_march_round_a_long_wall_is_marched_again_farther_with_the_same_plan(monkeypatch, tries):
-    import dipp.planning.fmm_local as fmm
+    import dipp.planning.fields as fields
 
     m, spec, nav, _ = _box_room_with_chair(center=(5.0, 4.0))
     obstacle = m[CH_OBSTACLE] > 0
@@ -443,7 +443,7 @@ def test_a_first_march_round_a_long_wall_is_marched_again_farther_with_the_same_
     r0, r1 = spec.world_to_cell((0.0, 0.0))[0], spec.world_to_cell((0.0, 3.5))[0]
     obstacle[r0:r1, c] = True  # the way from (1, 1) to (3.5, 1) leads round it, beyond 1.5 x 2.5 m
     goal, pose = np.array([3.5, 1.0]), (1.0, 1.0, 0.0)
-    monkeypatch.setattr(fmm, "FIRST_BAND_TRIES", tries)
+    monkeypatch.setattr(fields, "FIRST_BAND_TRIES", tries)
     plans = {}
     for band in (None, 0.2):
         planner = FMMLocalPlanner(PlannerConfig(march_band_m=band, coarse_beyond_m=None), spec)
@@ -521,3 +521,36 @@ def test_the_kept_dilation_matches_dilating_the_whole_window():
         got = kept._traversable(_MapView(obstacle, spec.shape), window, agent)
         fresh = FMMLocalPlanner(PlannerConfig(), spec)._traversable(_MapView(obstacle, spec.shape), window, agent)
         np.testing.assert_array_equal(got, fresh)
+
+
+def test_the_kept_dilation_of_a_moving_window_matches_dilating_it_whole(monkeypatch):
+    import dipp.planning.fields as fields
+    from dipp.planning.fmm_local import _MapView
+
+    spec = GridSpec(shape=(160, 180), resolution=0.05, origin=(0.0, 0.0))
+    rng = np.random.default_rng(2)
+    obstacle = rng.random(spec.shape) > 0.97
+    kept = FMMLocalPlanner(PlannerConfig(), spec)
+    reused = []
+    keep = fields.kept_dilation
+    monkeypatch.setattr(fields, "kept_dilation", lambda *a: (lambda g: reused.append(g is not None) or g)(keep(*a)))
+    window, agent = [20, 120, 10, 130], (70, 70)
+    for i in range(30):
+        # the window moves by up to 3 cells a side, or jumps; it may touch the map's edge
+        if i % 7 == 6:
+            window = [int(rng.integers(0, 60)), 0, int(rng.integers(0, 50)), 0]
+            window[1], window[3] = window[0] + 100, window[2] + 120
+        else:
+            window = [int(np.clip(v + rng.integers(-3, 4), lo, hi)) for v, lo, hi in
+                      zip(window, (0, 60, 0, 70), (60, 160, 50, 180))]
+        if i % 3:  # obstacles appear and vanish in a patch, or nowhere
+            r, c = rng.integers(0, 150), rng.integers(0, 170)
+            obstacle[r:r + 6, c:c + 9] = rng.random(obstacle[r:r + 6, c:c + 9].shape) > 0.5
+        a = (int(np.clip(agent[0], window[0], window[1] - 1)), int(np.clip(agent[1], window[2], window[3] - 1)))
+        got = kept._traversable(_MapView(obstacle, spec.shape), tuple(window), a)
+        fresh = FMMLocalPlanner(PlannerConfig(), spec)._traversable(_MapView(obstacle, spec.shape), tuple(window), a)
+        np.testing.assert_array_equal(got, fresh)
+    assert len(reused) == 29 and sum(reused) == 29  # every window overlapped the last enough to keep its part
+    box = (0, 40, 0, 40)  # one that does not: dilated whole
+    assert keep(((100, 140, 100, 140), obstacle[100:140, 100:140], obstacle[100:140, 100:140]), box,
+                obstacle[:40, :40], 7, lambda m: m) is None

@@ -12,6 +12,7 @@ grid to any grid over the same extent. All functions are pure.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -46,8 +47,7 @@ def dilate(mask: np.ndarray, radius_m: float, resolution: float) -> np.ndarray:
     mask = np.asarray(mask, dtype=bool)
     if radius_m <= 0 or not mask.any():
         return mask.copy()
-    fp = disk(radius_m / resolution + 0.5)
-    pad = fp.shape[0] // 2
+    pad, rectangles = _footprint(radius_m / resolution + 0.5)
     rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
     r0, r1 = max(0, rows[0] - pad), min(mask.shape[0], rows[-1] + pad + 1)
     c0, c1 = max(0, cols[0] - pad), min(mask.shape[1], cols[-1] + pad + 1)
@@ -56,12 +56,20 @@ def dilate(mask: np.ndarray, radius_m: float, resolution: float) -> np.ndarray:
     # as ndimage.binary_dilation with the disk, in half the time.
     part = mask[r0:r1, c0:c1].view(np.uint8)
     grown = np.zeros(part.shape, dtype=np.uint8)
-    for h, w in _disk_rectangles(fp):
+    for h, w in rectangles:
         a = ndimage.maximum_filter1d(part, 2 * w + 1, axis=1, mode="constant", cval=0) if w else part
         grown |= ndimage.maximum_filter1d(a, 2 * h + 1, axis=0, mode="constant", cval=0) if h else a
     out = np.zeros_like(mask)
     out[r0:r1, c0:c1] = grown.view(bool)
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _footprint(radius_cells: float) -> tuple[int, tuple[tuple[int, int], ...]]:
+    """The disk's half-size and its rectangles (``_disk_rectangles``), once per radius: a dilation of
+    a small box costs little more than working them out."""
+    fp = disk(radius_cells)
+    return fp.shape[0] // 2, tuple(_disk_rectangles(fp))
 
 
 def _disk_rectangles(fp: np.ndarray) -> list[tuple[int, int]]:

@@ -1,7 +1,8 @@
 """The distance fields the FMM local planner reads again instead of marching (dipp.planning.fmm_local's
 docstring says when): a march kept where it is exact (``Marched``, ``reused_field``), and a field kept
 for a few steps while nothing mapped since lies near its path (``KeptField``). Pure functions over
-the planner's window-sized arrays; and the band a first march towards a target stops at.
+the planner's window-sized arrays; the band a first march towards a target stops at; and the dilated
+obstacles of the last window, kept for the next (``kept_dilation``).
 
 A first march's band reaches FIRST_BAND_DETOUR times the straight line to the target (plus what a step
 reads beyond the agent's distance, and the slack): most ways to a target near enough to be marched at
@@ -126,3 +127,43 @@ def path_reach(dist: np.ndarray, a, reach_cells: int) -> tuple[np.ndarray, tuple
     on = np.ones((r1 - r0, c1 - c0), dtype=bool)
     on[path[:, 0] - r0, path[:, 1] - c0] = False
     return ndimage.distance_transform_edt(on) <= reach_cells, (r0, r1, c0, c1)
+
+
+def kept_dilation(last: tuple, window: tuple[int, int, int, int], obstacle: np.ndarray, reach: int,
+                  dilate) -> np.ndarray | None:
+    """``dilate(obstacle)`` for ``window`` (map cells r0, r1, c0, c1; ``obstacle`` its cells), from
+    ``last`` = (its window, obstacles, dilation): the same cells, recomputed only where they may differ.
+    A cell's dilation reads the window's obstacles within ``reach`` cells of it, so a cell farther than
+    that from every edge of the two windows' overlap (an edge both windows share aside) and from every
+    obstacle changed since keeps the last value; the rest is dilated again, each box with ``reach``
+    cells of context. None when the windows overlap too little to gain (dilate it whole). ``last``'s
+    dilation is patched in place when the window is the same."""
+    lw, lobst, lgrown = last
+    (r0, r1, c0, c1), (l0, l1, k0, k1) = window, lw
+    h, w = obstacle.shape
+    # the overlap, then the cells of it (in the new window's frame) whose last value holds
+    i0, i1, j0, j1 = max(r0, l0), min(r1, l1), max(c0, k0), min(c1, k1)
+    if (i1 - i0) * (j1 - j0) * 2 < h * w or i1 <= i0 or j1 <= j0:
+        return None
+    R0 = i0 - r0 + (reach if r0 != l0 else 0)
+    R1 = i1 - r0 - (reach if r1 != l1 else 0)
+    C0 = j0 - c0 + (reach if c0 != k0 else 0)
+    C1 = j1 - c0 - (reach if c1 != k1 else 0)
+    if R1 <= R0 or C1 <= C0:
+        return None
+    if tuple(window) == tuple(lw):
+        grown = lgrown
+    else:
+        grown = np.empty((h, w), dtype=bool)
+        grown[R0:R1, C0:C1] = lgrown[R0 + r0 - l0:R1 + r0 - l0, C0 + c0 - k0:C1 + c0 - k0]
+    boxes = [(0, R0, 0, w), (R1, h, 0, w), (R0, R1, 0, C0), (R0, R1, C1, w)]  # the frame round the kept part
+    changed = np.argwhere(obstacle[i0 - r0:i1 - r0, j0 - c0:j1 - c0] ^ lobst[i0 - l0:i1 - l0, j0 - k0:j1 - k0])
+    if len(changed):
+        (a0, b0), (a1, b1) = changed.min(axis=0) + (i0 - r0, j0 - c0), changed.max(axis=0) + (i0 - r0 + 1, j0 - c0 + 1)
+        boxes.append((max(0, a0 - reach), min(h, a1 + reach), max(0, b0 - reach), min(w, b1 + reach)))
+    for p0, p1, q0, q1 in boxes:
+        if p1 <= p0 or q1 <= q0:
+            continue
+        e0, e1, f0, f1 = max(0, p0 - reach), min(h, p1 + reach), max(0, q0 - reach), min(w, q1 + reach)
+        grown[p0:p1, q0:q1] = dilate(obstacle[e0:e1, f0:f1])[p0 - e0:p1 - e0, q0 - f0:q1 - f0]
+    return grown

@@ -103,7 +103,8 @@ from dipp.geometry.grid import GridSpec
 from dipp.graph.astar import block_fraction
 from dipp.graph.candidates import MAP_THRESHOLD, dilate
 from dipp.mapping.window import WINDOW_CELLS  # maps up to the model's 24 m are planned on whole
-from dipp.planning.fields import FIRST_BAND_TRIES, KeptField, Marched, first_march_band, path_reach, reused_field
+from dipp.planning import fields
+from dipp.planning.fields import KeptField, Marched, path_reach, reused_field
 
 WHOLE_MARGIN_M = 3.0  # on a larger map, "whole" is the mapped box grown by this much
 
@@ -375,23 +376,17 @@ class FMMLocalPlanner:
         return trav
 
     def _grown(self, view: _MapView, window, reach: int) -> np.ndarray:
-        """The window's obstacles dilated by the agent's radius. Kept from the last call on the same
-        window and redone only round the cells that changed since (dilation reaches ``reach`` cells):
-        the same cells as dilating the whole window, at the cost of what changed."""
+        """The window's obstacles dilated by the agent's radius. Kept from the last call and redone only
+        round the cells that changed since and, for a window moved, round its edges and the last one's
+        (dilation reaches ``reach`` cells; ``dipp.planning.fields.kept_dilation``): the same cells as
+        dilating the whole window, at the cost of what changed."""
         obstacle = view.obstacle(window)
         last = self._dilated
-        if last is None or last[0] != tuple(window):
-            grown = dilate(obstacle, self._radius, self.spec.resolution)
-        else:
-            grown = last[2]  # patched in place: nothing else holds it
-            changed = np.argwhere(obstacle ^ last[1])
-            if len(changed):
-                (i0, j0), (i1, j1) = changed.min(axis=0), changed.max(axis=0) + 1
-                h, w = obstacle.shape
-                p0, p1, q0, q1 = max(0, i0 - reach), min(h, i1 + reach), max(0, j0 - reach), min(w, j1 + reach)
-                e0, e1, f0, f1 = max(0, p0 - reach), min(h, p1 + reach), max(0, q0 - reach), min(w, q1 + reach)
-                part = dilate(obstacle[e0:e1, f0:f1], self._radius, self.spec.resolution)
-                grown[p0:p1, q0:q1] = part[p0 - e0:p1 - e0, q0 - f0:q1 - f0]
+        res, radius = self.spec.resolution, self._radius
+        grown = None if last is None else fields.kept_dilation(last, tuple(window), obstacle, reach,
+                                                        lambda m: dilate(m, radius, res))
+        if grown is None:
+            grown = dilate(obstacle, radius, res)
         self._dilated = (tuple(window), obstacle, grown)
         return grown
 
@@ -516,8 +511,8 @@ class FMMLocalPlanner:
         whole = (0, trav.shape[0], 0, trav.shape[1])
         bands = [band] if band is not None else []
         if band is None and self.cfg.march_band_m is not None and first_band:
-            b = first_march_band(sources, a, self.spec.resolution, self._read_margin + self.cfg.march_band_m)
-            bands = [b * 2 ** k for k in range(FIRST_BAND_TRIES)]  # a way far round: twice as far, and so on
+            b = fields.first_march_band(sources, a, self.spec.resolution, self._read_margin + self.cfg.march_band_m)
+            bands = [b * 2 ** k for k in range(fields.FIRST_BAND_TRIES)]  # a way far round: twice as far, and so on
         for b in bands:
             dist = geodesic_distance(trav, sources, self.spec.resolution, max_distance=b, labels=labels)
             if float(dist[a]) + self._read_margin <= b:
