@@ -7,7 +7,7 @@ obstacles of the last window, kept for the next (``kept_dilation``).
 A first march's band reaches FIRST_BAND_DETOUR times the straight line to the target (plus what a step
 reads beyond the agent's distance, and the slack): most ways to a target near enough to be marched at
 full resolution are that straight. A longer one is marched again with a band twice as far, and so
-on (FIRST_BAND_TRIES bands, then whole): the failed bands cost a third of the last at most."""
+on (FIRST_BAND_TRIES bands, then whole): the failed bands cost about a third of the last."""
 
 from __future__ import annotations
 

@@ -477,7 +477,7 @@ class FMMLocalPlanner:
             sources[np.unravel_index(k, trav.shape)] = True
             reason = "fallback_nearest"
         dist, valid = self._march(trav, sources, a, band if reason == "goal" else None,
-                                  labels if reason == "goal" else None, first_band=True)
+                                  labels if reason == "goal" else None)
         if reuse and reason == "goal" and valid == (0, trav.shape[0], 0, trav.shape[1]):
             self._marched = Marched(key, window, trav, sources, dist, self._banded)
         return dist, trav, reason, valid
@@ -494,15 +494,15 @@ class FMMLocalPlanner:
         return dist
 
     def _march(self, trav: np.ndarray, sources: np.ndarray, a, band: float | None = None,
-               labels: np.ndarray | None = None, first_band: bool = False) -> tuple[np.ndarray, tuple]:
+               labels: np.ndarray | None = None) -> tuple[np.ndarray, tuple[int, int, int, int]]:
         """Fast-marching distance (m) from ``sources`` over ``trav``, where the agent (cell ``a``)
         needs it: everywhere at full resolution, or, for a target farther than ``coarse_beyond_m``,
         coarse-to-fine (the module docstring): within ``fine_radius_m`` of the agent only, inf beyond.
         At full resolution with a ``band`` (m), only as far as that, unless the agent's distance plus
         what a step reads beyond it (``_read_margin``) lies farther: then everywhere. Returns it and the
         box (r0, r1, c0, c1) of ``trav`` where it holds; ``self._banded`` says how far it reached.
-        ``labels``: the components of ``trav | sources``, when they are known already. ``first_band``:
-        without a ``band``, guess one (``first_march_band``)."""
+        ``labels``: the components of ``trav | sources``, when they are known already. Without a
+        ``band``, one is guessed (``fields.first_march_band``)."""
         self._banded = None
         if self._far(sources, a):
             out = self._coarse_to_fine(trav, sources, a)
@@ -510,7 +510,7 @@ class FMMLocalPlanner:
                 return out
         whole = (0, trav.shape[0], 0, trav.shape[1])
         bands = [band] if band is not None else []
-        if band is None and self.cfg.march_band_m is not None and first_band:
+        if band is None and self.cfg.march_band_m is not None:
             b = fields.first_march_band(sources, a, self.spec.resolution, self._read_margin + self.cfg.march_band_m)
             bands = [b * 2 ** k for k in range(fields.FIRST_BAND_TRIES)]  # a way far round: twice as far, and so on
         for b in bands:
