@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -24,6 +23,7 @@ from pathlib import Path
 
 from dipp.eval.report_common import load_run
 from dipp.eval.report_pairs import fmt_diff, paired_difference
+from dipp.fileio import atomic_write_text
 from dipp.model.checkpoint import SHIPPED_CHECKPOINT, SHIPPED_REGRESSION
 from dipp.sim.valsets import shipped
 
@@ -48,12 +48,6 @@ def eval_command(name: str, out: Path, workers: int, per_category: int | None) -
     if per_category is not None:
         cmd += ["--per-category", str(per_category)]
     return cmd
-
-
-def write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
 
 
 def same_episodes(run: Path, reference: Path) -> tuple[int, int]:
@@ -85,14 +79,15 @@ def main() -> None:
         done = (args.out / name / "summary.json").is_file() and timing.get(name, {}).get("complete")
         if done:
             continue
-        print(f"== {name}: {' '.join(eval_command(name, args.out, args.workers, args.per_category)[3:])}", flush=True)
+        cmd = eval_command(name, args.out, args.workers, args.per_category)
+        print(f"== {name}: {' '.join(cmd[3:])}", flush=True)
         t0 = time.perf_counter()
-        proc = subprocess.run(eval_command(name, args.out, args.workers, args.per_category))
+        proc = subprocess.run(cmd)
         entry = timing.setdefault(name, {"seconds": 0.0, "calls": 0})
         entry["seconds"] += time.perf_counter() - t0
         entry["calls"] += 1
         entry["complete"] = proc.returncode == 0
-        write_json(timing_path, timing)
+        atomic_write_text(timing_path, json.dumps(timing, indent=2))
         if proc.returncode != 0:
             raise SystemExit(f"{name}: dipp eval failed (exit {proc.returncode}); rerun to resume")
     print(f"\n{'run':<22}{'episodes':>9}{'wall s':>9}{'calls':>6}{'same as Table I':>17}"

@@ -20,11 +20,16 @@ FIRST_BAND_DETOUR = 1.5
 FIRST_BAND_TRIES = 3  # bands of 1, 2 and 4 times the first; then the march is whole
 
 
-def first_march_band(sources: np.ndarray, a, resolution: float, extra: float) -> float:
-    """The band (m) of a first march from ``sources`` (bool grid) for an agent at cell ``a``: the
-    straight line to the nearest source times FIRST_BAND_DETOUR, plus ``extra``."""
+def straight_line(sources: np.ndarray, a, resolution: float) -> float:
+    """The straight-line distance (m) from cell ``a`` to the nearest True cell of ``sources``; inf
+    without one."""
     src = np.argwhere(sources)
-    line = float(np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min()) * resolution if len(src) else 0.0
+    return float(np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min()) * resolution if len(src) else np.inf
+
+
+def first_march_band(line: float, extra: float) -> float:
+    """The band (m) of a first march towards sources ``line`` metres away in straight line: that times
+    FIRST_BAND_DETOUR, plus ``extra``."""
     return FIRST_BAND_DETOUR * line + extra
 
 

@@ -509,10 +509,14 @@ class FMMLocalPlanner:
             if out is not None:
                 return out
         whole = (0, trav.shape[0], 0, trav.shape[1])
-        bands = [band] if band is not None else []
-        if band is None and self.cfg.march_band_m is not None:
-            b = fields.first_march_band(sources, a, self.spec.resolution, self._read_margin + self.cfg.march_band_m)
+        if band is not None:
+            bands = [band]
+        elif self.cfg.march_band_m is not None and sources.any():
+            b = fields.first_march_band(fields.straight_line(sources, a, self.spec.resolution),
+                                        self._read_margin + self.cfg.march_band_m)
             bands = [b * 2 ** k for k in range(fields.FIRST_BAND_TRIES)]  # a way far round: twice as far, and so on
+        else:
+            bands = []
         for b in bands:
             dist = geodesic_distance(trav, sources, self.spec.resolution, max_distance=b, labels=labels)
             if float(dist[a]) + self._read_margin <= b:
@@ -523,10 +527,8 @@ class FMMLocalPlanner:
     def _far(self, sources: np.ndarray, a) -> bool:
         """Whether the target lies farther than ``coarse_beyond_m`` (straight line): marched coarse-to-fine."""
         beyond = self.cfg.coarse_beyond_m
-        if beyond is None:
-            return False
-        src = np.argwhere(sources)
-        return bool(len(src)) and np.hypot(src[:, 0] - a[0], src[:, 1] - a[1]).min() * self.spec.resolution > beyond
+        line = fields.straight_line(sources, a, self.spec.resolution)
+        return beyond is not None and np.isfinite(line) and line > beyond
 
     def _coarse_to_fine(self, trav: np.ndarray, sources: np.ndarray, a) -> tuple[np.ndarray, tuple] | None:
         """The coarse-to-fine field of ``_march`` and its fine square; None when no coarse grid joins
