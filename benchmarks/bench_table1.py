@@ -9,7 +9,8 @@ same, and one that does shows what it costs).
 
 Rerun the same command to go on: ``dipp eval`` resumes a run's folder, and the wall time of every
 call is added up in DIR/timing.json (written atomically), which says when a run took more than one
-call. ``--per-category K`` takes the first K episodes of each goal (a quick look: 1 is 6 episodes).
+call, and how many calls were killed before they ended (``cut_off``: their time is not in the total).
+``--per-category K`` takes the first K episodes of each goal (a quick look: 1 is 6 episodes).
 """
 
 from __future__ import annotations
@@ -81,9 +82,14 @@ def main() -> None:
             continue
         cmd = eval_command(name, args.out, args.workers, args.per_category)
         print(f"== {name}: {' '.join(cmd[3:])}", flush=True)
+        entry = timing.setdefault(name, {"seconds": 0.0, "calls": 0})
+        if entry.pop("running_since", None) is not None:  # the last call was killed: its time is lost
+            entry["cut_off"] = entry.get("cut_off", 0) + 1
+        entry["running_since"] = time.time()
+        atomic_write_text(timing_path, json.dumps(timing, indent=2))
         t0 = time.perf_counter()
         proc = subprocess.run(cmd)
-        entry = timing.setdefault(name, {"seconds": 0.0, "calls": 0})
+        del entry["running_since"]
         entry["seconds"] += time.perf_counter() - t0
         entry["calls"] += 1
         entry["complete"] = proc.returncode == 0
@@ -102,6 +108,10 @@ def main() -> None:
         print(f"{name:<22}{len(a.episodes):>9}{t['seconds']:>9.0f}{t['calls']:>6}{f'{same} of {shared}':>17}"
               f"{fmt_diff(paired_difference(a, b, 'sr')):>22}{fmt_diff(paired_difference(a, b, 'spl')):>22}")
     print(f"all {len(names)}: {total:.0f} s ({total / 60:.1f} min) with --workers {args.workers}")
+    cut = {name: timing[name]["cut_off"] for name in names if timing[name].get("cut_off")}
+    if cut:
+        print("not in the total, calls killed before they ended (their time is unknown): "
+              + ", ".join(f"{name} {n}" for name, n in cut.items()))
 
 
 if __name__ == "__main__":

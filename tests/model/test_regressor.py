@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from dipp.categories import NUM_MAP_CHANNELS
+from dipp.categories import NUM_MAP_CHANNELS, category_channel
 from dipp.config import RegressorConfig, StageConfig
 from dipp.model import CheckpointError, SyntheticPairs, TopoDiff
 from dipp.model.checkpoint import read_config
 from dipp.model.inference import load_model, model_kind, predict_fields
 from dipp.model.losses import regression_loss
-from dipp.model.regressor import PotentialRegressor
+from dipp.model.regressor import PotentialRegressor, goal_marks
 from dipp.train import PairCollator, train_command
 
 from .conftest import TINY, layout_batch
@@ -231,6 +231,28 @@ def test_layout_heads_on_levels_of_their_own_leave_the_field_head_alone():
     out.l_nav_all.backward()  # the every-goal fields still train the shared levels, and not the rooms' own
     assert apart.down[0][0].weight.grad is not None and apart.nav_all_head.weight.grad is not None
     assert torch.equal(apart.layout_up[0][0].weight.grad, rooms_own)
+
+
+def test_the_goal_marks_plane_is_the_goal_s_own_channel_and_nothing_else():
+    m = torch.zeros(3, NUM_MAP_CHANNELS, 16, 16)
+    m[0, category_channel(2), 3, 4] = 1  # the first map's goal is marked
+    m[1, category_channel(5), 7, 7] = 1  # the second's goal is 4: another goal's marks do not count
+    m[2, category_channel(0), 1, 1] = 1  # the null goal reads no marks
+    planes = goal_marks(m, torch.tensor([2, 4, 6]), 6)
+    assert planes.shape == (3, 1, 16, 16)
+    assert planes[0, 0, 3, 4] == 1 and planes[0].sum() == 1 and planes[1].sum() == 0 and planes[2].sum() == 0
+    torch.manual_seed(0)
+    marked = PotentialRegressor(dataclasses.replace(SMALL, goal_marks_plane=True)).eval()
+    assert marked.down[0][0].weight.shape[1] == NUM_MAP_CHANNELS + 6 + 1
+    goals = torch.tensor([2, 4, 6])
+    with torch.no_grad():
+        before = marked(m, goals)
+        marked.down[0][0].weight[:, -1] += 1.0  # the plane's own weights reach only a map whose goal is marked
+        after = marked(m, goals)
+    assert not torch.allclose(before[0], after[0])
+    assert torch.equal(before[1], after[1]) and torch.equal(before[2], after[2])
+    plain = PotentialRegressor(SMALL)  # without the field the old checkpoints' shapes stay
+    assert plain.down[0][0].weight.shape[1] == NUM_MAP_CHANNELS + 6
 
 
 def test_resize_classes_keeps_each_block_s_main_class():

@@ -85,3 +85,22 @@ def test_a_march_to_a_distance_gives_the_whole_march_there():
     assert inside.sum() > 100
     assert np.array_equal(near[inside], whole[inside])
     assert np.all(np.isinf(near[whole > 1.5 + 0.05]))
+
+
+def test_the_march_is_skfmm_s_own_numbers_without_its_masked_arrays():
+    import skfmm
+
+    from dipp.geometry import geodesic
+
+    rng = np.random.default_rng(5)
+    for k in range(40):
+        n = int(rng.integers(8, 60))
+        phi = np.where(rng.random((n, n)) < 0.02, -1.0, 1.0)
+        phi[n // 2, n // 2] = -1.0
+        masked = rng.random((n, n)) < rng.uniform(0.0, 0.4)
+        masked[phi < 0] = False
+        narrow = 0.0 if k % 2 else float(rng.uniform(0.1, 1.0))
+        want = np.ma.filled(skfmm.distance(np.ma.MaskedArray(phi, masked), dx=0.05, narrow=narrow), np.inf)
+        got = geodesic._march(phi, masked, 0.05, narrow)
+        assert np.array_equal(got[~masked], want[~masked]), k
+    assert not geodesic._zeros(phi.shape).any()  # the cached extension mask it hands skfmm is only read

@@ -186,6 +186,10 @@ class RegressorConfig:
     # the every-goal head reads the field head's features (that loss costs the goal head its place on
     # the map, docs/model-recipe.md)
     rooms_train_shared: bool = True
+    # not in the paper: one more input plane, the goal category's own map channel (zero for the null goal),
+    # so that where the goal is marked the goal head reads its marks directly rather than through the
+    # product of a goal plane and a category channel (docs/model-recipe.md measures it)
+    goal_marks_plane: bool = False
     # the fields below say how a decision reads the heads, not what the weights compute: an export may
     # set them after training (dipp model layout-fields --export)
     DECISION_FIELDS: ClassVar[tuple[str, ...]] = ("nav_source", "nav_rooms_weight", "goal_room_rates")

@@ -5,9 +5,17 @@ Pure functions over boolean grids. Unreachable cells get ``inf``.
 
 from __future__ import annotations
 
+import functools
+import sys
+
 import numpy as np
-import skfmm
 from scipy import ndimage
+from skfmm import pfmm
+from skfmm.cfmm import cFastMarcher as _cFastMarcher
+
+# skfmm's own marker values (skfmm.pfmm, the version pinned in pyproject.toml): a masked-out cell, the
+# distance mode, and the value its C march leaves where the march did not reach
+_MASK, _DISTANCE, _UNREACHED = pfmm.MASK, pfmm.DISTANCE, sys.float_info.max
 
 
 def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: float,
@@ -41,19 +49,38 @@ def geodesic_distance(traversable: np.ndarray, sources: np.ndarray, resolution: 
     touches = np.zeros(n + 1, dtype=bool)
     touches[labels[sources]] = True  # sources lie in the domain: never label 0
     reach = touches[labels]
-    # phi < 0 on sources, > 0 elsewhere; the zero contour lies half a cell outside the sources, so
-    # add that half cell to measure from the source cell centres.
-    phi = np.where(sources, -1.0, 1.0)
-    phi = np.ma.MaskedArray(phi, mask=~reach)
     if reach.sum() == sources.sum():
         out[sources] = 0.0
         return out
-    d = skfmm.distance(phi, dx=resolution) if max_distance is None else skfmm.distance(
-        phi, dx=resolution, narrow=max(float(max_distance) - resolution / 2, resolution))
-    d = np.ma.filled(d, np.inf)
-    d = np.where(sources, 0.0, d + resolution / 2)
+    narrow = 0.0 if max_distance is None else max(float(max_distance) - resolution / 2, resolution)
+    d = _march(np.where(sources, -1.0, 1.0), ~reach, resolution, narrow)
+    # the zero contour lies half a cell outside the sources: add that half cell to measure from the
+    # source cell centres
+    d += resolution / 2
+    d[sources] = 0.0
     out[reach] = d[reach]
     return out
+
+
+def _march(phi: np.ndarray, masked: np.ndarray, resolution: float, narrow: float) -> np.ndarray:
+    """skfmm.distance(np.ma.MaskedArray(phi, masked), dx=resolution, narrow=narrow), filled with inf
+    where it reaches no value: the very numbers, without the masked arrays' passes over the grid
+    (half a millisecond a march on a local planner's window, a tenth of it). phi < 0 on the sources,
+    > 0 elsewhere."""
+    flag = masked.astype(np.int64)
+    flag *= _MASK
+    d = _cFastMarcher(phi, np.full(phi.ndim, float(resolution)), flag, None, _zeros(phi.shape), 0, _DISTANCE, 2,
+                      narrow, 0)
+    d[d == _UNREACHED] = np.inf
+    return d
+
+
+@functools.lru_cache(maxsize=8)
+def _zeros(shape: tuple[int, ...]) -> np.ndarray:
+    """The extension mask skfmm's distance passes (all zero, only read), one per grid shape."""
+    z = np.zeros(shape, dtype=np.int64)
+    z.flags.writeable = False
+    return z
 
 
 def success_zone(navigable: np.ndarray, passable: np.ndarray, goal_cells: np.ndarray, resolution: float,

@@ -24,13 +24,22 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dipp.categories import NUM_ROOM_CLASSES
+from dipp.categories import CH_FIRST_CATEGORY, NUM_ROOM_CLASSES
 from dipp.config import RegressorConfig, to_dict
 from dipp.model.base import PotentialModelMixin, decision_nav, eval_mode, goal_planes, stored_config
 from dipp.model.checkpoint import CheckpointError, load_into, loaded_info, open_checkpoint
 from dipp.model.topodiff import resize_map
 
 KIND = "regression"
+
+
+def goal_marks(map: torch.Tensor, goal: torch.Tensor, num_goals: int) -> torch.Tensor:
+    """(B, 1, H, W): each map's channel of its goal's category (the goal indices are the first CATEGORIES
+    indices), zero for the null goal (index num_goals)."""
+    real = goal < num_goals
+    channel = CH_FIRST_CATEGORY + goal.clamp(max=num_goals - 1)
+    planes = map[torch.arange(map.shape[0], device=map.device), channel][:, None]
+    return planes * real[:, None, None, None].to(map.dtype)
 
 
 def _block(c_in: int, c_out: int, groups: int) -> nn.Sequential:
@@ -54,7 +63,7 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         c = self.config
         widths, g = tuple(c.widths), c.norm_num_groups
         self.down = nn.ModuleList()
-        c_in = c.map_channels + c.num_goals
+        c_in = c.map_channels + c.num_goals + int(c.goal_marks_plane)
         for w in widths:
             self.down.append(_block(c_in, w, g))
             c_in = w
@@ -105,7 +114,10 @@ class PotentialRegressor(PotentialModelMixin, nn.Module):
         if layout and not self.config.layout_head:
             raise ValueError("this model has no layout heads (RegressorConfig.layout_head is off)")
         g = self.goal_tensor(goal, map.shape[0])
-        h = torch.cat([map, goal_planes(g, self.config.num_goals, map.shape[-2:]).to(map.dtype)], dim=1)
+        parts = [map, goal_planes(g, self.config.num_goals, map.shape[-2:]).to(map.dtype)]
+        if self.config.goal_marks_plane:
+            parts.append(goal_marks(map, g, self.config.num_goals))
+        h = torch.cat(parts, dim=1)
         skips = []
         for i, block in enumerate(self.down):
             h = block(h if i == 0 else F.max_pool2d(h, 2))
