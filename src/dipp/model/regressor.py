@@ -9,7 +9,8 @@ upsampling and a skip concatenation on the way up, a sigmoid at the end.
 With ``RegressorConfig.layout_head`` it also imagines the window's layout from the same last features
 (or from copies of the decoder's last levels, ``layout_own_levels``): room-class logits for every cell
 (dipp.categories.ROOM_CLASSES) and every goal's U_nav at once, seen or not (``forward(..., layout=True)``,
-``predict_layout``).
+``predict_layout``). With ``RegressorConfig.goal_marks_plane`` one more input plane holds the goal
+category's own map channel (``goal_marks``).
 
 Its checkpoints are ordinary ``dipp-checkpoint/1`` directories whose config says ``"kind":
 "regression"``; ``dipp.model.load_model`` opens either kind.
