@@ -139,3 +139,27 @@ def test_the_near_search_finds_the_frontier_the_whole_search_does(monkeypatch):
             near = nearest_frontier(smap, pose, 0.18, min_distance=1.0, min_cells=4)
             monkeypatch.setattr(fbe, "NEAR_SEARCH_M", None)
             assert near == nearest_frontier(smap, pose, 0.18, min_distance=1.0, min_cells=4)
+
+
+def test_the_frontier_memo_marches_again_only_for_new_inputs(monkeypatch):
+    import dipp.agents.fbe as fbe
+
+    spec = GridSpec((0.0, 0.0), 0.05, (120, 120))
+    smap = _room_map(spec)
+    marches = []
+    real = fbe.nearest_frontier
+    monkeypatch.setattr(fbe, "nearest_frontier", lambda *a, **k: marches.append(1) or real(*a, **k))
+    memo = fbe.FrontierMemo()
+    kw = dict(agent_radius=0.18, min_distance=1.0, min_cells=4)
+    pose = np.array([2.0, 3.0, 0.0])
+    first = memo.nearest(smap, pose, **kw)
+    assert first == real(smap, pose, **kw) and first is not None
+    # the same map, the same cell (another spot and heading inside it), the same arguments: no march
+    assert memo.nearest(smap, np.array([2.01, 3.01, 1.0]), **kw) == first and len(marches) == 1
+    excluded = memo.nearest(smap, pose, exclude=[first], exclude_radius=0.5, **kw)
+    assert excluded == real(smap, pose, exclude=[first], exclude_radius=0.5, **kw) and len(marches) == 2
+    assert memo.nearest(smap, pose, **kw) == first and len(marches) == 2  # both answers are kept
+    other_cell = np.array([3.0, 3.0, 0.0])
+    assert memo.nearest(smap, other_cell, **kw) == real(smap, other_cell, **kw) and len(marches) == 3
+    smap.data[CH_EXPLORED, 50:70, 100:110] = 1  # the map changes: everything is found again
+    assert memo.nearest(smap, pose, **kw) == real(smap, pose, **kw) and len(marches) == 4

@@ -14,6 +14,9 @@ among frontier cells that are
   closer to it in ``stall_steps`` steps (Yamauchi's inaccessible-frontier list). When every frontier
   is excluded the list is cleared once, so the agent retries rather than stands still.
 
+A search on the same map from the same cell with the same arguments as an earlier one is answered
+again without marching (``FrontierMemo``): the same frontier, at no cost.
+
 Those rules fix episodes in which the agent spun in place for hundreds of steps: the old rule took
 frontier cells 0.5 m away, which the local planner counted as reached at once (a goal cell inside the
 obstacles' dilation ring is grown to the agent), so the same frontier was dropped and re-chosen every
@@ -61,6 +64,7 @@ class FrontierAgent(MapAgent):
         return {**asdict(self.frontier_cfg), "min_frontier_m": self.min_frontier_m}
 
     def on_reset(self) -> None:
+        self.frontier_memo = FrontierMemo()
         self.target: tuple[float, float] | None = None
         self.since_target = 0
         self.given_up: list[tuple[float, float]] = []
@@ -109,11 +113,11 @@ class FrontierAgent(MapAgent):
     def _pick_frontier(self, smap: SemanticMap, pose: np.ndarray) -> tuple[float, float] | None:
         kw = dict(agent_radius=self.cfg.sim.task.agent_radius, min_distance=self.min_frontier_m,
                   min_cells=self.frontier_cfg.min_frontier_cells, clear_radius_m=self.cfg.planner.agent_clear_radius_m)
-        target = nearest_frontier(smap, pose, exclude=self.given_up,
-                                  exclude_radius=self.frontier_cfg.give_up_radius_m, **kw)
+        target = self.frontier_memo.nearest(smap, pose, exclude=self.given_up,
+                                        exclude_radius=self.frontier_cfg.give_up_radius_m, **kw)
         if target is None and self.given_up:
             self.given_up.clear()
-            target = nearest_frontier(smap, pose, **kw)
+            target = self.frontier_memo.nearest(smap, pose, **kw)
         return target
 
     def _set_target(self, target: tuple[float, float] | None) -> None:
@@ -142,6 +146,38 @@ class FrontierAgent(MapAgent):
         self.given_up.append(self.target)
         self.note_given_up(cause)
         self._set_target(None)
+
+
+class FrontierMemo:
+    """``nearest_frontier`` answered again without a march where its inputs are those of an earlier call on
+    the same map: it is a pure function of the map's obstacle and explored channels, its grid, the agent's
+    cell and the other arguments. With nothing left to explore the agent looks around on the spot and
+    searches every step over a map that no longer changes (on val-v2, 285 of one 500-step episode's 319
+    searches, 24 ms each)."""
+
+    def __init__(self):
+        self._maps: tuple[np.ndarray, np.ndarray] | None = None  # the channels the answers were found on
+        self._answers: dict[tuple, tuple[float, float] | None] = {}
+
+    def nearest(self, smap: SemanticMap, pose: np.ndarray, **kw: Any) -> tuple[float, float] | None:
+        obstacle, explored = smap.data[CH_OBSTACLE], smap.data[CH_EXPLORED]
+        last = self._maps
+        if last is None or not (np.array_equal(last[0], obstacle) and np.array_equal(last[1], explored)):
+            self._maps, self._answers = (obstacle.copy(), explored.copy()), {}
+        spec = smap.spec
+        key = (tuple(map(float, spec.origin)), tuple(spec.shape), float(spec.resolution),
+               tuple(int(v) for v in spec.world_to_cell(np.asarray(pose)[:2])),
+               tuple(sorted((k, _hashable(v)) for k, v in kw.items())))
+        if key not in self._answers:
+            self._answers[key] = nearest_frontier(smap, pose, **kw)
+        return self._answers[key]
+
+
+def _hashable(value: Any) -> Any:
+    """A keyword argument of nearest_frontier as a dict key (the exclude list: a tuple of (x, y))."""
+    if isinstance(value, list | tuple | np.ndarray):
+        return tuple(map(tuple, np.asarray(value, dtype=float).reshape(-1, 2)))
+    return value
 
 
 def nearest_frontier(smap: SemanticMap, pose: np.ndarray, agent_radius: float, min_distance: float = 1.0,
