@@ -103,4 +103,3 @@ def test_the_march_is_skfmm_s_own_numbers_without_its_masked_arrays():
         want = np.ma.filled(skfmm.distance(np.ma.MaskedArray(phi, masked), dx=0.05, narrow=narrow), np.inf)
         got = geodesic._march(phi, masked, 0.05, narrow)
         assert np.array_equal(got[~masked], want[~masked]), k
-    assert not geodesic._zeros(phi.shape).any()  # the cached extension mask it hands skfmm is only read

@@ -5,7 +5,6 @@ Pure functions over boolean grids. Unreachable cells get ``inf``.
 
 from __future__ import annotations
 
-import functools
 import sys
 
 import numpy as np
@@ -69,18 +68,10 @@ def _march(phi: np.ndarray, masked: np.ndarray, resolution: float, narrow: float
     > 0 elsewhere."""
     flag = masked.astype(np.int64)
     flag *= _MASK
-    d = _cFastMarcher(phi, np.full(phi.ndim, float(resolution)), flag, None, _zeros(phi.shape), 0, _DISTANCE, 2,
-                      narrow, 0)
+    extension = np.zeros(phi.shape, dtype=np.int64)  # skfmm's extension mask, unused for a distance
+    d = _cFastMarcher(phi, np.full(phi.ndim, float(resolution)), flag, None, extension, 0, _DISTANCE, 2, narrow, 0)
     d[d == _UNREACHED] = np.inf
     return d
-
-
-@functools.lru_cache(maxsize=8)
-def _zeros(shape: tuple[int, ...]) -> np.ndarray:
-    """The extension mask skfmm's distance passes (all zero, only read), one per grid shape."""
-    z = np.zeros(shape, dtype=np.int64)
-    z.flags.writeable = False
-    return z
 
 
 def success_zone(navigable: np.ndarray, passable: np.ndarray, goal_cells: np.ndarray, resolution: float,

@@ -486,7 +486,7 @@ class FMMLocalPlanner:
         """The last march's field on ``window`` where a new march would give the same values a step
         from ``a`` reads (``dipp.planning.fields.reused_field``), else None."""
         m = self._marched
-        if m is None or m.key != key or self._far(sources, a):
+        if m is None or m.key != key or self._far(fields.straight_line(sources, a, self.spec.resolution)):
             return None  # another target, or one a new march would take coarse-to-fine
         dist = reused_field(m, window, trav, sources, a, self._read_margin)
         if dist is not None:
@@ -504,7 +504,8 @@ class FMMLocalPlanner:
         ``labels``: the components of ``trav | sources``, when they are known already. Without a
         ``band``, one is guessed (``fields.first_march_band``)."""
         self._banded = None
-        if self._far(sources, a):
+        line = fields.straight_line(sources, a, self.spec.resolution)
+        if self._far(line):
             out = self._coarse_to_fine(trav, sources, a)
             if out is not None:
                 return out
@@ -512,8 +513,7 @@ class FMMLocalPlanner:
         if band is not None:
             bands = [band]
         elif self.cfg.march_band_m is not None and sources.any():
-            b = fields.first_march_band(fields.straight_line(sources, a, self.spec.resolution),
-                                        self._read_margin + self.cfg.march_band_m)
+            b = fields.first_march_band(line, self._read_margin + self.cfg.march_band_m)
             bands = [b * 2 ** k for k in range(fields.FIRST_BAND_TRIES)]  # a way far round: twice as far, and so on
         else:
             bands = []
@@ -524,10 +524,10 @@ class FMMLocalPlanner:
                 return dist, whole
         return geodesic_distance(trav, sources, self.spec.resolution, labels=labels), whole
 
-    def _far(self, sources: np.ndarray, a) -> bool:
-        """Whether the target lies farther than ``coarse_beyond_m`` (straight line): marched coarse-to-fine."""
+    def _far(self, line: float) -> bool:
+        """Whether a target ``line`` metres away (straight line) lies farther than ``coarse_beyond_m``:
+        marched coarse-to-fine."""
         beyond = self.cfg.coarse_beyond_m
-        line = fields.straight_line(sources, a, self.spec.resolution)
         return beyond is not None and np.isfinite(line) and line > beyond
 
     def _coarse_to_fine(self, trav: np.ndarray, sources: np.ndarray, a) -> tuple[np.ndarray, tuple] | None:
